@@ -1,0 +1,225 @@
+"""The command line: ``hybrid-sched solve | validate | evaluate | generate``.
+
+Exit codes (spec section 6): 0 a schedule (``optimal`` or ``feasible``),
+2 bad input or usage (one line on stderr naming the file and the field),
+3 proven ``infeasible``, 4 ``unknown``, 1 internal error. ``--time-limit``
+bounds the whole command's wall time, start-up and output included.
+"""
+
+from __future__ import annotations
+
+import time
+
+_T0 = time.monotonic()  # before the heavy imports: the time limit counts start-up
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+from typing import Sequence  # noqa: E402
+
+from hybrid_sched.errors import HybridSchedError, InputError  # noqa: E402
+
+log = logging.getLogger("hybrid_sched")
+
+OUTPUT_RESERVE_S = 0.25
+"""Seconds kept back from ``--time-limit`` for writing the solution and exiting."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, no usage dump
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _emit(doc: dict, output: str | None) -> None:
+    if output:
+        from hybrid_sched.jsonio import write_json_atomic
+
+        try:
+            write_json_atomic(output, doc)
+        except OSError as exc:
+            raise InputError(f"--output: cannot write: {exc.strerror}", output) from None
+    else:
+        sys.stdout.write(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        sys.stdout.flush()
+
+
+def _summary(ci, sol) -> str:
+    ev = sol.evaluation
+    head = f"{sol.solver}: {sol.status}"
+    if ev is None:
+        return f"{head}, no schedule ({sol.runtime_s:.2f} s)"
+    m = ev.metrics
+    bound = "" if sol.bound is None else f", bound {sol.bound:.6g}"
+    served = ci.num_tasks - ev.num_unserved
+    line = (f"{head}, objective {m['objective']:.6g}{bound}; makespan {m['makespan']:.6g}, "
+            f"{served}/{ci.num_tasks} tasks on {ci.num_agvs} AGVs ({sol.runtime_s:.2f} s)")
+    if ev.violations:
+        v = ev.violations[0]
+        line += f"; breaks {v.constraint}" + (f" ({v.task})" if v.task else "") + f" by {v.amount:.6g}"
+        if len(ev.violations) > 1:
+            line += f" and {len(ev.violations) - 1} more"
+    return line
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    from hybrid_sched.instance import load_instance
+    from hybrid_sched.solution import solution_to_dict
+    from solvers import Budget, get_solver
+
+    solver = get_solver(args.solver)
+    ci = load_instance(args.instance)
+    deadline = _T0 + args.time_limit - OUTPUT_RESERVE_S
+    budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
+                    workers=args.workers, deterministic=args.deterministic)
+    sol = solver.solve(ci, budget, seed=args.seed)
+    paths = not args.no_paths and time.monotonic() < deadline + OUTPUT_RESERVE_S * 0.5
+    doc = solution_to_dict(ci, sol, paths=paths)
+    _emit(doc, args.output)
+    print(_summary(ci, sol), file=sys.stderr)
+    return sol.exit_code
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from hybrid_sched.instance import load_instance
+
+    for path in args.instances:
+        ci = load_instance(path)
+        inst = ci.instance
+        print(f"{path}: ok, {inst.name}: {inst.num_tasks} tasks, {inst.num_agvs} AGVs, "
+              f"{inst.map.kind} map with {len(inst.map.nodes)} nodes", file=sys.stderr)
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from hybrid_sched.instance import load_instance
+    from hybrid_sched.jsonio import read_json_file
+    from hybrid_sched.solution import check_solution
+
+    ci = load_instance(args.instance)
+    check = check_solution(ci, read_json_file(args.solution), args.solution)
+    ev = check.evaluation
+    report = {
+        "instance": ci.instance.name,
+        "solution": args.solution,
+        "consistent": not check.problems,
+        "valid": ev.is_valid and not check.problems,
+        "problems": list(check.problems),
+        "metrics": ev.metrics,
+        "violations": [v.to_dict() for v in check.violations],
+    }
+    _emit(report, args.output)
+    if check.problems:
+        first = check.problems[0]
+        more = f" (and {len(check.problems) - 1} more)" if len(check.problems) > 1 else ""
+        print(f"hybrid-sched: error: {args.solution}: {first}{more}", file=sys.stderr)
+        return 2
+    state = "valid" if ev.is_valid else f"breaks {len(ev.violations)} hard constraint(s)"
+    print(f"{args.solution}: consistent with the evaluator, {state}, objective {ev.objective:.6g}",
+          file=sys.stderr)
+    return 0
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from hybrid_sched.generate import generate_from_args
+
+    return generate_from_args(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every command."""
+    p = _Parser(prog="hybrid-sched", description="Schedule fleets of AGVs: which vehicle carries which "
+                "transport task, in what order, at what time.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("solve", help="solve an instance, print the solution JSON",
+                       description="Solve INSTANCE and print the solution JSON (stdout or --output); "
+                       "a one-line summary goes to stderr. Exit 0 schedule, 2 bad input, 3 infeasible, "
+                       "4 unknown.")
+    s.add_argument("instance", help="instance file (hybrid-sched/instance@1)")
+    s.add_argument("--solver", default="cpsat", help="solver name (default cpsat); see `hybrid-sched solvers`")
+    s.add_argument("--time-limit", type=_positive_float, default=10.0,
+                   help="wall-clock seconds for the whole command (default 10)")
+    s.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    s.add_argument("--output", "-o", help="write the solution here instead of stdout")
+    s.add_argument("--workers", type=_nonneg_int, default=2,
+                   help="worker threads for solvers that use them (default 2; 0 = all cores)")
+    s.add_argument("--deterministic", action="store_true",
+                   help="same seed, same schedule (CP-SAT: one deterministic worker search)")
+    s.add_argument("--no-paths", action="store_true", help="leave node paths out of the solution")
+    s.set_defaults(func=cmd_solve)
+
+    v = sub.add_parser("validate", help="check instance files", description="Check instance files against "
+                       "the format (spec section 2); exit 0 when all are valid, 2 at the first bad one.")
+    v.add_argument("instances", nargs="+", help="instance files")
+    v.set_defaults(func=cmd_validate)
+
+    e = sub.add_parser("evaluate", help="re-check a solution file against an instance",
+                       description="Re-time the task orders of SOLUTION on INSTANCE with the evaluator and "
+                       "compare every reported time, figure and violation; exit 0 when consistent, 2 when not.")
+    e.add_argument("instance")
+    e.add_argument("solution")
+    e.add_argument("--output", "-o", help="write the report here instead of stdout")
+    e.set_defaults(func=cmd_evaluate)
+
+    sv = sub.add_parser("solvers", help="list the registered solvers")
+    sv.set_defaults(func=lambda a: (print("\n".join(__import__("solvers").available())), 0)[1])
+
+    try:
+        from hybrid_sched.generate import add_generate_arguments
+    except ImportError:  # pragma: no cover - generate.py is part of the package
+        add_generate_arguments = None
+    if add_generate_arguments is not None:
+        g = sub.add_parser("generate", help="generate instances (warehouse grid, graph, euclidean)",
+                           description="Generate a seeded instance and write it as JSON.")
+        add_generate_arguments(g)
+        g.set_defaults(func=cmd_generate)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``hybrid-sched`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return int(args.func(args))
+    except InputError as exc:
+        print(f"hybrid-sched: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hybrid-sched: interrupted", file=sys.stderr)
+        return 130
+    except (HybridSchedError, Exception) as exc:  # internal error: exit 1
+        if args.debug:
+            raise
+        print(f"hybrid-sched: internal error: {type(exc).__name__}: {exc} (rerun with --debug for a traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,260 @@
+"""The one evaluator: timetable, every figure, penalties, hard violations.
+
+This is the only code that computes timing, tardiness, penalties and the
+objective (spec sections 3 and 4). Solvers, the GA fitness, the RL reward,
+the repair objective, the CLI and the tests all call :func:`evaluate` (or its
+batched twin :func:`batch_objective`, held equal to it by a test).
+
+A plan is given as task orders: ``routes[a]`` is the tuple of task indices
+that AGV ``a`` serves, in order. Tasks in no route are unserved. The
+timetable is the earliest one for those orders (spec section 3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from hybrid_sched.compiled import CompiledInstance
+
+Routes = tuple[tuple[int, ...], ...]
+
+HARD_TOLERANCE = 1e-9
+"""Relative tolerance before a hard constraint counts as broken (float noise)."""
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A broken hard constraint (or an unserved task): which, how much, where.
+
+    ``constraint`` is ``balance`` (amount ``T_max - zeta * T_avg``),
+    ``deadline`` (amount: the task's tardiness), ``assignment`` (amount 1 per
+    unserved task) or ``timetable`` (a reported time differs from the earliest
+    timetable; amount: the difference).
+    """
+
+    constraint: str
+    amount: float
+    task: str | None = None
+    agv: str | None = None
+
+    def to_dict(self) -> dict:
+        return {"constraint": self.constraint, "amount": self.amount, "task": self.task, "agv": self.agv}
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Everything the evaluator computes for one plan.
+
+    Attributes
+    ----------
+    routes
+        The plan, normalised to a tuple of tuples of task indices.
+    pickup_start, pickup_end, delivery_start, completion
+        Per task (NaN for unserved tasks).
+    agv_finish
+        ``T_a`` per AGV (with the return leg when ``return_to_start``).
+    agv_distance
+        Length travelled per AGV.
+    metrics
+        The figures of spec section 4, by name (section 5's ``metrics``).
+    tardiness
+        Per task (0 for unserved tasks or tasks without a due time).
+    violations
+        Broken hard constraints and unserved tasks.
+    """
+
+    routes: Routes
+    pickup_start: np.ndarray
+    pickup_end: np.ndarray
+    delivery_start: np.ndarray
+    completion: np.ndarray
+    agv_finish: np.ndarray
+    agv_distance: np.ndarray
+    tardiness: np.ndarray
+    metrics: dict[str, float | None]
+    violations: tuple[Violation, ...]
+
+    @property
+    def objective(self) -> float:
+        return float(self.metrics["objective"])  # type: ignore[arg-type]
+
+    @property
+    def num_unserved(self) -> int:
+        return int(np.isnan(self.completion).sum())
+
+    @property
+    def is_valid(self) -> bool:
+        """Every task served and no hard constraint broken."""
+        return not self.violations
+
+
+def _check_routes(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Routes:
+    if len(routes) != ci.num_agvs:
+        raise ValueError(f"routes has {len(routes)} entries, expected one per AGV ({ci.num_agvs})")
+    seen = set()
+    out = []
+    for a, r in enumerate(routes):
+        rr = tuple(int(t) for t in r)
+        for t in rr:
+            if not 0 <= t < ci.num_tasks:
+                raise ValueError(f"routes[{a}]: task index {t} out of range")
+            if t in seen:
+                raise ValueError(f"routes[{a}]: task {ci.instance.tasks[t].id!r} appears twice")
+            seen.add(t)
+        out.append(rr)
+    return tuple(out)
+
+
+def serve(ci: CompiledInstance, agv: int, t_free: float, pos: int, task: int) -> tuple[float, float, float, float, float]:
+    """Earliest timing of one task by one AGV (spec section 3).
+
+    Parameters
+    ----------
+    agv, task
+        Indices of the AGV and the task.
+    t_free, pos
+        When the AGV is free and at which key node it stands.
+
+    Returns
+    -------
+    tuple
+        ``(pickup_start, pickup_end, delivery_start, completion, distance)``,
+        distance being the empty plus the loaded leg.
+    """
+    speed = ci.instance.agvs[agv].speed
+    p, d = ci.pickup[task], ci.delivery[task]
+    empty = ci.dist[pos, p]
+    loaded = ci.dist[p, d]
+    arrive = t_free + empty / speed
+    release = ci.instance.tasks[task].release
+    start = arrive if arrive > release else release
+    pickup_end = start + ci.instance.tasks[task].pickup_service
+    delivery_start = pickup_end + loaded / speed
+    completion = delivery_start + ci.instance.tasks[task].delivery_service
+    return start, pickup_end, delivery_start, completion, float(empty + loaded)
+
+
+def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluation:
+    """Time a plan and compute every figure of spec section 4.
+
+    Parameters
+    ----------
+    ci
+        The compiled instance.
+    routes
+        ``routes[a]``: task indices of AGV ``a`` in service order.
+
+    Returns
+    -------
+    Evaluation
+    """
+    plan = _check_routes(ci, routes)
+    inst = ci.instance
+    obj, con = inst.objective, inst.constraints
+    n, m = ci.num_tasks, ci.num_agvs
+    dist = ci.dist
+    nan = math.nan
+    ps = [nan] * n
+    pe = [nan] * n
+    ds = [nan] * n
+    cp = [nan] * n
+    finish = [0.0] * m
+    agv_dist = [0.0] * m
+    delivery = ci.delivery.tolist()
+    for a, route in enumerate(plan):
+        t = inst.agvs[a].available_at
+        pos = int(ci.agv_start[a])
+        travelled = 0.0
+        for j in route:
+            ps[j], pe[j], ds[j], cp[j], leg = serve(ci, a, t, pos, j)
+            t = cp[j]
+            pos = delivery[j]
+            travelled += leg
+        if route and con.return_to_start:
+            back = dist[pos, ci.agv_start[a]]
+            travelled += back
+            t += back / inst.agvs[a].speed
+        finish[a] = t
+        agv_dist[a] = travelled
+
+    completion = np.array(cp)
+    served = ~np.isnan(completion)
+    num_served = int(served.sum())
+    t_max = max(finish)
+    t_avg = sum(finish) / m
+    balance_ratio = 1.0 if t_max == 0 and t_avg == 0 else t_max / t_avg
+    mean_completion = float(completion[served].mean()) if num_served else 0.0
+
+    due = ci.due
+    tard = np.zeros(n)
+    has_due = served & np.isfinite(due)
+    tard[has_due] = np.maximum(0.0, completion[has_due] - due[has_due])
+    mean_tardiness = float(tard.mean())
+    if con.deadlines == "off":
+        tardiness_penalty = 0.0
+    else:
+        tardiness_penalty = float(sum(obj.alpha * w * x**obj.k for w, x in zip(ci.weight.tolist(), tard.tolist()) if x > 0))
+    distance = float(sum(agv_dist))
+
+    # Penalty degree P (spec section 4): inequalities max(0, g)^a, equalities |h|^b.
+    penalty = 0.0
+    g_balance = t_max - con.zeta * t_avg
+    if con.balance == "soft" and g_balance > 0:
+        penalty += g_balance**con.a
+    for a in range(m):
+        over = agv_dist[a] - ci.max_distance[a]
+        if over > 0:
+            penalty += over**con.a
+    unserved = n - num_served
+    if unserved:
+        penalty += float(unserved) ** con.b
+
+    objective = (
+        obj.makespan * t_max
+        + obj.mean_completion * mean_completion
+        + obj.distance * distance
+        + tardiness_penalty
+        + con.mu * penalty
+    )
+    if t_max > 0:
+        throughput = num_served / (t_max * ci.seconds_per_time_unit / 3600.0)
+    else:
+        throughput = None
+
+    violations: list[Violation] = []
+    if con.balance == "hard" and g_balance > HARD_TOLERANCE * max(1.0, t_max):
+        violations.append(Violation("balance", float(g_balance)))
+    if con.deadlines == "hard":
+        for j in range(n):
+            if tard[j] > HARD_TOLERANCE * max(1.0, float(due[j])):
+                violations.append(Violation("deadline", float(tard[j]), task=inst.tasks[j].id))
+    for j in np.flatnonzero(~served).tolist():
+        violations.append(Violation("assignment", 1.0, task=inst.tasks[j].id))
+
+    metrics = {
+        "makespan": float(t_max),
+        "mean_agv_completion": float(t_avg),
+        "balance_ratio": float(balance_ratio),
+        "mean_completion": mean_completion,
+        "mean_tardiness": mean_tardiness,
+        "tardiness_penalty": tardiness_penalty,
+        "distance": distance,
+        "penalty": float(penalty),
+        "objective": float(objective),
+        "throughput_per_hour": throughput,
+    }
+    ro = lambda x: np.array(x, dtype=float)  # noqa: E731
+    arrays = [ro(ps), ro(pe), ro(ds), completion, ro(finish), ro(agv_dist), tard]
+    for arr in arrays:
+        arr.setflags(write=False)
+    return Evaluation(plan, *arrays, metrics=metrics, violations=tuple(violations))
+
+
+def routes_from_ids(ci: CompiledInstance, orders: Sequence[Sequence[str]]) -> Routes:
+    """Translate task-id orders per AGV (in instance order) into index routes."""
+    index = {t.id: i for i, t in enumerate(ci.instance.tasks)}
+    return tuple(tuple(index[t] for t in r) for r in orders)

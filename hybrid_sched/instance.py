@@ -1,0 +1,338 @@
+"""The instance: immutable domain objects, parsed and checked from a dict.
+
+Reading, parsing and writing are separate (as in vrplib): :func:`read_instance`
+reads a file into a dict (guarded, see :mod:`hybrid_sched.jsonio`),
+:func:`parse_instance` turns a dict into an :class:`Instance`, and
+:func:`instance_to_dict` writes one back so that ``parse(to_dict(x)) == x``.
+
+Types, ranges, defaults and unknown keys are checked by the pydantic models of
+:mod:`hybrid_sched.schema`; this module adds the semantic rules of spec
+section 2 (unique ids, node references, ``due >= release``, equal grid rows).
+Reachability needs shortest paths and is checked when the instance is compiled
+(:func:`hybrid_sched.compiled.compile_instance`); :func:`load_instance` does
+both.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from pydantic import ValidationError
+
+from hybrid_sched import schema
+from hybrid_sched.errors import InvalidInstanceError
+from hybrid_sched.jsonio import read_json_file
+
+Mode = Literal["hard", "soft", "off"]
+TIME_UNIT_SECONDS = {"s": 1.0, "min": 60.0, "h": 3600.0}
+_GRID_ID = re.compile(r"^r(0|[1-9][0-9]*)c(0|[1-9][0-9]*)$")
+
+
+@dataclass(frozen=True)
+class Node:
+    """A map node with its coordinates."""
+
+    id: str
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A map edge; ``length`` None means the Euclidean distance of its ends."""
+
+    source: str
+    target: str
+    length: float | None
+    bidirectional: bool
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """The map in one of three forms: ``graph``, ``grid`` or ``euclidean``.
+
+    For a grid, ``grid`` holds the rows and ``nodes`` the free cells
+    (id ``r{row}c{col}``, x = col, y = row); ``edges`` is empty for grid and
+    euclidean maps, whose connections are implied.
+    """
+
+    kind: Literal["graph", "grid", "euclidean"]
+    nodes: tuple[Node, ...]
+    edges: tuple[Edge, ...] = ()
+    grid: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Agv:
+    """A vehicle: start node, speed (length per time unit), availability, range."""
+
+    id: str
+    start: str
+    speed: float = 1.0
+    available_at: float = 0.0
+    max_distance: float | None = None
+
+
+@dataclass(frozen=True)
+class Task:
+    """A transport task from ``pickup`` to ``delivery``."""
+
+    id: str
+    pickup: str
+    delivery: str
+    release: float = 0.0
+    due: float | None = None
+    pickup_service: float = 0.0
+    delivery_service: float = 0.0
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class Objective:
+    """Weights of ``F`` (spec section 4) and the tardiness price ``alpha * T^k``."""
+
+    makespan: float = 1.0
+    mean_completion: float = 0.0
+    distance: float = 0.0
+    alpha: float = 1.0
+    k: float = 1.0
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Balance, deadlines, return to start, and the penalty-degree settings."""
+
+    zeta: float = 1.5
+    balance: Mode = "soft"
+    deadlines: Mode = "soft"
+    return_to_start: bool = False
+    mu: float = 100.0
+    a: float = 1.0
+    b: float = 1.0
+
+
+@dataclass(frozen=True)
+class Instance:
+    """A validated instance (spec section 2). Immutable: vary with ``dataclasses.replace``."""
+
+    name: str
+    map: MapSpec
+    agvs: tuple[Agv, ...]
+    tasks: tuple[Task, ...]
+    objective: Objective = Objective()
+    constraints: Constraints = Constraints()
+    time_unit: Literal["s", "min", "h"] = "s"
+
+    @property
+    def num_agvs(self) -> int:
+        return len(self.agvs)
+
+    @property
+    def num_tasks(self) -> int:
+        return len(self.tasks)
+
+
+def _fail(message: str, source: str | None) -> InvalidInstanceError:
+    return InvalidInstanceError(message, source)
+
+
+def _grid_map(rows: list[str], source: str | None) -> MapSpec:
+    width = len(rows[0])
+    nodes = []
+    for r, row in enumerate(rows):
+        if len(row) != width:
+            raise _fail(f"map.grid[{r}]: row has width {len(row)}, expected {width} like row 0 (rows must be equal)", source)
+        for c, ch in enumerate(row):
+            if ch == ".":
+                nodes.append(Node(f"r{r}c{c}", float(c), float(r)))
+            elif ch != "@":
+                raise _fail(f"map.grid[{r}]: character {ch!r} at column {c} is not '.' (free) or '@' (blocked)", source)
+    if not nodes:
+        raise _fail("map.grid: has no free cell", source)
+    return MapSpec("grid", tuple(nodes), (), tuple(rows))
+
+
+def _node_list(models: list[schema.NodeModel], source: str | None) -> tuple[Node, ...]:
+    seen: dict[str, int] = {}
+    nodes = []
+    for i, n in enumerate(models):
+        if n.id in seen:
+            raise _fail(f"map.nodes[{i}].id: duplicate node id {n.id!r} (also map.nodes[{seen[n.id]}])", source)
+        seen[n.id] = i
+        nodes.append(Node(n.id, n.x, n.y))
+    return tuple(nodes)
+
+
+def _build_map(m: Any, source: str | None) -> MapSpec:
+    if isinstance(m, schema.GridMapModel):
+        return _grid_map(list(m.grid), source)
+    nodes = _node_list(m.nodes, source)
+    if isinstance(m, schema.EuclideanMapModel):
+        return MapSpec("euclidean", nodes)
+    coords = {n.id: n for n in nodes}
+    edges = []
+    for i, e in enumerate(m.edges):
+        for end, ref in (("from", e.from_), ("to", e.to)):
+            if ref not in coords:
+                raise _fail(f"map.edges[{i}].{end}: unknown node {ref!r}", source)
+        if e.length is None:
+            a, b = coords[e.from_], coords[e.to]
+            if math.hypot(a.x - b.x, a.y - b.y) <= 0.0:
+                raise _fail(
+                    f"map.edges[{i}].length: missing, and the default Euclidean distance of "
+                    f"{e.from_!r} and {e.to!r} is 0 (length must be > 0)",
+                    source,
+                )
+        edges.append(Edge(e.from_, e.to, e.length, e.bidirectional))
+    return MapSpec("graph", nodes, tuple(edges))
+
+
+def _node_checker(mp: MapSpec):
+    if mp.kind == "grid":
+        assert mp.grid is not None
+        rows = mp.grid
+
+        def check(ref: str) -> str | None:
+            m = _GRID_ID.match(ref)
+            if not m:
+                return "is not a grid cell id of the form r{row}c{col}"
+            r, c = int(m.group(1)), int(m.group(2))
+            if r >= len(rows) or c >= len(rows[0]):
+                return f"is outside the {len(rows)} x {len(rows[0])} grid"
+            if rows[r][c] != ".":
+                return "is a blocked cell ('@')"
+            return None
+
+        return check
+    ids = {n.id for n in mp.nodes}
+    return lambda ref: None if ref in ids else "is not a node of the map"
+
+
+def parse_instance(data: Any, source: str | None = None) -> Instance:
+    """Turn a parsed JSON document into an :class:`Instance`.
+
+    Parameters
+    ----------
+    data
+        The JSON document (a dict).
+    source
+        Where it came from, for error messages.
+
+    Raises
+    ------
+    InvalidInstanceError
+        With one line naming the field, the value and what was expected.
+    """
+    if not isinstance(data, dict):
+        raise _fail(f"(top level): expected a JSON object, got {type(data).__name__}", source)
+    try:
+        m = schema.InstanceModel.model_validate(data)
+    except ValidationError as exc:
+        raise _fail(schema.first_error_message(exc, data), source) from None
+
+    mp = _build_map(m.map, source)
+    check = _node_checker(mp)
+
+    agvs = []
+    seen: dict[str, int] = {}
+    for i, a in enumerate(m.agvs):
+        if a.id in seen:
+            raise _fail(f"agvs[{i}].id: duplicate AGV id {a.id!r} (also agvs[{seen[a.id]}])", source)
+        seen[a.id] = i
+        why = check(a.start)
+        if why:
+            raise _fail(f"agvs[{i}] ({a.id}).start: node {a.start!r} {why}", source)
+        agvs.append(Agv(a.id, a.start, a.speed, a.available_at, a.max_distance))
+
+    tasks = []
+    seen = {}
+    for i, t in enumerate(m.tasks):
+        if t.id in seen:
+            raise _fail(f"tasks[{i}].id: duplicate task id {t.id!r} (also tasks[{seen[t.id]}])", source)
+        seen[t.id] = i
+        for field in ("pickup", "delivery"):
+            ref = getattr(t, field)
+            why = check(ref)
+            if why:
+                raise _fail(f"tasks[{i}] ({t.id}).{field}: node {ref!r} {why}", source)
+        if t.due is not None and t.due < t.release:
+            raise _fail(f"tasks[{i}] ({t.id}).due: must be >= release (got {t.due:g} < {t.release:g})", source)
+        tasks.append(
+            Task(t.id, t.pickup, t.delivery, t.release, t.due, t.pickup_service, t.delivery_service, t.weight)
+        )
+
+    o, c = m.objective, m.constraints
+    return Instance(
+        name=m.name,
+        map=mp,
+        agvs=tuple(agvs),
+        tasks=tuple(tasks),
+        objective=Objective(o.makespan, o.mean_completion, o.distance, o.tardiness.alpha, o.tardiness.k),
+        constraints=Constraints(
+            c.zeta, c.balance, c.deadlines, c.return_to_start, c.penalty.mu, c.penalty.a, c.penalty.b
+        ),
+        time_unit=m.time_unit,
+    )
+
+
+def instance_to_dict(inst: Instance) -> dict[str, Any]:
+    """The instance as a JSON document of the format, every field explicit."""
+    mp = inst.map
+    if mp.kind == "grid":
+        map_doc: dict[str, Any] = {"grid": list(mp.grid or ())}
+    else:
+        map_doc = {"nodes": [{"id": n.id, "x": n.x, "y": n.y} for n in mp.nodes]}
+        if mp.kind == "euclidean":
+            map_doc = {"metric": "euclidean", **map_doc}
+        else:
+            map_doc["edges"] = [
+                {"from": e.source, "to": e.target, **({"length": e.length} if e.length is not None else {}),
+                 "bidirectional": e.bidirectional}
+                for e in mp.edges
+            ]
+    o, c = inst.objective, inst.constraints
+    return {
+        "format": schema.INSTANCE_FORMAT,
+        "name": inst.name,
+        "time_unit": inst.time_unit,
+        "map": map_doc,
+        "agvs": [
+            {"id": a.id, "start": a.start, "speed": a.speed, "available_at": a.available_at,
+             "max_distance": a.max_distance}
+            for a in inst.agvs
+        ],
+        "tasks": [
+            {"id": t.id, "pickup": t.pickup, "delivery": t.delivery, "release": t.release, "due": t.due,
+             "pickup_service": t.pickup_service, "delivery_service": t.delivery_service, "weight": t.weight}
+            for t in inst.tasks
+        ],
+        "objective": {
+            "makespan": o.makespan, "mean_completion": o.mean_completion, "distance": o.distance,
+            "tardiness": {"alpha": o.alpha, "k": o.k},
+        },
+        "constraints": {
+            "zeta": c.zeta, "balance": c.balance, "deadlines": c.deadlines,
+            "return_to_start": c.return_to_start, "penalty": {"mu": c.mu, "a": c.a, "b": c.b},
+        },
+    }
+
+
+def read_instance(path: str | os.PathLike[str]) -> Instance:
+    """Read and parse an instance file (not yet compiled; see :func:`load_instance`)."""
+    return parse_instance(read_json_file(path), str(path))
+
+
+def load_instance(path: str | os.PathLike[str]):
+    """Read, parse and compile an instance file: the full check of spec section 2.
+
+    Returns
+    -------
+    CompiledInstance
+    """
+    from hybrid_sched.compiled import compile_instance
+
+    return compile_instance(read_instance(path), source=str(path))

@@ -1,0 +1,247 @@
+"""The file formats as pydantic models: types, ranges, defaults, unknown keys.
+
+These models check what a JSON Schema can say (spec sections 2 and 5):
+strict types, ``extra="forbid"``, finite numbers, ranges and defaults. The
+semantic rules (references between fields, reachability, ``due >= release``)
+are checked on top in :mod:`hybrid_sched.instance`. The published JSON
+Schemas in ``hybrid_sched/schemas/`` are generated from these models
+(:func:`json_schemas`) and a test holds the files equal to them.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
+
+INSTANCE_FORMAT = "hybrid-sched/instance@1"
+SOLUTION_FORMAT = "hybrid-sched/solution@1"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+NonEmptyStr = Annotated[str, Field(min_length=1, max_length=256)]
+NonNeg = Annotated[float, Field(ge=0)]
+Positive = Annotated[float, Field(gt=0)]
+
+
+class NodeModel(_Strict):
+    id: NonEmptyStr
+    x: float
+    y: float
+
+
+class EdgeModel(_Strict):
+    from_: NonEmptyStr = Field(alias="from")
+    to: NonEmptyStr
+    length: Positive | None = None
+    bidirectional: bool = True
+
+
+class GraphMapModel(_Strict):
+    nodes: Annotated[list[NodeModel], Field(min_length=1)]
+    edges: list[EdgeModel]
+
+
+class GridMapModel(_Strict):
+    grid: Annotated[list[Annotated[str, Field(min_length=1)]], Field(min_length=1)]
+
+
+class EuclideanMapModel(_Strict):
+    metric: Literal["euclidean"]
+    nodes: Annotated[list[NodeModel], Field(min_length=1)]
+
+
+def _map_kind(value: Any) -> str:
+    if isinstance(value, dict):
+        if "grid" in value:
+            return "grid"
+        if "metric" in value:
+            return "euclidean"
+    return "graph"
+
+
+MapModel = Annotated[
+    Union[
+        Annotated[GraphMapModel, Tag("graph")],
+        Annotated[GridMapModel, Tag("grid")],
+        Annotated[EuclideanMapModel, Tag("euclidean")],
+    ],
+    Discriminator(_map_kind),
+]
+
+
+class AgvModel(_Strict):
+    id: NonEmptyStr
+    start: NonEmptyStr
+    speed: Positive = 1.0
+    available_at: NonNeg = 0.0
+    max_distance: Positive | None = None
+
+
+class TaskModel(_Strict):
+    id: NonEmptyStr
+    pickup: NonEmptyStr
+    delivery: NonEmptyStr
+    release: NonNeg = 0.0
+    due: NonNeg | None = None
+    pickup_service: NonNeg = 0.0
+    delivery_service: NonNeg = 0.0
+    weight: Positive = 1.0
+
+
+class TardinessModel(_Strict):
+    alpha: NonNeg = 1.0
+    k: Annotated[float, Field(ge=1)] = 1.0
+
+
+class ObjectiveModel(_Strict):
+    makespan: NonNeg = 1.0
+    mean_completion: NonNeg = 0.0
+    distance: NonNeg = 0.0
+    tardiness: TardinessModel = TardinessModel()
+
+
+class PenaltyModel(_Strict):
+    mu: NonNeg = 100.0
+    a: Annotated[float, Field(ge=1)] = 1.0
+    b: Annotated[float, Field(ge=1)] = 1.0
+
+
+Mode = Literal["hard", "soft", "off"]
+
+
+class ConstraintsModel(_Strict):
+    zeta: Annotated[float, Field(ge=1)] = 1.5
+    balance: Mode = "soft"
+    deadlines: Mode = "soft"
+    return_to_start: bool = False
+    penalty: PenaltyModel = PenaltyModel()
+
+
+class InstanceModel(_Strict):
+    format: Literal["hybrid-sched/instance@1"]
+    name: NonEmptyStr
+    time_unit: Literal["s", "min", "h"] = "s"
+    map: MapModel
+    agvs: Annotated[list[AgvModel], Field(min_length=1)]
+    tasks: Annotated[list[TaskModel], Field(min_length=1)]
+    objective: ObjectiveModel = ObjectiveModel()
+    constraints: ConstraintsModel = ConstraintsModel()
+
+
+# --- solution file -----------------------------------------------------------
+
+METRIC_NAMES = (
+    "makespan",
+    "mean_agv_completion",
+    "balance_ratio",
+    "mean_completion",
+    "mean_tardiness",
+    "tardiness_penalty",
+    "distance",
+    "penalty",
+    "objective",
+    "throughput_per_hour",
+)
+
+
+class ScheduledTaskModel(_Strict):
+    task: NonEmptyStr
+    pickup_start: float
+    pickup_end: float
+    delivery_start: float
+    completion: float
+    path: list[NonEmptyStr] | None = None
+
+
+class RouteModel(_Strict):
+    agv: NonEmptyStr
+    tasks: list[ScheduledTaskModel]
+
+
+class ViolationModel(_Strict):
+    constraint: Literal["balance", "deadline", "range", "assignment", "timetable"]
+    amount: float
+    task: NonEmptyStr | None = None
+    agv: NonEmptyStr | None = None
+
+
+class MetricsModel(_Strict):
+    makespan: float
+    mean_agv_completion: float
+    balance_ratio: float
+    mean_completion: float
+    mean_tardiness: float
+    tardiness_penalty: float
+    distance: float
+    penalty: float
+    objective: float
+    throughput_per_hour: float | None
+
+
+class SolutionModel(_Strict):
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True)
+    format: Literal["hybrid-sched/solution@1"]
+    instance: NonEmptyStr
+    solver: NonEmptyStr
+    status: Literal["optimal", "feasible", "infeasible", "unknown"]
+    objective: float | None
+    bound: float | None
+    runtime_s: NonNeg
+    seed: int
+    routes: list[RouteModel]
+    unassigned: list[NonEmptyStr]
+    metrics: MetricsModel | None
+    violations: list[ViolationModel]
+    stats: dict[str, Any] = Field(default_factory=dict)
+
+
+def format_location(loc: tuple[Any, ...], data: Any = None) -> str:
+    """Turn a pydantic error location into ``tasks[3] (t4).due`` style text."""
+    out = ""
+    node = data
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+            if isinstance(node, list) and 0 <= part < len(node):
+                node = node[part]
+                if isinstance(node, dict) and isinstance(node.get("id"), str):
+                    out += f" ({node['id']})"
+            else:
+                node = None
+        else:
+            if part in ("graph", "grid", "euclidean") and out.endswith("map"):
+                continue  # the union tag pydantic adds to the location
+            out += f".{part}" if out else str(part)
+            node = node.get(part) if isinstance(node, dict) else None
+    return out or "(top level)"
+
+
+def first_error_message(exc: ValidationError, data: Any) -> str:
+    """One line for the first validation error: field, value, what was expected."""
+    err = exc.errors(include_url=False)[0]
+    where = format_location(tuple(err["loc"]), data)
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        return f"{where}: unknown key (not part of the format)"
+    if err["type"] == "missing":
+        return f"{where}: required field is missing"
+    value = err.get("input")
+    shown = repr(value)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return f"{where}: {msg[0].lower()}{msg[1:]} (got {shown})"
+
+
+def json_schemas() -> dict[str, dict[str, Any]]:
+    """The JSON Schemas of the instance and solution formats, by file name."""
+    inst = InstanceModel.model_json_schema(by_alias=True)
+    inst["$id"] = "https://hybrid-sched.invalid/schemas/instance@1.json"
+    inst["title"] = "hybrid-sched instance (format hybrid-sched/instance@1)"
+    sol = SolutionModel.model_json_schema(by_alias=True)
+    sol["$id"] = "https://hybrid-sched.invalid/schemas/solution@1.json"
+    sol["title"] = "hybrid-sched solution (format hybrid-sched/solution@1)"
+    return {"instance.schema.json": inst, "solution.schema.json": sol}

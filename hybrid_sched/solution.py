@@ -1,0 +1,300 @@
+"""Solutions: the one constructor every solver ends through, and the file format.
+
+:func:`build_solution` is where a solver's plan becomes a :class:`Solution`:
+it calls the evaluator, checks the solver's claimed status against what the
+evaluator finds, and raises :class:`~hybrid_sched.errors.SolverBugError` when
+a solver labels a broken schedule ``optimal`` or ``feasible``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal, Sequence
+
+from pydantic import ValidationError
+
+from hybrid_sched import schema
+from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.errors import InvalidSolutionError, SolverBugError
+from hybrid_sched.evaluator import Evaluation, Violation, evaluate
+
+Status = Literal["optimal", "feasible", "infeasible", "unknown"]
+STATUSES: tuple[str, ...] = ("optimal", "feasible", "infeasible", "unknown")
+EXIT_CODES = {"optimal": 0, "feasible": 0, "infeasible": 3, "unknown": 4}
+
+TIMETABLE_TOLERANCE = 1e-6
+"""Relative tolerance when a solution file's times are checked against the earliest timetable."""
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A solver's result: the plan with its evaluation, status, bound and stats.
+
+    ``evaluation`` is None only when no plan exists (``infeasible`` proven, or
+    ``unknown`` with nothing found).
+    """
+
+    instance: str
+    solver: str
+    status: Status
+    evaluation: Evaluation | None
+    bound: float | None
+    runtime_s: float
+    seed: int
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def objective(self) -> float | None:
+        return None if self.evaluation is None else self.evaluation.objective
+
+    @property
+    def routes(self):
+        return None if self.evaluation is None else self.evaluation.routes
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.status]
+
+
+def build_solution(
+    ci: CompiledInstance,
+    solver: str,
+    routes: Sequence[Sequence[int]] | None,
+    status: str,
+    *,
+    bound: float | None = None,
+    runtime_s: float = 0.0,
+    seed: int = 0,
+    stats: dict[str, Any] | None = None,
+) -> Solution:
+    """Evaluate a solver's plan and label it honestly.
+
+    Parameters
+    ----------
+    ci
+        The compiled instance.
+    solver
+        Registry name of the solver.
+    routes
+        Task indices per AGV, or None when the solver has no plan.
+    status
+        What the solver claims: ``optimal`` (proven), ``feasible``,
+        ``infeasible`` (proven) or ``unknown``.
+    bound
+        A proven lower bound on the optimal objective, or None.
+
+    Raises
+    ------
+    SolverBugError
+        When the claim contradicts the evaluator: ``optimal``/``feasible``
+        with a broken hard constraint or an unserved task, ``infeasible``
+        with a valid plan, or a bound above a valid plan's objective.
+    """
+    if status not in STATUSES:
+        raise ValueError(f"solver {solver!r}: unknown status {status!r}")
+    stats = dict(stats or {})
+    ev = None if routes is None else evaluate(ci, routes)
+    if status in ("optimal", "feasible"):
+        if ev is None:
+            raise SolverBugError(f"solver {solver!r} claimed {status!r} without a plan")
+        if ev.violations:
+            v = ev.violations[0]
+            raise SolverBugError(
+                f"solver {solver!r} claimed {status!r} but the evaluator finds a broken constraint: "
+                f"{v.constraint} by {v.amount:g}" + (f" (task {v.task})" if v.task else "")
+            )
+    elif status == "infeasible":
+        if ev is not None and ev.is_valid:
+            raise SolverBugError(f"solver {solver!r} claimed 'infeasible' but returned a valid plan")
+    if bound is not None:
+        if not math.isfinite(bound):
+            bound = None
+        elif ev is not None and ev.is_valid and bound > ev.objective * (1 + 1e-9) + 1e-9:
+            raise SolverBugError(f"solver {solver!r}: bound {bound} exceeds the objective {ev.objective} of its plan")
+    if status == "optimal" and bound is None:
+        bound = ev.objective  # type: ignore[union-attr]
+    return Solution(ci.instance.name, solver, status, ev, bound, float(runtime_s), int(seed), stats)  # type: ignore[arg-type]
+
+
+def solution_to_dict(ci: CompiledInstance, sol: Solution, *, paths: bool = True) -> dict[str, Any]:
+    """The solution as a JSON document of spec section 5."""
+    inst = ci.instance
+    routes = []
+    ev = sol.evaluation
+    for a, agv in enumerate(inst.agvs):
+        tasks = []
+        if ev is not None:
+            pos = agv.start
+            for j in ev.routes[a]:
+                t = inst.tasks[j]
+                entry: dict[str, Any] = {
+                    "task": t.id,
+                    "pickup_start": float(ev.pickup_start[j]),
+                    "pickup_end": float(ev.pickup_end[j]),
+                    "delivery_start": float(ev.delivery_start[j]),
+                    "completion": float(ev.completion[j]),
+                }
+                if paths:
+                    entry["path"] = ci.leg_path(pos, t.pickup, t.delivery)
+                pos = t.delivery
+                tasks.append(entry)
+        routes.append({"agv": agv.id, "tasks": tasks})
+    if ev is None:
+        unassigned = [t.id for t in inst.tasks]
+    else:
+        served = {j for r in ev.routes for j in r}
+        unassigned = [t.id for j, t in enumerate(inst.tasks) if j not in served]
+    return {
+        "format": schema.SOLUTION_FORMAT,
+        "instance": inst.name,
+        "solver": sol.solver,
+        "status": sol.status,
+        "objective": sol.objective,
+        "bound": sol.bound,
+        "runtime_s": round(sol.runtime_s, 6),
+        "seed": sol.seed,
+        "routes": routes,
+        "unassigned": unassigned,
+        "metrics": None if ev is None else dict(ev.metrics),
+        "violations": [] if ev is None else [v.to_dict() for v in ev.violations],
+        "stats": _jsonable(sol.stats),
+    }
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if hasattr(x, "item"):
+        return _jsonable(x.item())
+    return x
+
+
+@dataclass(frozen=True)
+class SolutionCheck:
+    """What :func:`check_solution` finds: the recomputed evaluation and every disagreement."""
+
+    evaluation: Evaluation
+    problems: tuple[str, ...]
+    violations: tuple[Violation, ...]
+
+
+def _close(a: float | None, b: float | None, tol: float) -> bool:
+    if a is None or b is None:
+        return a is b
+    return abs(a - b) <= tol * max(1.0, abs(a), abs(b))
+
+
+def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -> SolutionCheck:
+    """Check a solution document against an instance (``hybrid-sched evaluate``).
+
+    The task orders are re-timed by the evaluator; every reported time,
+    figure and violation is compared with the recomputation.
+
+    Raises
+    ------
+    InvalidSolutionError
+        When the document is malformed or names unknown AGVs or tasks.
+    """
+    if not isinstance(data, dict):
+        raise InvalidSolutionError(f"(top level): expected a JSON object, got {type(data).__name__}", source)
+    try:
+        m = schema.SolutionModel.model_validate(data)
+    except ValidationError as exc:
+        raise InvalidSolutionError(schema.first_error_message(exc, data), source) from None
+    inst = ci.instance
+    agv_index = {a.id: i for i, a in enumerate(inst.agvs)}
+    task_index = {t.id: i for i, t in enumerate(inst.tasks)}
+    if m.instance != inst.name:
+        raise InvalidSolutionError(f"instance: solution is for {m.instance!r}, not {inst.name!r}", source)
+    if [r.agv for r in m.routes] != [a.id for a in inst.agvs]:
+        raise InvalidSolutionError(
+            "routes: must list every AGV of the instance once, in instance order "
+            f"(got {[r.agv for r in m.routes]})", source)
+    orders: list[list[int]] = []
+    seen: dict[str, str] = {}
+    for ri, r in enumerate(m.routes):
+        order = []
+        for ti, st in enumerate(r.tasks):
+            if st.task not in task_index:
+                raise InvalidSolutionError(f"routes[{ri}].tasks[{ti}].task: unknown task {st.task!r}", source)
+            if st.task in seen:
+                raise InvalidSolutionError(
+                    f"routes[{ri}].tasks[{ti}].task: task {st.task!r} also served by {seen[st.task]}", source)
+            seen[st.task] = r.agv
+            order.append(task_index[st.task])
+        orders.append(order)
+    for ui, tid in enumerate(m.unassigned):
+        if tid not in task_index:
+            raise InvalidSolutionError(f"unassigned[{ui}]: unknown task {tid!r}", source)
+        if tid in seen:
+            raise InvalidSolutionError(f"unassigned[{ui}]: task {tid!r} is also served by {seen[tid]}", source)
+    ev = evaluate(ci, orders)
+    problems: list[str] = []
+    extra: list[Violation] = []
+    tol = TIMETABLE_TOLERANCE
+    for ri, r in enumerate(m.routes):
+        pos = inst.agvs[ri].start
+        for ti, st in enumerate(r.tasks):
+            j = task_index[st.task]
+            t = inst.tasks[j]
+            for name, want in (("pickup_start", ev.pickup_start[j]), ("pickup_end", ev.pickup_end[j]),
+                               ("delivery_start", ev.delivery_start[j]), ("completion", ev.completion[j])):
+                got = getattr(st, name)
+                if not _close(got, float(want), tol):
+                    problems.append(f"routes[{ri}].tasks[{ti}].{name}: {got:g} differs from the earliest timetable's {want:g}")
+                    extra.append(Violation("timetable", abs(got - float(want)), task=st.task, agv=r.agv))
+            if st.path is not None:
+                why = _path_problem(ci, st.path, pos, t.pickup, t.delivery)
+                if why:
+                    problems.append(f"routes[{ri}].tasks[{ti}].path: {why}")
+            pos = t.delivery
+    served = {j for o in orders for j in o}
+    missing = sorted(t.id for j, t in enumerate(inst.tasks) if j not in served and t.id not in set(m.unassigned))
+    if missing:
+        problems.append(f"unassigned: tasks {missing} are neither served nor listed as unassigned")
+    if m.metrics is None:
+        if served:
+            problems.append("metrics: missing (null) although the solution has routes")
+    else:
+        for name in schema.METRIC_NAMES:
+            got, want = getattr(m.metrics, name), ev.metrics[name]
+            if not _close(got, want, tol):
+                problems.append(f"metrics.{name}: reported {got} but the evaluator computes {want}")
+    if m.objective is not None and not _close(m.objective, ev.objective, tol):
+        problems.append(f"objective: reported {m.objective} but the evaluator computes {ev.objective}")
+    reported = sorted((v.constraint, v.task or "", v.agv or "") for v in m.violations)
+    actual = sorted((v.constraint, v.task or "", v.agv or "") for v in ev.violations)
+    if reported != actual:
+        problems.append(f"violations: reported {reported} but the evaluator finds {actual}")
+    if m.status in ("optimal", "feasible") and (ev.violations or extra):
+        problems.append(f"status: {m.status!r} but the schedule breaks a hard constraint or leaves tasks unserved")
+    if m.bound is not None and ev.is_valid and m.bound > ev.objective * (1 + tol) + tol:
+        problems.append(f"bound: {m.bound} is above the objective {ev.objective} of a valid schedule")
+    return SolutionCheck(ev, tuple(problems), tuple(ev.violations) + tuple(extra))
+
+
+def _path_problem(ci: CompiledInstance, path: list[str], source: str, pickup: str, delivery: str) -> str | None:
+    """Why a reported path is not a shortest empty + loaded leg, or None."""
+    if not path or path[0] != source or path[-1] != delivery or pickup not in path:
+        return f"must start at {source!r}, pass {pickup!r} and end at {delivery!r}"
+    mp = ci.instance.map
+    if mp.kind == "euclidean":
+        return None if path == [source, pickup, delivery] else "on a euclidean map it must be [from, pickup, delivery]"
+    g, _pos, _ratio = ci._graph
+    length = 0.0
+    for u, v in zip(path, path[1:]):
+        if u == v:
+            continue
+        if not g.has_edge(u, v):
+            return f"{u!r} -> {v!r} is not an edge of the map"
+        length += g[u][v]["length"]
+    key = {k: i for i, k in enumerate(ci.key_nodes)}
+    best = ci.dist[key[source], key[pickup]] + ci.dist[key[pickup], key[delivery]]
+    if length > best * (1 + 1e-9) + 1e-9:
+        return f"length {length:g} is longer than the shortest {best:g}"
+    return None
