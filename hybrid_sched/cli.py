@@ -93,8 +93,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
                     workers=args.workers, deterministic=args.deterministic)
     sol = solver.solve(ci, budget, seed=args.seed)
-    paths = not args.no_paths and time.monotonic() < deadline + OUTPUT_RESERVE_S * 0.5
-    doc = solution_to_dict(ci, sol, paths=paths)
+    doc = solution_to_dict(ci, sol, paths=not args.no_paths, deadline=deadline + OUTPUT_RESERVE_S * 0.6)
     _emit(doc, args.output)
     print(_summary(ci, sol), file=sys.stderr)
     return sol.exit_code

@@ -88,6 +88,20 @@ class CompiledInstance:
         """Length of every task's loaded leg, pickup to delivery."""
         return _readonly(self.dist[self.pickup, self.delivery].copy())
 
+    @cached_property
+    def fast(self) -> "_FastData":
+        """Plain-Python copies of the arrays, for the evaluator's scalar loop."""
+        inst = self.instance
+        return _FastData(
+            dist=self.dist.tolist(),
+            pickup=self.pickup.tolist(),
+            delivery=self.delivery.tolist(),
+            release=[t.release for t in inst.tasks],
+            pickup_service=[t.pickup_service for t in inst.tasks],
+            delivery_service=[t.delivery_service for t in inst.tasks],
+            speed=[a.speed for a in inst.agvs],
+        )
+
     @property
     def num_agvs(self) -> int:
         return len(self.instance.agvs)
@@ -136,10 +150,16 @@ class CompiledInstance:
 
             g, pos, ratio = self._graph
             tx, ty = pos[target]
+            if self.instance.map.kind == "grid":
 
-            def h(u: str, _v: str) -> float:
-                ux, uy = pos[u]
-                return ratio * math.hypot(ux - tx, uy - ty)
+                def h(u: str, _v: str) -> float:  # Manhattan: exact lower bound on a 4-connected grid
+                    ux, uy = pos[u]
+                    return abs(ux - tx) + abs(uy - ty)
+            else:
+
+                def h(u: str, _v: str) -> float:
+                    ux, uy = pos[u]
+                    return ratio * math.hypot(ux - tx, uy - ty)
 
             result = nx.astar_path(g, source, target, heuristic=h, weight="length")
         self._paths[key] = result
@@ -150,6 +170,17 @@ class CompiledInstance:
         if self.instance.map.kind == "euclidean":
             return [source, pickup, delivery]
         return self.path(source, pickup) + self.path(pickup, delivery)[1:]
+
+
+@dataclass(frozen=True)
+class _FastData:
+    dist: list
+    pickup: list
+    delivery: list
+    release: list
+    pickup_service: list
+    delivery_service: list
+    speed: list
 
 
 def _edge_list(inst: Instance) -> list[tuple[str, str, float]]:

@@ -95,17 +95,23 @@ class Evaluation:
 def _check_routes(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Routes:
     if len(routes) != ci.num_agvs:
         raise ValueError(f"routes has {len(routes)} entries, expected one per AGV ({ci.num_agvs})")
-    seen = set()
+    n = ci.num_tasks
     out = []
-    for a, r in enumerate(routes):
-        rr = tuple(int(t) for t in r)
-        for t in rr:
-            if not 0 <= t < ci.num_tasks:
-                raise ValueError(f"routes[{a}]: task index {t} out of range")
-            if t in seen:
-                raise ValueError(f"routes[{a}]: task {ci.instance.tasks[t].id!r} appears twice")
-            seen.add(t)
+    count = 0
+    for r in routes:
+        rr = tuple(map(int, r))
+        count += len(rr)
         out.append(rr)
+    flat = [t for rr in out for t in rr]
+    if len(set(flat)) != count or (flat and (min(flat) < 0 or max(flat) >= n)):
+        seen: set[int] = set()
+        for a, rr in enumerate(out):
+            for t in rr:
+                if not 0 <= t < n:
+                    raise ValueError(f"routes[{a}]: task index {t} out of range")
+                if t in seen:
+                    raise ValueError(f"routes[{a}]: task {ci.instance.tasks[t].id!r} appears twice")
+                seen.add(t)
     return tuple(out)
 
 
@@ -125,17 +131,18 @@ def serve(ci: CompiledInstance, agv: int, t_free: float, pos: int, task: int) ->
         ``(pickup_start, pickup_end, delivery_start, completion, distance)``,
         distance being the empty plus the loaded leg.
     """
-    speed = ci.instance.agvs[agv].speed
-    p, d = ci.pickup[task], ci.delivery[task]
-    empty = ci.dist[pos, p]
-    loaded = ci.dist[p, d]
+    f = ci.fast
+    speed = f.speed[agv]
+    p, d = f.pickup[task], f.delivery[task]
+    empty = f.dist[pos][p]
+    loaded = f.dist[p][d]
     arrive = t_free + empty / speed
-    release = ci.instance.tasks[task].release
+    release = f.release[task]
     start = arrive if arrive > release else release
-    pickup_end = start + ci.instance.tasks[task].pickup_service
+    pickup_end = start + f.pickup_service[task]
     delivery_start = pickup_end + loaded / speed
-    completion = delivery_start + ci.instance.tasks[task].delivery_service
-    return start, pickup_end, delivery_start, completion, float(empty + loaded)
+    completion = delivery_start + f.delivery_service[task]
+    return start, pickup_end, delivery_start, completion, empty + loaded
 
 
 def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluation:
@@ -156,7 +163,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     inst = ci.instance
     obj, con = inst.objective, inst.constraints
     n, m = ci.num_tasks, ci.num_agvs
-    dist = ci.dist
+
     nan = math.nan
     ps = [nan] * n
     pe = [nan] * n
@@ -175,7 +182,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
             pos = delivery[j]
             travelled += leg
         if route and con.return_to_start:
-            back = dist[pos, ci.agv_start[a]]
+            back = ci.fast.dist[pos][int(ci.agv_start[a])]
             travelled += back
             t += back / inst.agvs[a].speed
         finish[a] = t

@@ -117,8 +117,18 @@ def build_solution(
     return Solution(ci.instance.name, solver, status, ev, bound, float(runtime_s), int(seed), stats)  # type: ignore[arg-type]
 
 
-def solution_to_dict(ci: CompiledInstance, sol: Solution, *, paths: bool = True) -> dict[str, Any]:
-    """The solution as a JSON document of spec section 5."""
+def solution_to_dict(
+    ci: CompiledInstance, sol: Solution, *, paths: bool = True, deadline: float | None = None
+) -> dict[str, Any]:
+    """The solution as a JSON document of spec section 5.
+
+    Node paths (optional in the format) are computed with A*; when
+    ``deadline`` (a ``time.monotonic()`` value) passes while they are being
+    computed, every path is left out and ``stats.paths_omitted`` says why.
+    """
+    import time
+
+    omitted = None
     inst = ci.instance
     routes = []
     ev = sol.evaluation
@@ -136,7 +146,10 @@ def solution_to_dict(ci: CompiledInstance, sol: Solution, *, paths: bool = True)
                     "completion": float(ev.completion[j]),
                 }
                 if paths:
-                    entry["path"] = ci.leg_path(pos, t.pickup, t.delivery)
+                    if deadline is not None and time.monotonic() > deadline:
+                        paths, omitted = False, "time limit reached while computing node paths"
+                    else:
+                        entry["path"] = ci.leg_path(pos, t.pickup, t.delivery)
                 pos = t.delivery
                 tasks.append(entry)
         routes.append({"agv": agv.id, "tasks": tasks})
@@ -145,6 +158,13 @@ def solution_to_dict(ci: CompiledInstance, sol: Solution, *, paths: bool = True)
     else:
         served = {j for r in ev.routes for j in r}
         unassigned = [t.id for j, t in enumerate(inst.tasks) if j not in served]
+    if omitted:
+        for r in routes:
+            for entry in r["tasks"]:
+                entry.pop("path", None)
+    stats = _jsonable(sol.stats)
+    if omitted:
+        stats["paths_omitted"] = omitted
     return {
         "format": schema.SOLUTION_FORMAT,
         "instance": inst.name,
@@ -158,7 +178,7 @@ def solution_to_dict(ci: CompiledInstance, sol: Solution, *, paths: bool = True)
         "unassigned": unassigned,
         "metrics": None if ev is None else dict(ev.metrics),
         "violations": [] if ev is None else [v.to_dict() for v in ev.violations],
-        "stats": _jsonable(sol.stats),
+        "stats": stats,
     }
 
 
