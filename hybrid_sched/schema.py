@@ -10,6 +10,7 @@ Schemas in ``hybrid_sched/schemas/`` are generated from these models
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
@@ -199,41 +200,95 @@ class SolutionModel(_Strict):
     stats: dict[str, Any] = Field(default_factory=dict)
 
 
+def _label(node: Any) -> str | None:
+    """The id that names a list entry in messages: ``id``, else ``agv`` or ``task``."""
+    if isinstance(node, dict):
+        for key in ("id", "agv", "task"):
+            value = node.get(key)
+            if isinstance(value, str) and value:
+                return value
+    return None
+
+
 def format_location(loc: tuple[Any, ...], data: Any = None) -> str:
     """Turn a pydantic error location into ``tasks[3] (t4).due`` style text."""
     out = ""
     node = data
-    for part in loc:
+    for i, part in enumerate(loc):
         if isinstance(part, int):
             out += f"[{part}]"
             if isinstance(node, list) and 0 <= part < len(node):
                 node = node[part]
-                if isinstance(node, dict) and isinstance(node.get("id"), str):
-                    out += f" ({node['id']})"
+                label = _label(node)
+                if label is not None:
+                    out += f" ({label})"
             else:
                 node = None
         else:
-            if part in ("graph", "grid", "euclidean") and out.endswith("map"):
-                continue  # the union tag pydantic adds to the location
+            if i == 1 and loc[0] == "map" and part in ("graph", "grid", "euclidean"):
+                continue  # the union tag pydantic adds after ``map``; the data has no such level
             out += f".{part}" if out else str(part)
             node = node.get(part) if isinstance(node, dict) else None
     return out or "(top level)"
 
 
+def _expectation(err: Any) -> str:
+    """What the field must be, in the words of the spec (``must be > 0``)."""
+    kind = err["type"]
+    ctx = err.get("ctx") or {}
+    if kind == "greater_than":
+        return f"must be > {ctx['gt']:g}"
+    if kind == "greater_than_equal":
+        return f"must be >= {ctx['ge']:g}"
+    if kind in ("float_type", "float_parsing"):
+        return "must be a number"
+    if kind in ("int_type", "int_parsing", "int_from_float"):
+        return "must be an integer"
+    if kind == "finite_number":
+        return "must be a finite number"
+    if kind == "string_type":
+        return "must be a string"
+    if kind == "bool_type":
+        return "must be true or false"
+    if kind == "list_type":
+        return "must be a JSON array"
+    if kind in ("dict_type", "model_type", "model_attributes_type"):
+        return "must be a JSON object"
+    if kind == "literal_error":
+        return f"must be {ctx['expected']}"
+    if kind == "too_short":
+        n = ctx["min_length"]
+        return f"must have at least {n} {'entry' if n == 1 else 'entries'}"
+    if kind == "string_too_short":
+        return "must not be empty" if ctx.get("min_length") == 1 else f"must have at least {ctx['min_length']} characters"
+    if kind == "string_too_long":
+        return f"must have at most {ctx['max_length']} characters"
+    msg = str(err["msg"])
+    return msg[0].lower() + msg[1:]
+
+
+def _shown(value: Any) -> str:
+    """A short JSON rendering of the offending value."""
+    try:
+        text = json.dumps(value, allow_nan=True)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def first_error_message(exc: ValidationError, data: Any) -> str:
-    """One line for the first validation error: field, value, what was expected."""
+    """One line for the first validation error: field, value, what was expected.
+
+    For example ``agvs[0] (agv1).speed: must be > 0 (got 0)`` or
+    ``tasks[1] (t2).deadline: unknown key (not part of the format)``.
+    """
     err = exc.errors(include_url=False)[0]
     where = format_location(tuple(err["loc"]), data)
-    msg = err["msg"]
     if err["type"] == "extra_forbidden":
         return f"{where}: unknown key (not part of the format)"
     if err["type"] == "missing":
         return f"{where}: required field is missing"
-    value = err.get("input")
-    shown = repr(value)
-    if len(shown) > 60:
-        shown = shown[:57] + "..."
-    return f"{where}: {msg[0].lower()}{msg[1:]} (got {shown})"
+    return f"{where}: {_expectation(err)} (got {_shown(err.get('input'))})"
 
 
 def json_schemas() -> dict[str, dict[str, Any]]:
