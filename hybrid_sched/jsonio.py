@@ -66,6 +66,16 @@ def _parse_float(literal: str) -> float:
     return value
 
 
+def _reject_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """Object hook: a key given twice would silently drop a value, like a misspelt key."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"key {key!r} appears twice in one object")
+        out[key] = value
+    return out
+
+
 def load_json_text(text: str, source: str) -> Any:
     """Parse JSON text with the guards of this module.
 
@@ -79,7 +89,8 @@ def load_json_text(text: str, source: str) -> Any:
     Raises
     ------
     InputError
-        Empty, too deep, not JSON, or with non-finite or giant numbers.
+        Empty, too deep, not JSON, with a key given twice in one object, or
+        with non-finite or giant numbers.
     """
     if not text.strip():
         raise InputError("file is empty, expected a JSON object", source)
@@ -91,9 +102,10 @@ def load_json_text(text: str, source: str) -> Any:
             parse_int=_parse_int,
             parse_constant=_parse_constant,
             parse_float=_parse_float,
+            object_pairs_hook=_reject_duplicate_keys,
         )
     except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", source) from None
+        raise InputError(f"not valid JSON: {exc.msg} (line {exc.lineno}, column {exc.colno})", source) from None
     except (ValueError, RecursionError) as exc:
         raise InputError(f"not acceptable JSON: {exc}", source) from None
 
