@@ -5,12 +5,15 @@ strict types, ``extra="forbid"``, finite numbers, ranges and defaults. The
 semantic rules (references between fields, reachability, ``due >= release``)
 are checked on top in :mod:`hybrid_sched.instance`. The published JSON
 Schemas in ``hybrid_sched/schemas/`` are generated from these models
-(:func:`json_schemas`) and a test holds the files equal to them.
+(:func:`json_schemas`; rewrite them with ``python -m hybrid_sched.schema``)
+and a test holds the files equal to them.
 """
 
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
@@ -300,3 +303,32 @@ def json_schemas() -> dict[str, dict[str, Any]]:
     sol["$id"] = "https://hybrid-sched.invalid/schemas/solution@1.json"
     sol["title"] = "hybrid-sched solution (format hybrid-sched/solution@1)"
     return {"instance.schema.json": inst, "solution.schema.json": sol}
+
+
+def write_schemas(directory: str | os.PathLike[str]) -> list[Path]:
+    """Write the JSON Schemas of :func:`json_schemas` into ``directory``.
+
+    Returns
+    -------
+    list of Path
+        The files written (``instance.schema.json``, ``solution.schema.json``).
+    """
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, doc in json_schemas().items():
+        path = out / name
+        path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        written.append(path)
+    return written
+
+
+SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
+"""Where the published schemas live (package data); ``python -m hybrid_sched.schema`` rewrites them."""
+
+
+if __name__ == "__main__":
+    import sys
+
+    for written_path in write_schemas(sys.argv[1] if len(sys.argv) > 1 else SCHEMA_DIR):
+        sys.stderr.write(f"wrote {written_path}\n")
