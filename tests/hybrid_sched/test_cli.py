@@ -1,0 +1,324 @@
+"""The command line (spec section 6): exit codes, outputs, evaluate, help and usage errors.
+
+Exit codes: 0 a schedule (optimal/feasible), 2 bad input or usage (one line
+on stderr, no traceback), 3 proven infeasible, 4 unknown; with 3 and 4 the
+solution JSON is still written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hybrid_sched import cli
+
+EXAMPLES = Path("/work/shared/spec/examples")
+EXAMPLE_IDS = sorted(p.name.split(".")[0] for p in EXAMPLES.glob("ex-*.expected.json"))
+
+
+def _expected(name: str) -> dict:
+    return json.loads((EXAMPLES / f"{name}.expected.json").read_text())
+
+
+def _run(capsys, *argv: str) -> tuple[int, str, list[str]]:
+    rc = cli.main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err.splitlines()
+
+
+def _solve_to_file(capsys, tmp_path: Path, name: str, solver: str = "brute") -> tuple[Path, Path]:
+    inst = EXAMPLES / f"{name}.json"
+    sol = tmp_path / f"{name}.{solver}.solution.json"
+    rc, out, _err = _run(capsys, "solve", str(inst), "--solver", solver, "--time-limit", "30", "-o", str(sol))
+    assert rc == 0 and out == ""
+    return inst, sol
+
+
+@pytest.mark.parametrize("name", EXAMPLE_IDS)
+def test_solve_brute_gives_the_expected_optimum(capsys, name):
+    """``solve --solver brute`` on every spec example: the optimum, or exit 3 when infeasible."""
+    exp = _expected(name)
+    rc, out, err = _run(capsys, "solve", str(EXAMPLES / f"{name}.json"), "--solver", "brute",
+                        "--time-limit", "60")
+    doc = json.loads(out)
+    assert len(err) == 1 and "brute" in err[0]
+    assert doc["format"] == "hybrid-sched/solution@1" and doc["instance"] == name
+    assert [r["agv"] for r in doc["routes"]] == [a["id"] for a in
+                                                  json.loads((EXAMPLES / f"{name}.json").read_text())["agvs"]]
+    if exp["optimal_objective"] is None:
+        assert rc == 3
+        assert doc["status"] == "infeasible" and doc["objective"] is None
+    else:
+        assert rc == 0
+        assert doc["status"] == "optimal"
+        assert math.isclose(doc["objective"], exp["optimal_objective"], rel_tol=1e-9)
+        for metric, value in exp["optimal_metrics"].items():
+            got = doc["metrics"][metric]
+            assert (got is None and value is None) or math.isclose(got, value, rel_tol=1e-9, abs_tol=1e-9)
+        assert doc["violations"] == [] and doc["unassigned"] == []
+
+
+def test_output_file_instead_of_stdout(capsys, tmp_path):
+    """With --output the JSON goes to the file, stdout stays empty, the summary goes to stderr."""
+    inst = EXAMPLES / "ex-002-grid.json"
+    out_file = tmp_path / "sol.json"
+    rc, out, err = _run(capsys, "solve", str(inst), "--solver", "rule", "-o", str(out_file))
+    assert rc == 0 and out == ""
+    assert len(err) == 1 and err[0].startswith("rule: feasible")
+    doc = json.loads(out_file.read_text())
+    assert doc["solver"] == "rule" and doc["status"] == "feasible"
+    # The same solve to stdout prints the same document (up to the runtime).
+    rc, out, _ = _run(capsys, "solve", str(inst), "--solver", "rule")
+    stdout_doc = json.loads(out)
+    assert rc == 0
+    stdout_doc["runtime_s"] = doc["runtime_s"]
+    assert stdout_doc == doc
+
+
+def test_unknown_status_exits_4_and_still_writes_the_solution(capsys, tmp_path):
+    """The rule heuristic breaks a hard constraint: status unknown, exit 4, violations written."""
+    out_file = tmp_path / "sol.json"
+    rc, out, err = _run(capsys, "solve", str(EXAMPLES / "ex-014-infeasible.json"), "--solver", "rule",
+                        "-o", str(out_file))
+    assert rc == 4
+    doc = json.loads(out_file.read_text())
+    assert doc["status"] == "unknown"
+    assert doc["violations"] and doc["violations"][0]["constraint"] == "balance"
+    assert "breaks balance" in err[0]
+
+
+def test_infeasible_exit_3_with_output_file(capsys, tmp_path):
+    """Proven infeasible: exit 3 and the solution file records why (no routes, every task unassigned)."""
+    out_file = tmp_path / "sol.json"
+    rc, _out, _err = _run(capsys, "solve", str(EXAMPLES / "ex-013-hard-deadlines.json"), "--solver", "brute",
+                          "-o", str(out_file))
+    assert rc == 3
+    doc = json.loads(out_file.read_text())
+    assert doc["status"] == "infeasible"
+    assert sorted(doc["unassigned"]) == sorted(t["id"] for t in
+                                               json.loads((EXAMPLES / "ex-013-hard-deadlines.json").read_text())["tasks"])
+
+
+def test_validate_exit_codes(capsys):
+    """validate: 0 for a good file, 2 with one line for a bad one."""
+    rc, _out, err = _run(capsys, "validate", str(EXAMPLES / "ex-000-grid.json"))
+    assert rc == 0 and "ok" in err[0]
+    bad = Path(__file__).resolve().parents[1] / "data" / "malformed" / "zero-speed.json"
+    rc, _out, err = _run(capsys, "validate", str(bad))
+    assert rc == 2 and len(err) == 1 and str(bad) in err[0] and "speed" in err[0]
+
+
+def test_solve_bad_instance_exits_2(capsys):
+    """solve on a malformed file: exit 2, one line naming file and field, nothing on stdout."""
+    bad = Path(__file__).resolve().parents[1] / "data" / "malformed" / "due-before-release.json"
+    rc, out, err = _run(capsys, "solve", str(bad), "--solver", "rule")
+    assert rc == 2 and out == ""
+    assert len(err) == 1 and str(bad) in err[0] and "due" in err[0]
+
+
+@pytest.mark.parametrize("name", ["ex-000-grid", "ex-007-euclid", "ex-008-graph"])
+def test_evaluate_accepts_a_solution_written_by_solve(capsys, tmp_path, name):
+    """A solution written by solve is consistent with the evaluator (exit 0, report on stdout)."""
+    inst, sol = _solve_to_file(capsys, tmp_path, name)
+    rc, out, err = _run(capsys, "evaluate", str(inst), str(sol))
+    report = json.loads(out)
+    assert rc == 0
+    assert report["consistent"] and report["valid"] and report["problems"] == []
+    assert math.isclose(report["metrics"]["objective"], _expected(name)["optimal_objective"], rel_tol=1e-9)
+    assert len(err) == 1 and "consistent" in err[0]
+
+
+def _first_multi_node_path(doc: dict) -> tuple[int, int]:
+    for ri, r in enumerate(doc["routes"]):
+        for ti, t in enumerate(r["tasks"]):
+            if len(t.get("path") or []) >= 3:
+                return ri, ti
+    raise AssertionError("no task with a path of three or more nodes")
+
+
+def _tamper_completion(doc):
+    ri, ti = next((ri, ti) for ri, r in enumerate(doc["routes"]) for ti, _ in enumerate(r["tasks"]))
+    doc["routes"][ri]["tasks"][ti]["completion"] += 1.0
+    return f"routes[{ri}].tasks[{ti}].completion"
+
+
+def _tamper_metric(doc):
+    doc["metrics"]["makespan"] *= 0.9
+    return "metrics.makespan"
+
+
+def _tamper_objective(doc):
+    doc["objective"] -= 1.0
+    doc["metrics"]["objective"] -= 1.0
+    return "objective"
+
+
+def _tamper_path_detour(doc):
+    ri, ti = _first_multi_node_path(doc)
+    path = doc["routes"][ri]["tasks"][ti]["path"]
+    path[1:1] = [path[1], path[0]]  # go forth and back: edges of the map, but not a shortest path
+    return f"routes[{ri}].tasks[{ti}].path"
+
+
+def _tamper_path_jump(doc):
+    ri, ti = _first_multi_node_path(doc)
+    t = doc["routes"][ri]["tasks"][ti]
+    t["path"] = [t["path"][0], t["path"][-1]] if t["path"][0] != t["path"][-1] else t["path"]
+    if len(t["path"]) == 2:  # skip the pickup node: must pass the pickup
+        return f"routes[{ri}].tasks[{ti}].path"
+    raise AssertionError("unexpected path shape")
+
+
+def _tamper_violations(doc):
+    doc["violations"] = [{"constraint": "balance", "amount": 1.0, "task": None, "agv": None}]
+    return "violations"
+
+
+def _tamper_swap_orders(doc):
+    tasks = next(r["tasks"] for r in doc["routes"] if len(r["tasks"]) >= 2)
+    tasks[0], tasks[1] = tasks[1], tasks[0]
+    return "differs from the earliest timetable"
+
+
+@pytest.mark.parametrize("tamper", [_tamper_completion, _tamper_metric, _tamper_objective, _tamper_path_detour,
+                                    _tamper_path_jump, _tamper_violations, _tamper_swap_orders],
+                         ids=lambda f: f.__name__.removeprefix("_tamper_"))
+def test_evaluate_detects_a_tampered_solution(capsys, tmp_path, tamper):
+    """Changed times, figures, paths or violations: exit 2, one line naming the field."""
+    inst, sol = _solve_to_file(capsys, tmp_path, "ex-001-grid")
+    doc = json.loads(sol.read_text())
+    where = tamper(doc)
+    sol.write_text(json.dumps(doc))
+    rc, out, err = _run(capsys, "evaluate", str(inst), str(sol))
+    assert rc == 2
+    assert len(err) == 1 and str(sol) in err[0] and where in err[0], err
+    report = json.loads(out)
+    assert not report["consistent"] and report["problems"]
+
+
+def test_evaluate_rejects_a_solution_of_another_instance(capsys, tmp_path):
+    """The instance name must match: a solution file is not reusable across instances."""
+    _inst, sol = _solve_to_file(capsys, tmp_path, "ex-000-grid")
+    rc, out, err = _run(capsys, "evaluate", str(EXAMPLES / "ex-001-grid.json"), str(sol))
+    assert rc == 2 and out == "" and len(err) == 1 and "instance" in err[0]
+
+
+def test_evaluate_malformed_solution_file(capsys, tmp_path):
+    """A solution with an unknown key or a wrong type is bad input (exit 2, field named)."""
+    inst, sol = _solve_to_file(capsys, tmp_path, "ex-000-grid")
+    doc = json.loads(sol.read_text())
+    doc["routes"][0]["tasks"][0]["colour"] = "red"
+    sol.write_text(json.dumps(doc))
+    rc, _out, err = _run(capsys, "evaluate", str(inst), str(sol))
+    assert rc == 2 and len(err) == 1 and "routes[0] (agv0).tasks[0]" in err[0] and "colour" in err[0]
+    sol.write_text("[1, 2")
+    rc, _out, err = _run(capsys, "evaluate", str(inst), str(sol))
+    assert rc == 2 and len(err) == 1 and "not valid JSON" in err[0]
+
+
+def _subcommands() -> list[str]:
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    return sorted(sub.choices)
+
+
+def test_every_subcommand_listed():
+    """The commands of spec section 6 that exist in this build have a parser."""
+    assert {"solve", "validate", "evaluate", "solvers"} <= set(_subcommands())
+
+
+@pytest.mark.parametrize("command", [None, *_subcommands()])
+def test_help_works(capsys, command):
+    """``--help`` exits 0 and prints a usage line for the top level and each subcommand."""
+    argv = ["--help"] if command is None else [command, "--help"]
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv)
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: hybrid-sched")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        [],
+        ["frobnicate"],
+        ["solve"],
+        ["solve", "x.json", "--time-limit", "-1"],
+        ["solve", "x.json", "--time-limit", "soon"],
+        ["solve", "x.json", "--time-limit", "nan"],
+        ["solve", "x.json", "--seed", "-3"],
+        ["solve", "x.json", "--bogus-flag"],
+        ["evaluate", "only-one.json"],
+        ["validate"],
+    ],
+    ids=lambda a: " ".join(a) or "(none)",
+)
+def test_usage_errors_are_one_line_exit_2(capsys, argv):
+    """Bad usage: exit 2, exactly one line on stderr, no usage dump, no traceback."""
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv)
+    assert info.value.code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, lines
+    assert "error" in lines[0] and "Traceback" not in captured.err
+    assert captured.out == ""
+
+
+def test_unknown_solver_is_bad_input(capsys):
+    """``--solver nope``: exit 2 naming --solver and the known names."""
+    rc, out, err = _run(capsys, "solve", str(EXAMPLES / "ex-000-grid.json"), "--solver", "nope")
+    assert rc == 2 and out == ""
+    assert len(err) == 1 and "--solver" in err[0] and "brute" in err[0]
+
+
+def test_unwritable_output_is_bad_input(capsys, tmp_path):
+    """--output into a missing folder: exit 2, one line naming the file."""
+    target = tmp_path / "no" / "such" / "dir" / "sol.json"
+    rc, _out, err = _run(capsys, "solve", str(EXAMPLES / "ex-000-grid.json"), "--solver", "rule",
+                         "-o", str(target))
+    assert rc == 2 and len(err) == 1 and str(target) in err[0]
+
+
+def test_solvers_command_lists_the_registry(capsys):
+    """``hybrid-sched solvers`` prints every registered name."""
+    from solvers import available
+
+    rc, out, _err = _run(capsys, "solvers")
+    assert rc == 0
+    assert out.split() == available()
+
+
+def test_console_script_subprocess(tmp_path):
+    """The real entry point: exit 0, JSON on stdout, one summary line on stderr."""
+    proc = subprocess.run([sys.executable, "-m", "hybrid_sched.cli", "solve", str(EXAMPLES / "ex-005-graph.json"),
+                           "--solver", "brute", "--time-limit", "30"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["status"] == "optimal"
+    assert len(proc.stderr.splitlines()) == 1
+
+
+def test_solve_cpsat_imports_neither_torch_nor_cvxpy(tmp_path):
+    """``solve --solver cpsat`` keeps the heavy optional stacks out of the process."""
+    pytest.importorskip("solvers.cpsat", reason="solvers/cpsat.py not importable")
+    out_file = tmp_path / "sol.json"
+    code = (
+        "import sys\n"
+        "from hybrid_sched.cli import main\n"
+        f"rc = main(['solve', {str(EXAMPLES / 'ex-000-grid.json')!r}, '--solver', 'cpsat', '--time-limit', '10',"
+        f" '-o', {str(out_file)!r}])\n"
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'cvxpy', 'rl', 'osqp'})\n"
+        "print(rc, ','.join(heavy))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    rc, _, heavy = proc.stdout.strip().rpartition("\n")[2].partition(" ")
+    assert rc == "0", proc.stderr
+    assert heavy == "", f"solve --solver cpsat imported {heavy}"
+    assert json.loads(out_file.read_text())["status"] == "optimal"
