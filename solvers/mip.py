@@ -1,0 +1,568 @@
+"""An exact MILP model solved by HiGHS (through highspy).
+
+A second exact model, written independently of the CP-SAT one: a
+three-index arc formulation in which ``x[a, i, j] = 1`` when AGV ``a`` serves
+task ``j`` right after task ``i``, with a start arc ``y[a, j]`` (first task),
+an end arc ``e[a, j]`` (last task) and ``o[a]`` (AGV ``a`` stays idle). Times
+are continuous variables tied to the arcs by big-M constraints in *both*
+directions, so that the model's timetable is the earliest one of spec
+section 3 exactly:
+
+- ``arr_j = C_i + travel_a(i, j)`` whenever ``x[a, i, j] = 1`` (and likewise
+  from the AGV's start at ``available_at``);
+- ``S_j = max(arr_j, release_j)`` through a binary ``w_j`` choosing which of
+  the two is active (dropped when no arrival can precede the release);
+- ``C_j = S_j + pickup_service + loaded / speed + delivery_service``;
+- ``T_a = C_last + return`` (or ``available_at`` for an idle AGV).
+
+Exactness matters because the soft balance term ``max(0, T_max - zeta *
+T_avg)`` rewards a later ``T_avg``: a model that lets AGVs wait would find
+schedules the evaluator does not accept. Subtours of zero-duration tasks are
+excluded by Miller-Tucker-Zemlin order variables.
+
+The objective is ``F`` of spec section 4. The linear terms (makespan, mean
+completion, distance, tardiness with ``k = 1``, balance and range penalties
+with ``a = 1``) are exact. A convex power ``t^p`` (tardiness with ``k > 1``,
+penalties with ``a > 1``) is not expressible in a MILP (HiGHS has no MIQP):
+it is replaced by the maximum of tangent lines (an outer approximation, so
+every MILP bound is a valid lower bound on the true optimum), and refined
+adaptively: after each solve the plan found is scored by the evaluator and
+tangents are added at its exact tardiness and penalty values. The loop stops
+when the evaluator's objective of the best plan meets the MILP's proven
+bound (then it is optimal) or when time runs out (then it is ``feasible``,
+with the best bound). It converges in finitely many rounds, since a plan met
+twice is priced exactly the second time. ``stats["approximation"]`` says
+which model was solved.
+
+Statuses: ``optimal`` only when HiGHS proves optimality with gap 0 and the
+evaluator's objective of the plan meets the bound; ``infeasible`` only when
+HiGHS proves the (exact) hard-constraint system infeasible; otherwise
+``feasible`` with the best plan, or the rule plan when HiGHS finds nothing in
+time (``unknown`` when that plan breaks a hard constraint).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.evaluator import Evaluation, evaluate
+from hybrid_sched.solution import Solution, build_solution
+from solvers.base import Budget
+from solvers.rule import dispatch_shortest_first
+
+log = logging.getLogger(__name__)
+
+MIP_FEASIBILITY_TOLERANCE = 1e-9
+"""HiGHS ``mip_feasibility_tolerance`` (tight, because big-M rows amplify integrality slack)."""
+
+OPTIMALITY_TOLERANCE = 1e-6
+"""Relative (and absolute, below 1) gap between the evaluator's objective and the MILP bound
+accepted as "met"; also what is subtracted from the MILP bound before it is reported."""
+
+TIME_MARGIN_S = 0.05
+"""Seconds kept back from the budget for extraction and evaluation."""
+
+INITIAL_TANGENTS = 6
+"""Tangent lines placed on each convex power term before the first solve."""
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Route file descriptor 1 to 2: highspy prints a banner on stdout when a Highs is made."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):  # no real stdout (e.g. captured): nothing to protect
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@dataclass
+class _Rows:
+    """A sparse LP under construction: columns with bounds, costs and types; rows as triplets."""
+
+    lower: list[float] = field(default_factory=list)
+    upper: list[float] = field(default_factory=list)
+    cost: list[float] = field(default_factory=list)
+    integer: list[bool] = field(default_factory=list)
+    row_lower: list[float] = field(default_factory=list)
+    row_upper: list[float] = field(default_factory=list)
+    row_start: list[int] = field(default_factory=lambda: [0])
+    row_index: list[int] = field(default_factory=list)
+    row_value: list[float] = field(default_factory=list)
+
+    def var(self, lb: float, ub: float, cost: float = 0.0, integer: bool = False) -> int:
+        self.lower.append(lb)
+        self.upper.append(ub)
+        self.cost.append(cost)
+        self.integer.append(integer)
+        return len(self.lower) - 1
+
+    def binary(self, cost: float = 0.0) -> int:
+        return self.var(0.0, 1.0, cost, True)
+
+    def row(self, terms: dict[int, float], lb: float, ub: float) -> None:
+        for col, val in terms.items():
+            if val != 0.0:
+                self.row_index.append(col)
+                self.row_value.append(float(val))
+        self.row_start.append(len(self.row_index))
+        self.row_lower.append(lb)
+        self.row_upper.append(ub)
+
+
+def _add(terms: dict[int, float], col: int, val: float) -> None:
+    terms[col] = terms.get(col, 0.0) + val
+
+
+@dataclass
+class _Power:
+    """A convex cost ``q >= t^p`` kept as tangent lines: cost column ``q`` of argument column ``t``."""
+
+    t: int
+    q: int
+    p: float
+    points: list[float] = field(default_factory=list)
+
+
+class _Model:
+    """The arc MILP of one instance (columns, rows, and the maps back to the plan)."""
+
+    def __init__(self, ci: CompiledInstance):
+        self.ci = ci
+        inst = ci.instance
+        obj, con = inst.objective, inst.constraints
+        n, m = ci.num_tasks, ci.num_agvs
+        self.n, self.m = n, m
+        D = np.asarray(ci.dist, dtype=float)
+        v = np.asarray(ci.speed, dtype=float)
+        avail = np.asarray(ci.available_at, dtype=float)
+        rel = np.asarray(ci.release, dtype=float)
+        ps, dsv = np.asarray(ci.pickup_service), np.asarray(ci.delivery_service)
+        loaded = np.asarray(ci.loaded_dist, dtype=float)
+        P, Q, S0 = ci.pickup, ci.delivery, ci.agv_start
+        self.rel = rel
+        ret_on = con.return_to_start
+
+        # -- data: travel times and lengths --------------------------------------
+        start_len = D[S0][:, P]                    # [a, j] start -> pickup j
+        arc_len = D[Q][:, P]                       # [i, j] delivery i -> pickup j
+        ret_len = D[Q][:, S0].T if ret_on else np.zeros((m, n))  # [a, j] delivery j -> start a
+        self.start_len, self.arc_len, self.ret_len = start_len, arc_len, ret_len
+        self.loaded = loaded
+        dur = ps + dsv                             # services per task
+        # Horizon: no task of any plan completes later under the earliest timetable.
+        origin = np.concatenate([D[S0][:, P], D[Q][:, P]], axis=0).max(axis=0)
+        H = max(float(avail.max()), float(rel.max())) + float(((origin + loaded) / v.min() + dur).sum())
+        Tcap = H + (float(ret_len.max() / v.min()) if ret_on else 0.0)
+        self.H = H
+        # Earliest possible completion (any AGV) and arrival at each pickup, for tighter big-Ms.
+        min_c = rel + dur + loaded / v.max()
+        lb_arr = np.empty(n)
+        for j in range(n):
+            via_start = avail + start_len[:, j] / v
+            via_task = [min_c[i] + arc_len[i, j] / v.max() for i in range(n) if i != j]
+            lb_arr[j] = min(float(via_start.min()), min(via_task, default=math.inf))
+
+        R = _Rows()
+        self.R = R
+        # -- variables -----------------------------------------------------------
+        # Distance costs sit on the arcs: distance weight times the arc's length.
+        dw = obj.distance
+        self.y = {(a, j): R.binary(dw * (start_len[a, j] + loaded[j])) for a in range(m) for j in range(n)}
+        self.x = {(a, i, j): R.binary(dw * (arc_len[i, j] + loaded[j]))
+                  for a in range(m) for i in range(n) for j in range(n) if i != j}
+        self.e = {(a, j): R.binary(dw * ret_len[a, j]) for a in range(m) for j in range(n)}
+        self.o = {a: R.binary() for a in range(m)}
+        self.u = {j: R.var(1.0, float(n)) for j in range(n)}            # MTZ position
+        self.arr = {j: R.var(float(lb_arr[j]), H) for j in range(n)}    # arrival at the pickup
+        self.s = {j: R.var(float(rel[j]), H) for j in range(n)}         # pickup start
+        # Completion; hard deadlines are the columns' upper bounds. Mean completion is priced here.
+        mc = obj.mean_completion / n
+        self.c = {}
+        for j in range(n):
+            ub = H
+            if con.deadlines == "hard" and math.isfinite(ci.due[j]):
+                ub = min(H, float(ci.due[j]))
+            self.c[j] = R.var(float(min_c[j]), ub, mc)
+        self.w = {j: R.binary() for j in range(n) if rel[j] > lb_arr[j]}  # release binds
+        self.T = {a: R.var(float(avail[a]), Tcap) for a in range(m)}
+        self.Tmax = R.var(0.0, Tcap, obj.makespan)
+
+        self.powers: list[_Power] = []
+        self.tard: dict[int, int] = {}
+        if con.deadlines == "soft":
+            for j in range(n):
+                price = obj.alpha * float(ci.weight[j])
+                if math.isfinite(ci.due[j]) and price > 0:
+                    self.tard[j] = self._power_cost(price, obj.k, H - float(ci.due[j]))
+        self.g = None
+        mu = con.mu
+        if con.balance == "soft" and mu > 0:
+            self.g = self._power_cost(mu, con.a, Tcap)
+        self.over: dict[int, int] = {}
+        if mu > 0:
+            for a in range(m):
+                if math.isfinite(ci.max_distance[a]):
+                    most = float(start_len.max() + arc_len.max() * n + loaded.sum() + ret_len.max())
+                    self.over[a] = self._power_cost(mu, con.a, max(0.0, most - float(ci.max_distance[a])))
+
+        # -- constraints -----------------------------------------------------------
+        # Every task has exactly one predecessor (a start or a task) and one successor.
+        for j in range(n):
+            into = {self.y[a, j]: 1.0 for a in range(m)}
+            out = {self.e[a, j]: 1.0 for a in range(m)}
+            for a in range(m):
+                for i in range(n):
+                    if i != j:
+                        into[self.x[a, i, j]] = 1.0
+                        out[self.x[a, j, i]] = 1.0
+            R.row(into, 1.0, 1.0)
+            R.row(out, 1.0, 1.0)
+        # Flow conservation per AGV: the task is entered and left by the same AGV.
+        for a in range(m):
+            for j in range(n):
+                t = {self.y[a, j]: 1.0, self.e[a, j]: -1.0}
+                for i in range(n):
+                    if i != j:
+                        t[self.x[a, i, j]] = 1.0
+                        t[self.x[a, j, i]] = -1.0
+                R.row(t, 0.0, 0.0)
+        # Each AGV leaves its start once: to a first task or straight to its end (idle).
+        for a in range(m):
+            t = {self.y[a, j]: 1.0 for j in range(n)}
+            t[self.o[a]] = 1.0
+            R.row(t, 1.0, 1.0)
+        # MTZ: u_j >= u_i + 1 when j follows i on any AGV (no detached cycles).
+        for i in range(n):
+            for j in range(n):
+                if i != j:
+                    t = {self.u[i]: 1.0, self.u[j]: -1.0}
+                    for a in range(m):
+                        t[self.x[a, i, j]] = float(n)
+                    R.row(t, -math.inf, n - 1.0)
+        # Arrival from the start: arr_j = available_at + start travel when y[a, j] = 1.
+        for a in range(m):
+            for j in range(n):
+                c = float(avail[a] + start_len[a, j] / v[a])
+                self._eq_if(self.arr[j], {}, c, {self.y[a, j]: 1.0}, H)
+        # Arrival after a task: arr_j = C_i + travel_a(i, j) when some x[a, i, j] = 1.
+        for i in range(n):
+            for j in range(n):
+                if i == j:
+                    continue
+                travel = {self.x[a, i, j]: -float(arc_len[i, j] / v[a]) for a in range(m)}
+                travel[self.c[i]] = -1.0
+                self._eq_if(self.arr[j], travel, 0.0, {self.x[a, i, j]: 1.0 for a in range(m)}, H)
+        # Pickup start S_j = max(arr_j, release_j): S_j >= both, and <= the one w_j picks.
+        for j in range(n):
+            if j in self.w:
+                R.row({self.s[j]: 1.0, self.arr[j]: -1.0}, 0.0, math.inf)
+                R.row({self.s[j]: 1.0, self.arr[j]: -1.0, self.w[j]: -float(rel[j] - lb_arr[j])}, -math.inf, 0.0)
+                R.row({self.s[j]: 1.0, self.w[j]: float(H - rel[j])}, -math.inf, H)
+            else:
+                R.row({self.s[j]: 1.0, self.arr[j]: -1.0}, 0.0, 0.0)
+        # Completion: services plus the loaded leg at the speed of the AGV that serves j.
+        for j in range(n):
+            t = {self.c[j]: 1.0, self.s[j]: -1.0}
+            for a in range(m):
+                lt = float(loaded[j] / v[a])
+                _add(t, self.y[a, j], -lt)
+                for i in range(n):
+                    if i != j:
+                        _add(t, self.x[a, i, j], -lt)
+            R.row(t, float(dur[j]), float(dur[j]))
+        # Finish time: T_a = C_last + return travel, or available_at when idle.
+        for a in range(m):
+            for j in range(n):
+                self._eq_if(self.T[a], {self.c[j]: -1.0}, float(ret_len[a, j] / v[a]), {self.e[a, j]: 1.0}, Tcap)
+            R.row({self.T[a]: 1.0, self.o[a]: Tcap - float(avail[a])}, -math.inf, Tcap)
+            R.row({self.Tmax: 1.0, self.T[a]: -1.0}, 0.0, math.inf)
+        # Balance: T_max - zeta * T_avg, as a hard row or priced through g >= it.
+        if con.balance != "off":
+            t = {self.Tmax: 1.0}
+            for a in range(m):
+                t[self.T[a]] = -con.zeta / m
+            if con.balance == "hard":
+                R.row(t, -math.inf, 0.0)
+            elif self.g is not None:
+                t[self.g] = -1.0
+                R.row(t, -math.inf, 0.0)
+        # Tardiness: tard_j >= C_j - due_j (hard deadlines are the columns' upper bounds).
+        for j, col in self.tard.items():
+            R.row({col: 1.0, self.c[j]: -1.0}, -float(ci.due[j]), math.inf)
+        # Range: over_a >= distance_a - max_distance_a.
+        for a, col in self.over.items():
+            t = {col: 1.0}
+            for j in range(n):
+                _add(t, self.y[a, j], -float(start_len[a, j] + loaded[j]))
+                _add(t, self.e[a, j], -float(ret_len[a, j]))
+                for i in range(n):
+                    if i != j:
+                        _add(t, self.x[a, i, j], -float(arc_len[i, j] + loaded[j]))
+            R.row(t, -float(ci.max_distance[a]), math.inf)
+
+        # Initial tangents on every convex power (exact already when p == 1).
+        self.initial_cuts = []
+        for pw in self.powers:
+            if pw.p != 1.0:
+                top = self.R.upper[pw.t]
+                for f in np.linspace(0.0, 1.0, INITIAL_TANGENTS):
+                    self.initial_cuts.append((pw, float(f * top)))
+
+    @property
+    def exact(self) -> bool:
+        """True when no convex power needs tangents (the MILP is the problem itself)."""
+        return all(pw.p == 1.0 for pw in self.powers)
+
+    def _power_cost(self, price: float, p: float, top: float) -> int:
+        """Column ``t >= 0`` whose cost is ``price * t^p``; returns the argument column."""
+        t = self.R.var(0.0, max(top, 0.0), price if p == 1.0 else 0.0)
+        if p != 1.0:
+            q = self.R.var(0.0, math.inf, price)
+            self.powers.append(_Power(t, q, p))
+        return t
+
+    def _eq_if(self, lhs: int, rest: dict[int, float], const: float, ind: dict[int, float], big: float) -> None:
+        """Rows making ``lhs + rest == const`` whenever the indicator sum ``ind`` is 1."""
+        t = dict(rest)
+        _add(t, lhs, 1.0)
+        lo = dict(t)
+        hi = dict(t)
+        for col, val in ind.items():
+            _add(lo, col, -big * val)
+            _add(hi, col, big * val)
+        self.R.row(lo, const - big, math.inf)
+        self.R.row(hi, -math.inf, const + big)
+
+    def tangent(self, pw: _Power, t0: float) -> tuple[dict[int, float], float]:
+        """The tangent of ``t^p`` at ``t0`` as ``q - p t0^(p-1) t >= -(p-1) t0^p``."""
+        slope = pw.p * t0 ** (pw.p - 1.0) if t0 > 0 else 0.0
+        return {pw.q: 1.0, pw.t: -slope}, -(pw.p - 1.0) * t0**pw.p
+
+    # -- plans in and out ---------------------------------------------------------
+    def routes_from(self, col_value) -> tuple[tuple[int, ...], ...]:
+        """Follow the start, task and end arcs of each AGV in a MILP solution."""
+        val = np.asarray(col_value)
+        routes = []
+        for a in range(self.m):
+            route: list[int] = []
+            nxt = [j for j in range(self.n) if val[self.y[a, j]] > 0.5]
+            while nxt and len(route) <= self.n:
+                j = nxt[0]
+                route.append(j)
+                nxt = [k for k in range(self.n) if k != j and val[self.x[a, j, k]] > 0.5]
+            routes.append(tuple(route))
+        return tuple(routes)
+
+    def values_of(self, ev: Evaluation) -> np.ndarray:
+        """A full MILP solution for an evaluated plan (for the warm start)."""
+        ci, R = self.ci, self.R
+        val = np.zeros(len(R.lower))
+        v = np.asarray(ci.speed)
+        for a, route in enumerate(ev.routes):
+            if not route:
+                val[self.o[a]] = 1.0
+                continue
+            val[self.y[a, route[0]]] = 1.0
+            val[self.e[a, route[-1]]] = 1.0
+            prev_c = float(ci.available_at[a])
+            for pos, j in enumerate(route):
+                if pos:
+                    i = route[pos - 1]
+                    val[self.x[a, i, j]] = 1.0
+                    arr = float(ev.completion[i]) + self.arc_len[i, j] / v[a]
+                else:
+                    arr = prev_c + self.start_len[a, j] / v[a]
+                val[self.u[j]] = pos + 1.0
+                val[self.arr[j]] = arr
+                val[self.s[j]] = float(ev.pickup_start[j])
+                val[self.c[j]] = float(ev.completion[j])
+                if j in self.w:
+                    val[self.w[j]] = 1.0 if self.rel[j] > arr else 0.0
+        for a in range(self.m):
+            val[self.T[a]] = float(ev.agv_finish[a])
+        val[self.Tmax] = float(ev.agv_finish.max())
+        for j, col in self.tard.items():
+            val[col] = float(ev.tardiness[j])
+        con = ci.instance.constraints
+        if self.g is not None:
+            val[self.g] = max(0.0, float(ev.agv_finish.max() - con.zeta * ev.agv_finish.mean()))
+        for a, col in self.over.items():
+            val[col] = max(0.0, float(ev.agv_distance[a] - ci.max_distance[a]))
+        for pw in self.powers:
+            val[pw.q] = val[pw.t] ** pw.p
+        return np.clip(val, R.lower, R.upper)
+
+    def power_points(self, ev: Evaluation) -> list[tuple[_Power, float]]:
+        """Where the evaluator puts each power's argument for a plan (the new tangent points)."""
+        vals = self.values_of(ev)
+        return [(pw, float(vals[pw.t])) for pw in self.powers if pw.p != 1.0]
+
+
+class MipSolver:
+    """Arc-based MILP solved by HiGHS; exact for linear terms, tangent refinement for powers.
+
+    Parameters
+    ----------
+    log_to_console
+        Let HiGHS print its log (on stderr).
+    """
+
+    name = "mip"
+
+    def __init__(self, log_to_console: bool = False):
+        self.log_to_console = log_to_console
+
+    def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
+        import highspy
+
+        t0 = time.perf_counter()
+        model = _Model(ci)
+        R = model.R
+        rule_routes = dispatch_shortest_first(ci)
+        rule_ev = evaluate(ci, rule_routes)
+        best: Evaluation | None = rule_ev if rule_ev.is_valid else None
+        best_source = "rule"
+
+        with _stdout_to_stderr():
+            h = highspy.Highs()
+        h.setOptionValue("output_flag", bool(self.log_to_console))
+        h.setOptionValue("log_to_console", bool(self.log_to_console))
+        h.setOptionValue("mip_rel_gap", 0.0)
+        h.setOptionValue("mip_abs_gap", 1e-9)
+        h.setOptionValue("mip_feasibility_tolerance", MIP_FEASIBILITY_TOLERANCE)
+        h.setOptionValue("random_seed", int(seed) % 2_147_483_647)
+        h.setOptionValue("threads", max(1, int(budget.workers)))
+
+        lp = highspy.HighsLp()
+        lp.num_col_ = len(R.lower)
+        lp.num_row_ = len(R.row_lower)
+        lp.col_cost_ = np.array(R.cost)
+        lp.col_lower_ = np.array(R.lower)
+        lp.col_upper_ = np.array(R.upper)
+        lp.row_lower_ = np.array(R.row_lower)
+        lp.row_upper_ = np.array(R.row_upper)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+        lp.a_matrix_.start_ = np.array(R.row_start, dtype=np.int32)
+        lp.a_matrix_.index_ = np.array(R.row_index, dtype=np.int32)
+        lp.a_matrix_.value_ = np.array(R.row_value)
+        lp.integrality_ = [highspy.HighsVarType.kInteger if b else highspy.HighsVarType.kContinuous
+                           for b in R.integer]
+        h.passModel(lp)
+        num_cuts = 0
+        for pw, t0_ in model.initial_cuts:
+            terms, lo = model.tangent(pw, t0_)
+            h.addRow(lo, math.inf, len(terms), np.array(list(terms), dtype=np.int32),
+                     np.array(list(terms.values())))
+            num_cuts += 1
+
+        lower = -math.inf
+        proven = False
+        infeasible = False
+        rounds = 0
+        statuses: list[str] = []
+        while True:
+            left = budget.remaining() - TIME_MARGIN_S
+            if left <= 0:
+                break
+            h.setOptionValue("time_limit", float(h.getRunTime() + left))
+            if best is not None:
+                h.setSolution(_solution(highspy, model.values_of(best)))
+            h.run()
+            rounds += 1
+            status = h.getModelStatus()
+            statuses.append(h.modelStatusToString(status))
+            if status == highspy.HighsModelStatus.kInfeasible:
+                infeasible = True
+                break
+            info = h.getInfo()
+            if info.mip_dual_bound is not None and math.isfinite(info.mip_dual_bound):
+                lower = max(lower, float(info.mip_dual_bound))
+            found = None
+            if info.primal_solution_status == 2:  # kSolutionStatusFeasible
+                found = evaluate(ci, model.routes_from(h.getSolution().col_value))
+                if found.is_valid and (best is None or found.objective < best.objective):
+                    best, best_source = found, "mip"
+            if status != highspy.HighsModelStatus.kOptimal:
+                break
+            if best is not None and best.objective <= lower + _tol(best.objective):
+                proven = True
+                break
+            if model.exact:
+                # HiGHS proved gap 0 but the evaluator disagrees: report honestly, claim nothing.
+                log.warning("mip: HiGHS optimum %.9g but the evaluator scores its plan %.9g",
+                            lower, found.objective if found else math.nan)
+                break
+            # Refine the tangents where the plan found (and the best one) actually lie.
+            new = 0
+            for ev in {id(e): e for e in (found, best) if e is not None}.values():
+                for pw, point in model.power_points(ev):
+                    if any(abs(point - q) <= 1e-9 * max(1.0, abs(q)) for q in pw.points):
+                        continue
+                    pw.points.append(point)
+                    terms, lo = model.tangent(pw, point)
+                    h.addRow(lo, math.inf, len(terms), np.array(list(terms), dtype=np.int32),
+                             np.array(list(terms.values())))
+                    new += 1
+            num_cuts += new
+            if new == 0:
+                log.warning("mip: tangent refinement stalled at bound %.9g", lower)
+                break
+
+        stats = {
+            "model": "arc MILP (HiGHS %s)" % h.version(),
+            "approximation": "none: exact MILP" if model.exact else
+                             "tangent outer approximation of convex powers, refined adaptively",
+            "columns": len(R.lower),
+            "rows": h.getNumRow(),
+            "binaries": int(sum(R.integer)),
+            "rounds": rounds,
+            "tangent_cuts": num_cuts,
+            "highs_status": statuses,
+            "milp_bound": lower if math.isfinite(lower) else None,
+            "plan_from": best_source if best is not None else None,
+        }
+        runtime = time.perf_counter() - t0
+        if infeasible:
+            if best is not None:  # a valid plan contradicts HiGHS: numerical trouble, claim nothing
+                log.warning("mip: HiGHS reports infeasible but a valid plan exists")
+                return build_solution(ci, self.name, best.routes, "feasible", runtime_s=runtime,
+                                      seed=seed, stats=stats)
+            return build_solution(ci, self.name, None, "infeasible", runtime_s=runtime, seed=seed, stats=stats)
+        bound = None
+        if math.isfinite(lower):
+            bound = lower - _tol(lower)
+            if best is not None:
+                bound = min(bound, best.objective)
+        if best is None:
+            return build_solution(ci, self.name, rule_routes, "unknown", bound=None, runtime_s=runtime,
+                                  seed=seed, stats=stats)
+        return build_solution(ci, self.name, best.routes, "optimal" if proven else "feasible", bound=bound,
+                              runtime_s=runtime, seed=seed, stats=stats)
+
+
+def _tol(x: float) -> float:
+    return OPTIMALITY_TOLERANCE * max(1.0, abs(x))
+
+
+def _solution(highspy, values: np.ndarray):
+    sol = highspy.HighsSolution()
+    sol.col_value = values.tolist()
+    sol.value_valid = True
+    return sol
