@@ -1,1 +1,4 @@
-"""Reinforcement learning: the IPPO dispatch environment, policy, trainer and the rl/hybrid solvers."""
+"""Learning stack: the dispatch environment, the attention policy, the IPPO trainer and the ``rl`` solver.
+
+Depends on ``hybrid_sched`` and ``solvers`` only; importing ``rl`` alone imports neither torch nor gymnasium.
+"""
