@@ -14,6 +14,8 @@ _REGISTRY: dict[str, str] = {
     "rule": "solvers.rule:RuleSolver",
     "brute": "solvers.brute:BruteForceSolver",
     "cpsat": "solvers.cpsat:CpSatSolver",
+    "mip": "solvers.mip:MipSolver",
+    "routing": "solvers.routing:RoutingSolver",
 }
 
 
