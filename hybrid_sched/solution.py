@@ -285,12 +285,23 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
             got, want = getattr(m.metrics, name), ev.metrics[name]
             if not _close(got, want, tol):
                 problems.append(f"metrics.{name}: reported {got} but the evaluator computes {want}")
-    if m.objective is not None and not _close(m.objective, ev.objective, tol):
-        problems.append(f"objective: reported {m.objective} but the evaluator computes {ev.objective}")
-    reported = sorted((v.constraint, v.task or "", v.agv or "") for v in m.violations)
-    actual = sorted((v.constraint, v.task or "", v.agv or "") for v in ev.violations)
-    if reported != actual:
-        problems.append(f"violations: reported {reported} but the evaluator finds {actual}")
+    if m.metrics is None and not served:
+        # No schedule at all (``infeasible``, or ``unknown`` with nothing found): there is no
+        # timetable whose objective or violations could be reported; solution_to_dict writes
+        # null and [] for them.
+        if m.objective is not None:
+            problems.append(f"objective: reported {m.objective} although the solution has no schedule")
+        if m.violations:
+            problems.append("violations: listed although the solution has no schedule (metrics null)")
+    else:
+        if m.objective is None:
+            problems.append("objective: missing (null) although the solution has a schedule")
+        elif not _close(m.objective, ev.objective, tol):
+            problems.append(f"objective: reported {m.objective} but the evaluator computes {ev.objective}")
+        reported = sorted((v.constraint, v.task or "", v.agv or "") for v in m.violations)
+        actual = sorted((v.constraint, v.task or "", v.agv or "") for v in ev.violations)
+        if reported != actual:
+            problems.append(f"violations: reported {reported} but the evaluator finds {actual}")
     if m.status in ("optimal", "feasible") and (ev.violations or extra):
         problems.append(f"status: {m.status!r} but the schedule breaks a hard constraint or leaves tasks unserved")
     if m.bound is not None and ev.is_valid and m.bound > ev.objective * (1 + tol) + tol:
