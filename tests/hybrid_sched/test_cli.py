@@ -93,7 +93,7 @@ def test_unknown_status_exits_4_and_still_writes_the_solution(capsys, tmp_path):
 
 
 def test_infeasible_exit_3_with_output_file(capsys, tmp_path):
-    """Proven infeasible: exit 3 and the solution file records why (no routes, every task unassigned)."""
+    """Proven infeasible: exit 3, the file records it (no routes, every task unassigned), evaluate accepts it."""
     out_file = tmp_path / "sol.json"
     rc, _out, _err = _run(capsys, "solve", str(EXAMPLES / "ex-013-hard-deadlines.json"), "--solver", "brute",
                           "-o", str(out_file))
@@ -102,6 +102,19 @@ def test_infeasible_exit_3_with_output_file(capsys, tmp_path):
     assert doc["status"] == "infeasible"
     assert sorted(doc["unassigned"]) == sorted(t["id"] for t in
                                                json.loads((EXAMPLES / "ex-013-hard-deadlines.json").read_text())["tasks"])
+    # The no-schedule file is consistent for ``evaluate`` (exit 0, reported as not valid) ...
+    inst = EXAMPLES / "ex-013-hard-deadlines.json"
+    rc, out, err = _run(capsys, "evaluate", str(inst), str(out_file))
+    assert rc == 0, err
+    report = json.loads(out)
+    assert report["consistent"] and not report["valid"]
+    # ... but not once it claims an objective or violations it cannot have.
+    for key, value in (("objective", 12.0), ("violations", [{"constraint": "deadline", "amount": 1.0,
+                                                             "task": "t0", "agv": None}])):
+        tampered = dict(doc, **{key: value})
+        out_file.write_text(json.dumps(tampered))
+        rc, _out, err = _run(capsys, "evaluate", str(inst), str(out_file))
+        assert rc == 2 and len(err) == 1 and f"{key}:" in err[0] and "no schedule" in err[0]
 
 
 def test_validate_exit_codes(capsys):
