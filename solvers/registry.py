@@ -13,6 +13,7 @@ from hybrid_sched.errors import InputError
 _REGISTRY: dict[str, str] = {
     "rule": "solvers.rule:RuleSolver",
     "brute": "solvers.brute:BruteForceSolver",
+    "ga": "solvers.ga:GeneticSolver",
     "cpsat": "solvers.cpsat:CpSatSolver",
     "mip": "solvers.mip:MipSolver",
     "routing": "solvers.routing:RoutingSolver",
