@@ -195,6 +195,28 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Generate a seeded instance and write it as JSON.")
         add_generate_arguments(g)
         g.set_defaults(func=cmd_generate)
+
+    # bench: the sweep harness (hybrid_sched/bench.py; its top level imports only the stdlib)
+    from hybrid_sched.bench import add_bench_arguments, cmd_bench
+
+    b = sub.add_parser("bench", help="run a benchmark sweep, or summarize one",
+                       description="Run every instance x solver x seed x time limit in worker processes "
+                       "(--jobs at a time, each under a watchdog), append one JSON line per cell to "
+                       "OUT/results.jsonl (a rerun skips recorded cells), then write OUT/summary.md, "
+                       "summary.csv, pairwise.csv and plots/. Exit 0 when every cell ran, 1 when a cell "
+                       "failed (error or timeout), 2 on bad input.")
+    add_bench_arguments(b)
+    b.set_defaults(func=cmd_bench)
+
+    # plot: Gantt chart and routes of a solution file (hybrid_sched/plot.py; matplotlib imported lazily)
+    from hybrid_sched.plot import add_plot_arguments, cmd_plot
+
+    pl = sub.add_parser("plot", help="draw a solution: Gantt chart and routes on the map (PNG)",
+                        description="Check SOLUTION against INSTANCE with the evaluator, then draw the "
+                        "timetable of every AGV and the routes on the map into a PNG; exit 2 when the file is "
+                        "inconsistent.")
+    add_plot_arguments(pl)
+    pl.set_defaults(func=cmd_plot)
     return p
 
 
