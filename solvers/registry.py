@@ -20,9 +20,30 @@ _REGISTRY: dict[str, str] = {
 }
 
 
+EXTRA_SOLVERS_ENV = "HYBRID_SCHED_EXTRA_SOLVERS"
+"""Environment variable adding solvers without editing this file: ``name=module:Class[,name2=...]``.
+
+Meant for tests and experiments (e.g. a solver that crashes, to test the bench
+harness in its worker processes); a name given there overrides a built-in one.
+"""
+
+
+def _targets() -> dict[str, str]:
+    """The registry plus the solvers named in ``$HYBRID_SCHED_EXTRA_SOLVERS``."""
+    import os
+
+    targets = dict(_REGISTRY)
+    for item in filter(None, (s.strip() for s in os.environ.get(EXTRA_SOLVERS_ENV, "").split(","))):
+        name, sep, target = item.partition("=")
+        if not sep or ":" not in target or not name.strip():
+            raise InputError(f"${EXTRA_SOLVERS_ENV}: expected name=module:Class, got {item!r}")
+        targets[name.strip()] = target.strip()
+    return targets
+
+
 def available() -> list[str]:
     """Names of every registered solver."""
-    return sorted(_REGISTRY)
+    return sorted(_targets())
 
 
 def get_solver(name: str, **options):
@@ -33,7 +54,7 @@ def get_solver(name: str, **options):
     InputError
         When no solver has that name.
     """
-    target = _REGISTRY.get(name)
+    target = _targets().get(name)
     if target is None:
         raise InputError(f"--solver: unknown solver {name!r} (choose from {', '.join(available())})")
     module, cls = target.split(":")
