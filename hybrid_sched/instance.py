@@ -30,6 +30,11 @@ from hybrid_sched.jsonio import read_json_file
 Mode = Literal["hard", "soft", "off"]
 TIME_UNIT_SECONDS = {"s": 1.0, "min": 60.0, "h": 3600.0}
 _GRID_ID = re.compile(r"^r(0|[1-9][0-9]*)c(0|[1-9][0-9]*)$")
+_GRID_FREE_OR_BLOCKED = str.maketrans("", "", ".@")  # translate() deletes the two legal characters
+
+MAX_GRID_CELLS = 1_000_000
+"""Largest grid map accepted (rows x columns). Every free cell becomes a node, so a
+64 MiB file of dots would otherwise need tens of GiB; the paper's warehouse is 20 x 20."""
 
 
 @dataclass(frozen=True)
@@ -141,16 +146,18 @@ def _fail(message: str, source: str | None) -> InvalidInstanceError:
 
 
 def _grid_map(rows: list[str], source: str | None) -> MapSpec:
+    cells = sum(len(row) for row in rows)
+    if cells > MAX_GRID_CELLS:
+        raise _fail(f"map.grid: {cells:,} cells, above the cap of {MAX_GRID_CELLS:,} (rows x columns)", source)
     width = len(rows[0])
     nodes = []
     for r, row in enumerate(rows):
         if len(row) != width:
             raise _fail(f"map.grid[{r}]: row has width {len(row)}, expected {width} like row 0 (rows must be equal)", source)
-        for c, ch in enumerate(row):
-            if ch == ".":
-                nodes.append(Node(f"r{r}c{c}", float(c), float(r)))
-            elif ch != "@":
-                raise _fail(f"map.grid[{r}]: character {ch!r} at column {c} is not '.' (free) or '@' (blocked)", source)
+        if row.translate(_GRID_FREE_OR_BLOCKED):
+            c, ch = next((c, ch) for c, ch in enumerate(row) if ch not in ".@")
+            raise _fail(f"map.grid[{r}]: character {ch!r} at column {c} is not '.' (free) or '@' (blocked)", source)
+        nodes.extend([Node(f"r{r}c{c}", float(c), float(r)) for c, ch in enumerate(row) if ch == "."])
     if not nodes:
         raise _fail("map.grid: has no free cell", source)
     return MapSpec("grid", tuple(nodes), (), tuple(rows))

@@ -243,3 +243,17 @@ def test_message_never_contains_pydantic_internals(capsys):
         line = lines[0]
         assert "Model" not in line and "pydantic" not in line and "https://" not in line, line
         assert os.linesep not in line
+
+
+def test_huge_grid_is_refused_before_building_nodes(capsys, tmp_path):
+    """A grid above MAX_GRID_CELLS is one line naming map.grid, not minutes and gigabytes."""
+    from hybrid_sched.instance import MAX_GRID_CELLS
+
+    side = int(MAX_GRID_CELLS**0.5) + 1
+    doc = dict(VALID, map={"grid": ["." * side] * side}, agvs=[{"id": "a", "start": "r0c0"}],
+               tasks=[{"id": "t", "pickup": "r0c1", "delivery": "r1c0"}])
+    path = tmp_path / "huge-grid.json"
+    path.write_text(json.dumps(doc))
+    rc, lines = _validate(capsys, path)
+    _assert_one_line_error(rc, lines, path, "map.grid:")
+    assert "above the cap" in lines[0]
