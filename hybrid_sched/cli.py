@@ -101,11 +101,12 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     from hybrid_sched.instance import load_instance
+    from hybrid_sched.schema import display_id
 
     for path in args.instances:
         ci = load_instance(path)
         inst = ci.instance
-        print(f"{path}: ok, {inst.name}: {inst.num_tasks} tasks, {inst.num_agvs} AGVs, "
+        print(f"{path}: ok, {display_id(inst.name)}: {inst.num_tasks} tasks, {inst.num_agvs} AGVs, "
               f"{inst.map.kind} map with {len(inst.map.nodes)} nodes", file=sys.stderr)
     return 0
 

@@ -252,7 +252,7 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
         seen[a.id] = i
         why = check(a.start)
         if why:
-            raise _fail(f"agvs[{i}] ({a.id}).start: node {a.start!r} {why}", source)
+            raise _fail(f"agvs[{i}] ({schema.display_id(a.id)}).start: node {a.start!r} {why}", source)
         agvs.append(Agv(a.id, a.start, a.speed, a.available_at, a.max_distance))
 
     tasks = []
@@ -265,9 +265,9 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
             ref = getattr(t, field)
             why = check(ref)
             if why:
-                raise _fail(f"tasks[{i}] ({t.id}).{field}: node {ref!r} {why}", source)
+                raise _fail(f"tasks[{i}] ({schema.display_id(t.id)}).{field}: node {ref!r} {why}", source)
         if t.due is not None and t.due < t.release:
-            raise _fail(f"tasks[{i}] ({t.id}).due: must be >= release (got {t.due:g} < {t.release:g})", source)
+            raise _fail(f"tasks[{i}] ({schema.display_id(t.id)}).due: must be >= release (got {t.due:g} < {t.release:g})", source)
         tasks.append(
             Task(t.id, t.pickup, t.delivery, t.release, t.due, t.pickup_service, t.delivery_service, t.weight)
         )

@@ -203,13 +203,18 @@ class SolutionModel(_Strict):
     stats: dict[str, Any] = Field(default_factory=dict)
 
 
+def display_id(value: str) -> str:
+    """An id as shown in a one-line message: as is when printable, else escaped (no line breaks)."""
+    return value if value.isprintable() else ascii(value)[1:-1]
+
+
 def _label(node: Any) -> str | None:
     """The id that names a list entry in messages: ``id``, else ``agv`` or ``task``."""
     if isinstance(node, dict):
         for key in ("id", "agv", "task"):
             value = node.get(key)
             if isinstance(value, str) and value:
-                return value
+                return display_id(value)
     return None
 
 

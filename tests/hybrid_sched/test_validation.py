@@ -257,3 +257,32 @@ def test_huge_grid_is_refused_before_building_nodes(capsys, tmp_path):
     rc, lines = _validate(capsys, path)
     _assert_one_line_error(rc, lines, path, "map.grid:")
     assert "above the cap" in lines[0]
+
+
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda d: d["tasks"][0].update(id="t\n1", pickup="nowhere"),
+        lambda d: d["tasks"][0].update(id="t\r1", colour="red"),
+        lambda d: d["agvs"][0].update(id="a\u2028b", start="nowhere"),
+        lambda d: d["tasks"][0].update(id="t\n1", release=70.0),
+    ],
+    ids=["newline-id-bad-node", "cr-id-unknown-key", "line-separator-id", "newline-id-due"],
+)
+def test_ids_with_line_breaks_keep_the_message_on_one_line(capsys, tmp_path, mutate):
+    """An id is echoed into the message escaped, so the error stays one line."""
+    doc = copy.deepcopy(VALID)
+    mutate(doc)
+    path = tmp_path / "id.json"
+    path.write_text(json.dumps(doc))
+    rc, lines = _validate(capsys, path)
+    _assert_one_line_error(rc, lines, path, "\\")
+    assert len(lines[0].splitlines()) == 1
+
+
+def test_ok_line_of_a_name_with_a_line_break(capsys, tmp_path):
+    """The 'ok' summary of validate is one line per file too."""
+    path = tmp_path / "name.json"
+    path.write_text(json.dumps(dict(VALID, name="two\nlines")))
+    rc, lines = _validate(capsys, path)
+    assert rc == 0 and len(lines) == 1 and "two\\nlines" in lines[0]
