@@ -244,7 +244,7 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
                 raise InvalidSolutionError(f"routes[{ri}].tasks[{ti}].task: unknown task {st.task!r}", source)
             if st.task in seen:
                 raise InvalidSolutionError(
-                    f"routes[{ri}].tasks[{ti}].task: task {st.task!r} also served by {seen[st.task]}", source)
+                    f"routes[{ri}].tasks[{ti}].task: task {st.task!r} also served by {seen[st.task]!r}", source)
             seen[st.task] = r.agv
             order.append(task_index[st.task])
         orders.append(order)
@@ -252,7 +252,7 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
         if tid not in task_index:
             raise InvalidSolutionError(f"unassigned[{ui}]: unknown task {tid!r}", source)
         if tid in seen:
-            raise InvalidSolutionError(f"unassigned[{ui}]: task {tid!r} is also served by {seen[tid]}", source)
+            raise InvalidSolutionError(f"unassigned[{ui}]: task {tid!r} is also served by {seen[tid]!r}", source)
     ev = evaluate(ci, orders)
     problems: list[str] = []
     extra: list[Violation] = []
@@ -304,6 +304,8 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
             problems.append(f"violations: reported {reported} but the evaluator finds {actual}")
     if m.status in ("optimal", "feasible") and (ev.violations or extra):
         problems.append(f"status: {m.status!r} but the schedule breaks a hard constraint or leaves tasks unserved")
+    if m.status == "infeasible" and ev.is_valid and not extra:
+        problems.append("status: 'infeasible' but the solution holds a valid schedule")
     if m.bound is not None and ev.is_valid and m.bound > ev.objective * (1 + tol) + tol:
         problems.append(f"bound: {m.bound} is above the objective {ev.objective} of a valid schedule")
     return SolutionCheck(ev, tuple(problems), tuple(ev.violations) + tuple(extra))

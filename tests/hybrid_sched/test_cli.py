@@ -192,6 +192,11 @@ def _tamper_violations(doc):
     return "violations"
 
 
+def _tamper_status_infeasible(doc):
+    doc["status"] = "infeasible"
+    return "status: 'infeasible'"
+
+
 def _tamper_swap_orders(doc):
     tasks = next(r["tasks"] for r in doc["routes"] if len(r["tasks"]) >= 2)
     tasks[0], tasks[1] = tasks[1], tasks[0]
@@ -199,7 +204,8 @@ def _tamper_swap_orders(doc):
 
 
 @pytest.mark.parametrize("tamper", [_tamper_completion, _tamper_metric, _tamper_objective, _tamper_path_detour,
-                                    _tamper_path_jump, _tamper_violations, _tamper_swap_orders],
+                                    _tamper_path_jump, _tamper_violations, _tamper_status_infeasible,
+                                    _tamper_swap_orders],
                          ids=lambda f: f.__name__.removeprefix("_tamper_"))
 def test_evaluate_detects_a_tampered_solution(capsys, tmp_path, tamper):
     """Changed times, figures, paths or violations: exit 2, one line naming the field."""
