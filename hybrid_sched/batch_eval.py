@@ -67,7 +67,9 @@ class BatchEvaluation:
 
     Attributes
     ----------
-    makespan, mean_agv_completion, balance_ratio, mean_completion, mean_tardiness, tardiness_penalty, distance, penalty, objective
+    makespan, mean_agv_completion, balance_ratio, mean_completion, mean_tardiness
+        ``(B,)`` float arrays, equal to the evaluator's ``metrics`` of the same names.
+    tardiness_penalty, distance, penalty, objective
         ``(B,)`` float arrays, equal to the evaluator's ``metrics`` of the same names.
     throughput_per_hour
         ``(B,)``; NaN where the evaluator reports None (makespan 0).
@@ -137,7 +139,8 @@ def labels_from_cuts(cuts: np.ndarray, num_tasks: int) -> np.ndarray:
     return (cuts[:, None, :] <= positions[None, :, None]).sum(axis=2)
 
 
-def encode_routes(ci: CompiledInstance, routes_batch: Sequence[Sequence[Sequence[int]]]) -> tuple[np.ndarray, np.ndarray]:
+def encode_routes(ci: CompiledInstance,
+                  routes_batch: Sequence[Sequence[Sequence[int]]]) -> tuple[np.ndarray, np.ndarray]:
     """Turn plans given as ``routes`` (as for :func:`evaluate`) into ``(order, agv)``.
 
     Unserved tasks go to the end of the tour with AGV ``-1``.

@@ -18,8 +18,9 @@ Operators (settings of ``spec/ippo.md`` section 4 as defaults)
     unchanged. A child that repeats a plan already in the next generation
     is mutated until it is new (``replace_clones``, on by default: without
     it a population of 50 collapses onto copies of one plan within a few
-    generations and mutation at 0.1 cannot leave it). The first population is the shortest-distance-first rule's
-    plan (:func:`solvers.rule.dispatch_shortest_first`) plus random tours with
+    generations and mutation at 0.1 cannot leave it). The first population
+    is the shortest-distance-first rule's plan
+    (:func:`solvers.rule.dispatch_shortest_first`) plus random tours with
     random cut points.
 
 Fitness
@@ -38,7 +39,9 @@ Stopping and determinism
     generation cap that is reached before the time limit give the same plan
     and the same ``stats["best_per_generation"]`` on every run; when the
     wall clock stops the run, the number of generations (and so the plan)
-    may differ from run to run.
+    may differ from run to run. Under ``Budget(deterministic=True)`` without
+    a cap, the cap is ``deterministic_generations`` (1000); a run that the
+    time limit stops first logs a warning.
 
 Status
     The best plan goes through :func:`hybrid_sched.solution.build_solution`
@@ -131,6 +134,11 @@ class GeneticSolver:
     replace_clones
         Mutate every child that repeats a plan already in the next
         generation (see the module docstring); False gives the plain GA.
+    deterministic_generations
+        Generation cap used under ``Budget(deterministic=True)`` when neither
+        the budget nor ``max_generations`` gives one, so that ``solve
+        --deterministic`` is reproducible as long as the cap is reached
+        within the time limit.
     """
 
     name = "ga"
@@ -144,6 +152,7 @@ class GeneticSolver:
         num_elites: int = 2,
         max_generations: int | None = None,
         replace_clones: bool = True,
+        deterministic_generations: int = 1000,
     ):
         if int(population_size) != population_size or population_size < 2:
             raise ValueError(f"population_size: must be an integer >= 2 (got {population_size!r})")
@@ -163,6 +172,9 @@ class GeneticSolver:
         self.num_elites = int(num_elites)
         self.max_generations = None if max_generations is None else int(max_generations)
         self.replace_clones = bool(replace_clones)
+        if int(deterministic_generations) != deterministic_generations or deterministic_generations < 0:
+            raise ValueError(f"deterministic_generations: must be an integer >= 0 (got {deterministic_generations!r})")
+        self.deterministic_generations = int(deterministic_generations)
 
     # -- population ---------------------------------------------------------------
     def _initial_population(self, ci: CompiledInstance, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -276,6 +288,8 @@ class GeneticSolver:
         rng = np.random.default_rng(seed)
         n, m = ci.num_tasks, ci.num_agvs
         cap = budget.iterations if budget.iterations is not None else self.max_generations
+        if cap is None and budget.deterministic:
+            cap = self.deterministic_generations
 
         tours, cuts = self._initial_population(ci, rng)
         ev = batch_evaluate(ci, tours, labels_from_cuts(cuts, n))
@@ -308,12 +322,16 @@ class GeneticSolver:
             generation += 1
             gen_time = time.perf_counter() - g0
             elapsed.append(time.perf_counter() - t0)
+        if budget.deterministic and stop_reason == "time_limit":
+            logger.warning("ga: the time limit stopped the run after %d generations, before the generation cap; "
+                           "the result may differ from run to run", generation)
 
         routes = decode_plan(tours[best_i], labels_from_cuts(cuts[best_i : best_i + 1], n)[0], m)
         status = "feasible" if evaluate(ci, routes).is_valid else "unknown"
         stats = {
             "generations": generation,
             "evaluations": evaluations,
+            "generation_cap": cap,
             "clones_replaced": clones,
             "stop_reason": stop_reason,
             "best_per_generation": best_curve,

@@ -19,7 +19,8 @@ from solvers.ga import GeneticSolver, order_crossover
 from solvers.registry import get_solver
 
 EXAMPLES = Path("/work/shared/spec/examples")
-EXAMPLE_NAMES = sorted(p.name[: -len(".json")] for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
+EXAMPLE_NAMES = sorted(p.name[: -len(".json")] for p in EXAMPLES.glob("ex-*.json")
+                       if not p.name.endswith(".expected.json"))
 
 
 def _expected(name: str) -> dict:
@@ -95,6 +96,15 @@ def test_same_seed_and_generation_cap_give_the_same_result():
     assert a.stats["generations"] == 30 and a.stats["stop_reason"] == "generation_cap"
 
 
+def test_deterministic_budget_without_a_cap_uses_the_deterministic_cap():
+    """Budget(deterministic=True) with no generation cap stops at deterministic_generations, reproducibly."""
+    ci = compile_instance(parse_instance(_tiny_dict(5, 12, 3), "det"))
+    runs = [GeneticSolver(deterministic_generations=15).solve(ci, Budget(time_limit_s=60.0, deterministic=True), seed=3)
+            for _ in range(2)]
+    assert runs[0].stats["generations"] == 15 and runs[0].stats["stop_reason"] == "generation_cap"
+    assert runs[0].routes == runs[1].routes
+
+
 def test_stats_hold_the_convergence_curve():
     """best_per_generation has one entry per generation plus the first population and never rises (soft constraints)."""
     ci = compile_instance(parse_instance(_tiny_dict(6, 10, 3), "curve"))
@@ -162,6 +172,7 @@ def test_order_crossover_keeps_a_slice_of_the_first_parent_and_the_order_of_the_
     (dict(mutation_rate=-0.1), "mutation_rate"),
     (dict(num_elites=50), "num_elites"),
     (dict(max_generations=-1), "max_generations"),
+    (dict(deterministic_generations=1.5), "deterministic_generations"),
 ])
 def test_bad_settings_are_rejected_naming_the_setting(kwargs, field):
     """A bad constructor argument raises ValueError naming it."""
