@@ -415,3 +415,24 @@ def test_parse_write_round_trip_is_the_identity(doc):
     assert parse_instance(written) == inst
     assert parse_instance(json.loads(json.dumps(written, allow_nan=False))) == inst
     assert instance_to_dict(parse_instance(written)) == written
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(doc_and_orders(partial=True))
+def test_written_solutions_pass_check_solution(case):
+    """Any plan written by solution_to_dict (paths included) is consistent for check_solution.
+
+    This holds the node paths (A* on graphs and grids) to the shortest distances of the
+    compiled matrix on maps with one-way, parallel and self-loop edges.
+    """
+    from hybrid_sched.solution import build_solution, check_solution, solution_to_dict
+
+    doc, orders = case
+    ci = compile_instance(parse_instance(doc, "random"))
+    sol = build_solution(ci, "test", routes_from_ids(ci, orders), "unknown")
+    written = json.loads(json.dumps(solution_to_dict(ci, sol, paths=True), allow_nan=False))
+    check = check_solution(ci, written, "random")
+    assert check.problems == ()
+    for route in written["routes"]:
+        for entry in route["tasks"]:
+            assert entry["path"][-1] == next(t["delivery"] for t in doc["tasks"] if t["id"] == entry["task"])
