@@ -218,6 +218,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "inconsistent.")
     add_plot_arguments(pl)
     pl.set_defaults(func=cmd_plot)
+
+    # train: the IPPO trainer (rl/train_cli.py parses without torch; rl.train is imported when it runs)
+    from rl.train_cli import add_train_arguments, cmd_train
+
+    tr = sub.add_parser("train", help="train the dispatch policy (IPPO / PPO), write checkpoints and curves",
+                        description="Train the rl policy from a JSON config of rl.train.Args into RUN_DIR "
+                        "(config.json, log.csv, checkpoints/last.*, model.safetensors + model.json, curves.png); "
+                        "--resume continues exactly from the last checkpoint.")
+    add_train_arguments(tr)
+    tr.set_defaults(func=cmd_train)
     return p
 
 

@@ -7,8 +7,9 @@ speed 1 m/s, releases spread over the first 60 s, due = release + U(1.2, 2.0)
 x the task's own service time (loaded leg plus both services), zeta 1.2,
 alpha 1, k 2, penalty exponents a = b = 2.
 
-When ``hybrid_sched.generate`` offers a ``paper`` preset, :func:`make_sampler`
-uses it; otherwise it falls back to :func:`sample_instance_dict`. Every
+:func:`make_sampler` draws from ``hybrid_sched.generate`` (its ``paper``
+preset, or a mix of it with varied scenarios) or from the built-in
+:func:`sample_instance_dict`. Every
 instance goes through :func:`hybrid_sched.instance.parse_instance` and
 :func:`hybrid_sched.compiled.compile_instance`, so the environment only ever
 sees validated instances. Generation is kept apart from the dynamics
@@ -17,7 +18,6 @@ sees validated instances. Generation is kept apart from the dynamics
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 from typing import Callable
 
@@ -25,8 +25,6 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance, compile_instance
 from hybrid_sched.instance import parse_instance
-
-log = logging.getLogger(__name__)
 
 GRID_SIZE = 20
 
@@ -133,32 +131,92 @@ class SamplerSpec:
     task_range, agv_range
         Inclusive ranges of the number of tasks and AGVs.
     source
-        ``"auto"`` (``hybrid_sched.generate`` paper preset when available,
-        else the built-in sampler), ``"builtin"`` or ``"generate"``.
+        ``"builtin"`` (:func:`sample_instance_dict`), ``"paper"``
+        (``hybrid_sched.generate`` paper preset with the task and AGV counts
+        drawn from the ranges) or ``"mix"`` (half paper preset, half varied
+        ``hybrid_sched.generate`` scenarios like ``instances/small``: warehouse
+        grids of several sizes, graphs, euclidean maps, speeds, availability,
+        return to start, ranges, weights, mean-completion and distance weights,
+        other zeta, k and penalty exponents, hard and off modes).
     """
 
     task_range: tuple[int, int] = (3, 20)
     agv_range: tuple[int, int] = (2, 5)
-    source: str = "builtin"
+    source: str = "mix"
+
+
+SOURCES = ("builtin", "paper", "mix")
+
+
+def _varied_config(rng: np.random.Generator, spec: SamplerSpec):
+    """A random ``GeneratorConfig`` in the spirit of ``instances/small/make.sh``."""
+    from dataclasses import replace
+
+    from hybrid_sched.generate import GeneratorConfig
+
+    u = lambda: float(rng.random())  # noqa: E731
+    kind = rng.choice(["warehouse", "graph", "euclidean"], p=[0.7, 0.15, 0.15])
+    rows, cols = [(12, 16), (16, 20), (20, 20)][int(rng.integers(3))]
+    cfg = GeneratorConfig(map=str(kind), num_tasks=int(rng.integers(spec.task_range[0], spec.task_range[1] + 1)),
+                          num_agvs=int(rng.integers(spec.agv_range[0], spec.agv_range[1] + 1)),
+                          seed=int(rng.integers(2**31)), rows=rows, cols=cols,
+                          num_nodes=int(rng.integers(15, 31)), extent=50.0,
+                          release_horizon=float(rng.choice([40.0, 50.0, 60.0])))
+    changes: dict = {}
+    if u() < 0.5:
+        changes.update(k=2.0, zeta=1.2, a=2.0, b=2.0)
+    elif u() < 0.4:
+        changes.update(zeta=1.2)
+    if u() < 0.2:
+        changes["return_to_start"] = True
+    if u() < 0.2:
+        changes["speed"] = (0.8, 1.2)
+    if u() < 0.15:
+        changes["available_at"] = (0.0, 15.0)
+    if u() < 0.15:
+        changes["w_mean_completion"] = 0.5
+    if u() < 0.15:
+        changes["w_distance"] = float(rng.choice([0.05, 0.1]))
+    if u() < 0.1:
+        changes["max_distance"] = 150.0
+    if u() < 0.15:
+        changes["weight"] = (1.0, 3.0)
+    if kind == "warehouse" and u() < 0.2:
+        changes["storage_fraction"] = float(rng.choice([0.3, 0.4, 0.5]))
+    r = u()
+    if r < 0.1:
+        changes["balance"] = "off"
+    elif r < 0.15:
+        changes.update(balance="hard", zeta=1.5)
+    r = u()
+    if r < 0.1:
+        changes["deadlines"] = "off"
+    elif r < 0.15:
+        changes.update(deadlines="hard", tightness=(4.0, 8.0))
+    return replace(cfg, **changes)
 
 
 def make_sampler(spec: SamplerSpec = SamplerSpec()) -> Callable[[np.random.Generator], CompiledInstance]:
     """A function ``rng -> CompiledInstance`` drawing from ``spec``."""
-    if spec.source not in ("auto", "builtin", "generate"):
-        raise ValueError(f"sampler.source: expected auto, builtin or generate, got {spec.source!r}")
-    if spec.source in ("auto", "generate"):
-        try:
-            from hybrid_sched import generate as gen  # written in parallel; optional here
+    if spec.source not in SOURCES:
+        raise ValueError(f"sampler.source: expected one of {SOURCES}, got {spec.source!r}")
+    if spec.source == "builtin":
+        return lambda rng: sample_instance(rng, task_range=spec.task_range, agv_range=spec.agv_range)
+    from dataclasses import replace
 
-            sample = getattr(gen, "sample_paper_instance", None)
-        except ImportError:
-            sample = None
-        if sample is not None:
-            return lambda rng: sample(rng, task_range=spec.task_range, agv_range=spec.agv_range)
-        if spec.source == "generate":
-            raise ValueError("sampler.source: hybrid_sched.generate has no sample_paper_instance")
-        log.info("hybrid_sched.generate has no paper sampler yet; using rl.sampling")
-    return lambda rng: sample_instance(rng, task_range=spec.task_range, agv_range=spec.agv_range)
+    from hybrid_sched.generate import generate_instance, paper_config
+
+    def paper(rng: np.random.Generator):
+        cfg = paper_config(num_tasks=int(rng.integers(spec.task_range[0], spec.task_range[1] + 1)),
+                           seed=int(rng.integers(2**31)))
+        return replace(cfg, num_agvs=int(rng.integers(spec.agv_range[0], spec.agv_range[1] + 1)))
+
+    def sample(rng: np.random.Generator) -> CompiledInstance:
+        cfg = paper(rng) if spec.source == "paper" or rng.random() < 0.5 else _varied_config(rng, spec)
+        doc = generate_instance(cfg)
+        return compile_instance(parse_instance(doc, doc["name"]), doc["name"])
+
+    return sample
 
 
 def sample_pool(seed: int, size: int, spec: SamplerSpec = SamplerSpec()) -> list[CompiledInstance]:

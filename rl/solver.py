@@ -1,0 +1,80 @@
+"""The ``rl`` solver: a trained dispatch policy, greedy and sampled, within the budget.
+
+Loads a checkpoint (safetensors weights + JSON config; default the shipped
+``rl/models/default``), builds the greedy schedule, then, while the budget
+allows, ``samples`` sampled schedules in one batch, and keeps the one with the
+lowest objective. The result goes through
+:func:`hybrid_sched.solution.build_solution`: ``feasible`` when the evaluator
+finds no broken hard constraint, else ``unknown``; never ``optimal``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.solution import Solution, build_solution
+from solvers.base import Budget
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
+RESERVE_S = 0.05
+"""Seconds kept back from the budget for building the solution."""
+
+
+class RlSolver:
+    """Greedy plus best-of-``samples`` decoding of a trained policy.
+
+    Parameters
+    ----------
+    checkpoint
+        Path stem (or ``.safetensors`` / ``.json`` path) of the checkpoint.
+    samples
+        Sampled schedules after the greedy one (0: greedy only).
+    """
+
+    name = "rl"
+
+    def __init__(self, checkpoint: str | Path | None = None, samples: int = 16) -> None:
+        if samples < 0:
+            raise ValueError(f"samples: must be >= 0, got {samples}")
+        self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
+        self.samples = int(samples)
+        self._loaded = None
+
+    def _load(self):
+        if self._loaded is None:
+            from rl.train import load_agent
+
+            self._loaded = load_agent(self.checkpoint)
+        return self._loaded
+
+    def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
+        t0 = time.perf_counter()
+        import torch
+
+        from rl.decode import decode
+
+        if budget.workers > 0:
+            torch.set_num_threads(min(budget.workers, torch.get_num_threads()))
+        agent, args = self._load()
+        cfg = args.env_config()
+        deadline = time.monotonic() + max(0.0, budget.remaining() - RESERVE_S)
+        best = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)[0]
+        greedy_obj = best.greedy_objective
+        finished = best.finished
+        if self.samples and time.monotonic() < deadline:
+            sampled = decode(agent, [ci], cfg, greedy=False, samples=self.samples, seed=seed, deadline=deadline)[0]
+            finished += sampled.finished
+            if sampled.routes is not None and sampled.objective < best.objective:
+                best = sampled
+        stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
+                 "rollouts_finished": finished}
+        if best.routes is None:
+            return build_solution(ci, self.name, None, "unknown", runtime_s=time.perf_counter() - t0, seed=seed,
+                                  stats=stats)
+        from hybrid_sched.evaluator import evaluate
+
+        status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
+        return build_solution(ci, self.name, best.routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
+                              stats=stats)

@@ -1,0 +1,520 @@
+"""IPPO: PPO with the paper's improvements, each behind a flag (CleanRL ``ppo.py`` style).
+
+``hybrid-sched train --config FILE --out RUN_DIR [--resume]``. With every flag
+off (``structured_reward``, ``dynamic_penalty``, ``kl_correction``,
+``global_state``) this is plain masked PPO on the objective-difference reward.
+
+Algorithm 1 of ``ippo.md`` with its fixes: each update collects
+``num_envs x num_steps`` decisions from :class:`rl.env.DispatchVectorEnv`
+(autoreset ``SAME_STEP``: ``dones[t]`` marks that ``obs[t]`` starts a new
+episode, so GAE cuts there; the rollout is bootstrapped with the critic at its
+end), computes GAE, runs ``update_epochs`` epochs of ``num_minibatches``
+minibatches of the clipped surrogate with value loss, entropy bonus and (with
+``kl_correction``) a ``beta * KL`` term plus early stop at ``target_kl``, then
+updates the augmented-Lagrangian multipliers from the rollout-mean violation
+of each constraint: ``lambda <- max(0, lambda + mu (c_bar - tol))``,
+``mu <- min(mu_max, mu * scale)``. The multipliers reach the policy through
+the dynamic-penalty reward only (never a second time in the loss).
+
+Every rollout starts from ``env.reset(seed=f(seed, update))`` and the
+checkpoint holds weights, Adam state, multipliers and every RNG state, so
+``--resume`` continues exactly where the last checkpoint left off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from hybrid_sched.errors import HybridSchedError, InputError
+from rl.checkpoint import load_checkpoint, model_state, restore_optimizer, save_checkpoint
+from rl.env import CONSTRAINTS, EPISODE_KEYS, DispatchVectorEnv, EnvConfig
+from rl.policy import Agent, PolicyConfig, obs_to_tensors
+from rl.sampling import SamplerSpec, sample_pool
+
+log = logging.getLogger(__name__)
+
+
+class TrainingDivergedError(HybridSchedError, RuntimeError):
+    """The loss or the gradient became NaN or exploded; the last good checkpoint is kept."""
+
+
+@dataclass
+class Args:
+    """Every knob of a training run (paper Tables 2-3 as defaults)."""
+
+    seed: int = 1
+    """seed of the pool, the rollouts, the network and the minibatches"""
+    torch_threads: int = 1
+    """torch.set_num_threads (the CPU is shared)"""
+    total_timesteps: int = 1_000_000
+    """environment decisions in the whole run (Table 3)"""
+    learning_rate: float = 3e-4
+    """Adam step size (Table 2)"""
+    anneal_lr: bool = False
+    """linearly decay the learning rate to 0"""
+    num_envs: int = 8
+    """parallel environments (Table 3)"""
+    num_steps: int = 1250
+    """decisions per environment per rollout (8 x 1250 = 10,000 per update, Table 3)"""
+    gamma: float = 0.99
+    """discount (Table 2)"""
+    gae_lambda: float = 0.95
+    """GAE lambda (Table 2)"""
+    num_minibatches: int = 5
+    """minibatches per epoch (Table 3)"""
+    update_epochs: int = 5
+    """epochs per update (Table 3)"""
+    norm_adv: bool = True
+    """normalise advantages per minibatch"""
+    clip_coef: float = 0.2
+    """surrogate clip range (Table 2)"""
+    ent_coef: float = 0.01
+    """entropy bonus (Table 2)"""
+    vf_coef: float = 0.5
+    """value-loss coefficient (Table 2)"""
+    max_grad_norm: float = 0.5
+    """gradient-norm clip"""
+    loss_limit: float = 1e6
+    """a loss or gradient norm above this (or NaN) stops the run"""
+    reward_clip: float = 10.0
+    """clip each step's (scaled) reward to [-reward_clip, reward_clip] for learning (0: off)"""
+
+    structured_reward: bool = True
+    """improvement: paper Table 1 reward (else the objective difference)"""
+    dynamic_penalty: bool = True
+    """improvement: per-step augmented-Lagrangian penalty on violations"""
+    kl_correction: bool = True
+    """improvement: beta * KL in the loss and early stop at target_kl"""
+    global_state: bool = True
+    """improvement: the decider attends to every AGV (global state awareness)"""
+    kl_coef: float = 0.1
+    """beta of the KL term"""
+    target_kl: float = 0.05
+    """stop the epochs of an update when the approximate KL passes this"""
+
+    lambda0: float = 0.0
+    """initial multiplier of every constraint"""
+    mu0: float = 1.0
+    """initial quadratic penalty weight"""
+    mu_scale: float = 1.05
+    """mu growth per update"""
+    mu_max: float = 100.0
+    """mu cap"""
+    tolerance: float = 0.01
+    """allowed rollout-mean violation per constraint (units of the instance time scale)"""
+
+    max_agvs: int = 8
+    """padding of AGV tokens"""
+    max_tasks: int = 24
+    """padding of task tokens"""
+    task_min: int = 3
+    """fewest tasks of a training instance"""
+    task_max: int = 20
+    """most tasks of a training instance"""
+    agv_min: int = 2
+    """fewest AGVs of a training instance"""
+    agv_max: int = 5
+    """most AGVs of a training instance"""
+    pool_size: int = 2000
+    """training instances drawn once with the seed"""
+    reward_scale: str = "rule"
+    """'rule' (objective of the rule baseline per instance) or a number"""
+
+    d_model: int = 32
+    """encoder width"""
+    num_heads: int = 4
+    """attention heads"""
+    num_layers: int = 2
+    """encoder layers"""
+    ff_mult: int = 2
+    """feed-forward width multiple"""
+
+    eval_every: int = 5
+    """updates between validation runs (0: never)"""
+    val_size: int = 32
+    """seeded validation instances when instances/small/ is absent"""
+    val_seed: int = 12345
+    """seed of the validation set"""
+    val_dir: str = "instances/small"
+    """validation suite (with optima.csv) if it exists"""
+    checkpoint_every: int = 1
+    """updates between checkpoints"""
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.batch_size // self.num_minibatches
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_timesteps // self.batch_size)
+
+    def env_config(self) -> EnvConfig:
+        scale: Any = self.reward_scale if self.reward_scale == "rule" else float(self.reward_scale)
+        return EnvConfig(max_agvs=self.max_agvs, max_tasks=self.max_tasks,
+                         reward_mode="structured" if self.structured_reward else "objective",
+                         reward_scale=scale, dynamic_penalty=self.dynamic_penalty)
+
+    def policy_config(self) -> PolicyConfig:
+        return PolicyConfig(d_model=self.d_model, num_heads=self.num_heads, num_layers=self.num_layers,
+                            ff_mult=self.ff_mult, global_state=self.global_state)
+
+
+def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
+    """Build :class:`Args` from a config dict; unknown keys and wrong types are errors naming the key."""
+    if not isinstance(doc, dict):
+        raise InputError("config: expected a JSON object", source)
+    known = {f.name: f for f in fields(Args)}
+    kwargs = {}
+    for key, value in doc.items():
+        if key not in known:
+            raise InputError(f"config: unknown key {key!r}", source)
+        default = getattr(Args(), key)
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, int):
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif isinstance(default, float):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+            value = float(value) if ok else value
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            raise InputError(f"config: {key}: expected {type(default).__name__}, got {value!r}", source)
+        kwargs[key] = value
+    args = Args(**kwargs)
+    if args.batch_size % args.num_minibatches:
+        raise InputError(f"config: num_envs * num_steps ({args.batch_size}) must be divisible by "
+                         f"num_minibatches ({args.num_minibatches})", source)
+    if args.reward_scale != "rule":
+        try:
+            if not float(args.reward_scale) > 0:
+                raise ValueError
+        except ValueError:
+            raise InputError(f"config: reward_scale: expected 'rule' or a number > 0, got {args.reward_scale!r}",
+                             source) from None
+    return args
+
+
+# -- validation ---------------------------------------------------------------------
+def validation_set(args: Args) -> tuple[list, list[float | None], list[float]]:
+    """(instances, proven optima or None, rule objectives) of the validation suite."""
+    from hybrid_sched.evaluator import evaluate
+    from solvers.rule import dispatch_shortest_first
+
+    folder = Path(args.val_dir)
+    instances, optima = [], []
+    if folder.is_dir() and any(folder.glob("*.json")):
+        from hybrid_sched.instance import load_instance
+
+        known: dict[str, float] = {}
+        table = folder / "optima.csv"
+        if table.is_file():
+            with open(table, newline="", encoding="utf-8") as fh:
+                for row in csv.DictReader(fh):
+                    name = row.get("instance") or row.get("name")
+                    status = (row.get("status") or "optimal").strip()
+                    value = row.get("optimum") or row.get("objective")
+                    if name and value and status == "optimal":
+                        known[name] = float(value)
+        for path in sorted(folder.glob("*.json")):
+            try:
+                ci = load_instance(path)
+            except InputError:
+                continue
+            if ci.num_agvs > args.max_agvs * 4 or ci.num_tasks > args.max_tasks * 4:
+                continue
+            instances.append(ci)
+            optima.append(known.get(ci.instance.name, known.get(path.stem)))
+    if not instances:
+        spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max))
+        instances = sample_pool(args.val_seed, args.val_size, spec)
+        optima = [None] * len(instances)
+    rule = [evaluate(ci, dispatch_shortest_first(ci)).objective for ci in instances]
+    return instances, optima, rule
+
+
+def validate(agent: Agent, args: Args, val) -> dict[str, float]:
+    """Greedy decoding on the validation set: mean objective, ratio to rule, gap to proven optima."""
+    from rl.decode import decode
+
+    instances, optima, rule = val
+    res = decode(agent, instances, args.env_config(), greedy=True, samples=0, seed=0)
+    obj = np.array([r.objective for r in res])
+    out = {"val/objective": float(obj.mean()), "val/rule_objective": float(np.mean(rule)),
+           "val/ratio_to_rule": float(obj.mean() / max(1e-12, np.mean(rule)))}
+    gaps = [(o - opt) / opt for o, opt in zip(obj, optima) if opt is not None and opt > 0]
+    out["val/gap_to_optimum"] = float(np.mean(gaps)) if gaps else float("nan")
+    agent.train()
+    return out
+
+
+# -- the run ----------------------------------------------------------------------------
+def _rng_state(np_rng: np.random.Generator) -> dict[str, Any]:
+    return {"numpy": np_rng.bit_generator.state, "torch": torch.get_rng_state().tolist(),
+            "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]]}
+
+
+def _set_rng_state(np_rng: np.random.Generator, state: dict[str, Any]) -> None:
+    np_rng.bit_generator.state = state["numpy"]
+    torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
+    v, internal, gauss = state["python"]
+    random.setstate((v, tuple(internal), gauss))
+
+
+def _rollout_seed(seed: int, update: int) -> int:
+    return int(np.random.SeedSequence([seed, update]).generate_state(1)[0])
+
+
+CSV_FIELDS = (["update", "global_step", "sps"] + [f"episode/{k}" for k in EPISODE_KEYS] + ["episode/count"]
+              + [f"lambda/{c}" for c in CONSTRAINTS] + ["mu"] + [f"violation/{c}" for c in CONSTRAINTS]
+              + ["losses/pg", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clipfrac",
+                 "losses/explained_variance", "losses/epochs_run"]
+              + ["val/objective", "val/rule_objective", "val/ratio_to_rule", "val/gap_to_optimum"])
+
+
+def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bool = True) -> Path:
+    """Run (or resume) training into ``out_dir``; returns the path stem of the final model.
+
+    Raises
+    ------
+    TrainingDivergedError
+        On a NaN or exploding loss; ``out_dir/checkpoints/last`` stays the last good state.
+    """
+    out = Path(out_dir)
+    ckpt = out / "checkpoints" / "last"
+    torch.set_num_threads(args.torch_threads)
+    np_rng = np.random.default_rng(args.seed)
+    random.seed(args.seed)
+    torch.manual_seed(args.seed)
+
+    agent = Agent(args.policy_config())
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    lam = np.full(len(CONSTRAINTS), args.lambda0)
+    mu = args.mu0
+    start_update, global_step = 1, 0
+    if resume:
+        tensors, meta = load_checkpoint(ckpt)
+        agent.load_state_dict(model_state(tensors))
+        restore_optimizer(optimizer, tensors, meta)
+        lam, mu = np.array(meta["multipliers"]["lambda"], dtype=float), float(meta["multipliers"]["mu"])
+        start_update, global_step = int(meta["update"]) + 1, int(meta["global_step"])
+        _set_rng_state(np_rng, meta["rng"])
+        log.info("resuming %s at update %d (step %d)", out, start_update, global_step)
+    elif ckpt.with_suffix(".json").exists():
+        raise InputError(f"--out: {out} already holds a run; pass --resume to continue it", str(out))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(asdict(args), indent=1) + "\n", encoding="utf-8")
+
+    spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max))
+    pool = sample_pool(args.seed, args.pool_size, spec)
+    envs = DispatchVectorEnv(pool, args.num_envs, config=args.env_config())
+    val = validation_set(args) if args.eval_every > 0 else None
+
+    csv_path = out / "log.csv"
+    rows: list[dict] = []
+    if resume and csv_path.exists():
+        with open(csv_path, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.DictReader(fh) if int(r["update"]) < start_update]
+    with open(csv_path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+    T, B = args.num_steps, args.num_envs
+    space = envs.single_observation_space
+    obs_buf = {k: np.zeros((T, B) + s.shape, dtype=s.dtype) for k, s in space.spaces.items()}
+    mask_buf = np.zeros((T, B, args.max_tasks + 1), dtype=bool)
+    actions = np.zeros((T, B), dtype=np.int64)
+    logprobs, rewards, values = np.zeros((T, B)), np.zeros((T, B)), np.zeros((T, B))
+    dones = np.zeros((T, B))
+    viol = np.zeros((T, B, len(CONSTRAINTS)))
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.num_updates * args.batch_size, initial=global_step, unit="step", file=sys.stderr,
+                   dynamic_ncols=True)
+    for update in range(start_update, args.num_updates + 1):
+        t0 = time.perf_counter()
+        if args.anneal_lr:
+            optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (update - 1.0) / args.num_updates)
+        if args.dynamic_penalty:
+            envs.set_multipliers(lam, mu)
+        next_obs, info = envs.reset(seed=_rollout_seed(args.seed, update))
+        next_done = np.zeros(B)
+        episodes = {k: [] for k in EPISODE_KEYS}
+        agent.eval()
+        for step in range(T):
+            for k in obs_buf:
+                obs_buf[k][step] = next_obs[k]
+            mask_buf[step] = info["action_mask"]
+            dones[step] = next_done
+            with torch.no_grad():
+                action, logprob, _, value = agent.get_action_and_value(
+                    obs_to_tensors(next_obs), mask=torch.as_tensor(info["action_mask"]))
+            actions[step], logprobs[step], values[step] = action.numpy(), logprob.numpy(), value[:, 0].numpy()
+            next_obs, reward, term, trunc, info = envs.step(actions[step])
+            rewards[step] = np.clip(reward, -args.reward_clip, args.reward_clip) if args.reward_clip > 0 else reward
+            viol[step] = info["violations"]
+            next_done = (term | trunc).astype(float)
+            if "final_info" in info:
+                fin = info["_final_info"]
+                for k in EPISODE_KEYS:
+                    episodes[k].extend(info["final_info"][k][fin].tolist())
+        global_step += T * B
+
+        # GAE (obs[t] with dones[t] = 1 starts a new episode)
+        with torch.no_grad():
+            next_value = agent.get_value(obs_to_tensors(next_obs))[:, 0].numpy()
+        advantages = np.zeros((T, B))
+        lastgaelam = np.zeros(B)
+        for t in reversed(range(T)):
+            if t == T - 1:
+                nextnonterminal, nextvalues = 1.0 - next_done, next_value
+            else:
+                nextnonterminal, nextvalues = 1.0 - dones[t + 1], values[t + 1]
+            delta = rewards[t] + args.gamma * nextvalues * nextnonterminal - values[t]
+            lastgaelam = delta + args.gamma * args.gae_lambda * nextnonterminal * lastgaelam
+            advantages[t] = lastgaelam
+        returns = advantages + values
+
+        b_obs = {k: torch.as_tensor(v.reshape((T * B,) + v.shape[2:])) for k, v in obs_buf.items()}
+        b_mask = torch.as_tensor(mask_buf.reshape(T * B, -1))
+        b_actions = torch.as_tensor(actions.reshape(-1))
+        b_logprobs = torch.as_tensor(logprobs.reshape(-1), dtype=torch.float32)
+        b_adv = torch.as_tensor(advantages.reshape(-1), dtype=torch.float32)
+        b_returns = torch.as_tensor(returns.reshape(-1), dtype=torch.float32)
+        b_values = values.reshape(-1)
+
+        agent.train()
+        clipfracs, approx_kl, epochs_run = [], torch.zeros(()), 0
+        pg_loss = v_loss = entropy_loss = torch.zeros(())
+        for epoch in range(args.update_epochs):
+            perm = np_rng.permutation(args.batch_size)
+            for start in range(0, args.batch_size, args.minibatch_size):
+                mb = torch.as_tensor(perm[start:start + args.minibatch_size])
+                _, newlogprob, entropy, newvalue = agent.get_action_and_value(
+                    {k: v[mb] for k, v in b_obs.items()}, b_actions[mb], mask=b_mask[mb])
+                logratio = newlogprob - b_logprobs[mb]
+                ratio = logratio.exp()
+                with torch.no_grad():
+                    clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
+                approx_kl_t = ((ratio - 1) - logratio).mean()  # k3 estimator, differentiable
+                approx_kl = approx_kl_t.detach()
+                mb_adv = b_adv[mb]
+                if args.norm_adv:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                pg_loss = torch.max(-mb_adv * ratio,
+                                    -mb_adv * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
+                v_loss = 0.5 * ((newvalue[:, 0] - b_returns[mb]) ** 2).mean()
+                entropy_loss = entropy.mean()
+                loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
+                if args.kl_correction:
+                    loss = loss + args.kl_coef * approx_kl_t
+                optimizer.zero_grad()
+                loss.backward()
+                grad_norm = nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                if not (torch.isfinite(loss) and torch.isfinite(grad_norm)) or \
+                        abs(loss.item()) > args.loss_limit or grad_norm.item() > args.loss_limit:
+                    where = f"{ckpt} (update {start_update - 1 if update == start_update else update - 1})"
+                    raise TrainingDivergedError(
+                        f"training diverged at update {update}, epoch {epoch}: loss {loss.item():.6g}, "
+                        f"gradient norm {grad_norm.item():.6g}; the last good checkpoint is {where}")
+                optimizer.step()
+            epochs_run = epoch + 1
+            if args.kl_correction and approx_kl.item() > args.target_kl:
+                break
+
+        # Augmented-Lagrangian multipliers from the rollout-mean violations.
+        c_bar = viol.reshape(-1, len(CONSTRAINTS)).mean(axis=0)
+        lam = np.maximum(0.0, lam + mu * (c_bar - args.tolerance))
+        mu = min(args.mu_max, mu * args.mu_scale)
+
+        var_y = np.var(returns)
+        explained = float("nan") if var_y == 0 else 1 - np.var(returns.reshape(-1) - b_values) / var_y
+        row: dict[str, Any] = {"update": update, "global_step": global_step,
+                               "sps": round(T * B / (time.perf_counter() - t0), 1)}
+        for k in EPISODE_KEYS:
+            row[f"episode/{k}"] = float(np.mean(episodes[k])) if episodes[k] else float("nan")
+        row["episode/count"] = len(episodes["return"])
+        for i, c in enumerate(CONSTRAINTS):
+            row[f"lambda/{c}"] = float(lam[i])
+            row[f"violation/{c}"] = float(c_bar[i])
+        row["mu"] = mu
+        row.update({"losses/pg": pg_loss.item(), "losses/value": v_loss.item(),
+                    "losses/entropy": entropy_loss.item(), "losses/approx_kl": approx_kl.item(),
+                    "losses/clipfrac": float(np.mean(clipfracs)), "losses/explained_variance": explained,
+                    "losses/epochs_run": epochs_run})
+        if val is not None and (update % args.eval_every == 0 or update == args.num_updates):
+            row.update(validate(agent, args, val))
+        with open(csv_path, "a", newline="", encoding="utf-8") as fh:
+            csv.DictWriter(fh, fieldnames=CSV_FIELDS).writerow(row)
+        if update % args.checkpoint_every == 0 or update == args.num_updates:
+            meta = {"config": asdict(args), "update": update, "global_step": global_step,
+                    "multipliers": {"lambda": lam.tolist(), "mu": mu, "constraints": list(CONSTRAINTS)},
+                    "rng": _rng_state(np_rng)}
+            save_checkpoint(ckpt, agent, meta, optimizer)
+        if bar is not None:
+            bar.update(T * B)
+            bar.set_postfix({"steps/s": row["sps"], "rel_obj": f"{row['episode/rel_objective']:.3f}",
+                             "val": f"{row.get('val/ratio_to_rule', float('nan')):.3f}"})
+        log.info("update %d: %s", update, row)
+    if bar is not None:
+        bar.close()
+    final = out / "model"
+    save_checkpoint(final, agent, {"config": asdict(args), "update": args.num_updates, "global_step": global_step,
+                                   "multipliers": {"lambda": lam.tolist(), "mu": mu,
+                                                   "constraints": list(CONSTRAINTS)}})
+    try:
+        from rl.plots import plot_training
+
+        plot_training(csv_path, out / "curves.png")
+    except ImportError:  # matplotlib is optional at run time
+        log.warning("matplotlib missing: no curves.png")
+    return final
+
+
+def load_agent(stem: str | Path) -> tuple[Agent, Args]:
+    """The policy and training config of a checkpoint (safetensors + JSON, never pickle)."""
+    tensors, meta = load_checkpoint(stem)
+    args = args_from_dict(meta.get("config", {}), str(stem))
+    agent = Agent(args.policy_config())
+    try:
+        agent.load_state_dict(model_state(tensors))
+    except RuntimeError as exc:
+        raise InputError(f"checkpoint: weights do not fit the config ({exc})", str(stem)) from None
+    agent.eval()
+    return agent, args
+
+
+# -- command line --------------------------------------------------------------------------
+def main(argv=None) -> int:
+    """``python -m rl.train --config FILE --out DIR``."""
+    from rl.train_cli import add_train_arguments, cmd_train
+
+    p = argparse.ArgumentParser(prog="python -m rl.train", description=__doc__.splitlines()[0])
+    add_train_arguments(p)
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
+    return cmd_train(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

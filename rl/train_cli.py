@@ -1,0 +1,37 @@
+"""``hybrid-sched train``: its arguments and entry point, without importing torch at parse time."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from hybrid_sched.errors import InputError
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``hybrid-sched train``."""
+    p.add_argument("--config", required=True, help="JSON file of rl.train.Args fields (e.g. rl/configs/default.json)")
+    p.add_argument("--out", required=True, help="run folder: config.json, log.csv, checkpoints/, model.*, curves.png")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint (its saved config wins)")
+    p.add_argument("--total-timesteps", type=int, default=None, help="override total_timesteps of the config")
+    p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
+
+
+def cmd_train(a: argparse.Namespace) -> int:
+    """Entry of ``hybrid-sched train``: prints the final model path as JSON on stdout."""
+    from hybrid_sched.jsonio import read_json_file
+    from rl.train import args_from_dict, train
+
+    saved = Path(a.out) / "config.json"
+    source = str(saved) if a.resume and saved.is_file() else a.config
+    args = args_from_dict(read_json_file(source), source)
+    if a.total_timesteps is not None:
+        if a.total_timesteps <= 0:
+            raise InputError(f"--total-timesteps: must be > 0, got {a.total_timesteps}")
+        args = dataclasses.replace(args, total_timesteps=a.total_timesteps)
+    stem = train(args, a.out, resume=a.resume, progress=not a.no_progress)
+    print(json.dumps({"model": str(stem) + ".safetensors", "run": str(a.out)}))
+    return 0
