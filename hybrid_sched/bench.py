@@ -269,8 +269,10 @@ def _error_text(exc: BaseException) -> str:
 def _cell_main(cell: Cell, conn, log_path: str, workers: int, deterministic: bool, backstop_s: float) -> None:
     """Body of a worker process: solve, send the record, exit."""
     import faulthandler
+    import signal
 
     t0 = time.monotonic()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it kills the workers
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     os.dup2(fd, 1)  # solver chatter and C-level crash output go to the cell's log, not the progress bar
     os.dup2(fd, 2)
@@ -382,6 +384,12 @@ def run_sweep(cells: Sequence[Cell], out_dir: str | os.PathLike, *, jobs: int = 
     retry_failed
         Also rerun the cells recorded as ``error`` or ``timeout`` (the new
         record supersedes the old one).
+
+    Notes
+    -----
+    Workers come from a ``multiprocessing`` forkserver, which re-imports the
+    parent's ``__main__`` module: call this from the CLI or a script file,
+    not from code read on stdin.
     """
     import fcntl
     import multiprocessing as mp
@@ -597,14 +605,17 @@ def _mean(values: Sequence[float]) -> float | None:
 
 
 def instance_references(records: Sequence[dict], reference: dict[str, Reference] | None = None
-                        ) -> dict[str, Reference]:
-    """Best known value and proven optimum per instance name, from the records and the reference table."""
+                        ) -> dict[tuple[str, str], Reference]:
+    """Best known value and proven optimum per (suite, instance name), from the records and the reference.
+
+    Reference rows match an instance by its name or its file name (without ``.json``).
+    """
     reference = reference or {}
-    refs: dict[str, Reference] = {}
-    by_inst: dict[str, list[dict]] = defaultdict(list)
+    refs: dict[tuple[str, str], Reference] = {}
+    by_inst: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in records:
-        by_inst[r["instance"]].append(r)
-    for name, recs in by_inst.items():
+        by_inst[(r["suite"], r["instance"])].append(r)
+    for (suite, name), recs in by_inst.items():
         ref = reference.get(name) or reference.get(recs[0].get("instance_file", "")) or Reference()
         vals = [r["objective"] for r in recs if r["status"] in VALID_STATUSES and r["objective"] is not None]
         best = min(vals + ([ref.best_known] if ref.best_known is not None else []), default=None)
@@ -618,8 +629,8 @@ def instance_references(records: Sequence[dict], reference: dict[str, Reference]
                 if bounds and max(bounds) >= best - TIE_TOLERANCE * max(1.0, abs(best)):
                     opt = best
         if opt is not None and best is not None and best < opt - 1e-6 * max(1.0, abs(opt)):
-            log.warning("%s: a schedule of objective %g beats the stated optimum %g", name, best, opt)
-        refs[name] = Reference(best, opt)
+            log.warning("%s/%s: a schedule of objective %g beats the stated optimum %g", suite, name, best, opt)
+        refs[(suite, name)] = Reference(best, opt)
     return refs
 
 
@@ -641,7 +652,7 @@ def _instance_means(records: Sequence[dict]) -> dict[tuple, dict[str, float]]:
     acc: dict[tuple, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         if r["status"] in VALID_STATUSES and r["objective"] is not None:
-            acc[(r["suite"], r["time_limit_s"], r["solver"])][r["instance"]].append(r["objective"])
+            acc[(r["suite"], float(r["time_limit_s"]), r["solver"])][r["instance"]].append(r["objective"])
     return {k: {i: math.fsum(v) / len(v) for i, v in d.items()} for k, d in acc.items()}
 
 
@@ -678,13 +689,14 @@ def summarize(records: Sequence[dict], reference: dict[str, Reference] | None = 
         valid = [r for r in recs if r["status"] in VALID_STATUSES and r["objective"] is not None]
         count = {s: sum(r["status"] == s for r in recs) for s in ("optimal", "feasible", "infeasible", "unknown",
                                                                     "refused")}
-        gaps_best = [_gap(r["objective"], refs[r["instance"]].best_known) for r in valid
-                     if refs[r["instance"]].best_known is not None]
-        gaps_opt = [_gap(r["objective"], refs[r["instance"]].optimal) for r in valid
-                    if refs[r["instance"]].optimal is not None]
+        ref_of = {r["key"]: refs[(r["suite"], r["instance"])] for r in valid}
+        gaps_best = [_gap(r["objective"], ref_of[r["key"]].best_known) for r in valid
+                     if ref_of[r["key"]].best_known is not None]
+        gaps_opt = [_gap(r["objective"], ref_of[r["key"]].optimal) for r in valid
+                    if ref_of[r["key"]].optimal is not None]
         row: dict[str, Any] = {
             "suite": suite, "time_limit_s": t, "solver": solver, "cells": len(recs),
-            "instances": len({r["instance"] for r in recs}), "with_schedule": len(valid), **count,
+            "instances": len({r["instance_file"] for r in recs}), "with_schedule": len(valid), **count,
             "failed": sum(r["status"] in FAILED_STATUSES for r in recs),
             "solved_share": (count["optimal"] + count["infeasible"]) / len(recs),
             "mean_objective": _mean([r["objective"] for r in valid]),
@@ -740,10 +752,16 @@ def _markdown(summary: dict[str, Any], source: str) -> str:
     lines = [f"# Benchmark summary of `{source}`", "",
              "Generated by `hybrid-sched bench --summarize`; definitions in `hybrid_sched/bench.py`. "
              "Objective figures are means over the cells with a valid schedule; gaps are in percent.", ""]
-    cols = SUMMARY_COLUMNS
-    lines += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in summary["rows"]]
-    lines += ["", "## Pairwise comparisons (per instance, mean objective over seeds)", ""]
+    key = SUMMARY_COLUMNS[:3]
+    split = SUMMARY_COLUMNS.index("makespan")
+    for heading, cols in (("Results and gaps", SUMMARY_COLUMNS[:split] + TIMING_COLUMNS),
+                          ("The paper's figures (means over the cells with a valid schedule)",
+                           key + tuple(c for c in SUMMARY_COLUMNS[split:] if c not in TIMING_COLUMNS))):
+        lines += [f"## {heading}", ""]
+        lines += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        lines += ["| " + " | ".join(_fmt(r[c]) for c in cols) + " |" for r in summary["rows"]]
+        lines.append("")
+    lines += ["## Pairwise comparisons (per instance, mean objective over seeds)", ""]
     if summary["pairs"]:
         lines += ["| " + " | ".join(PAIR_COLUMNS) + " |", "|" + "---|" * len(PAIR_COLUMNS)]
         lines += ["| " + " | ".join(_fmt(p[c]) for c in PAIR_COLUMNS) + " |" for p in summary["pairs"]]

@@ -243,6 +243,8 @@ def plot_solution(ci: CompiledInstance, doc: Mapping[str, Any], output: str | Pa
 
 # -- benchmark plots ----------------------------------------------------------------
 
+_LINESTYLES = ("-", "--", "-.", ":")  # overlapping solvers stay visible
+
 def plot_gap_vs_time(rows: Sequence[Mapping[str, Any]], output: str | Path, *, title: str = "") -> Path:
     """Mean gap to the best known value against the time budget, one line per solver.
 
@@ -252,11 +254,11 @@ def plot_gap_vs_time(rows: Sequence[Mapping[str, Any]], output: str | Path, *, t
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     limits = sorted({float(r["time_limit_s"]) for r in rows})
-    for solver in sorted({r["solver"] for r in rows}):
+    for k, solver in enumerate(sorted({r["solver"] for r in rows})):
         pts = sorted((float(r["time_limit_s"]), r["mean_gap_best_pct"]) for r in rows
                      if r["solver"] == solver and r["mean_gap_best_pct"] is not None)
         if pts:
-            ax.plot(*zip(*pts), marker="o", label=solver)
+            ax.plot(*zip(*pts), marker="os^vDx"[k % 6], ls=_LINESTYLES[k % 4], label=solver)
     if len(limits) > 1 and limits[-1] / limits[0] >= 5:
         ax.set_xscale("log")
     ax.set_xticks(limits, [f"{t:g}" for t in limits])
@@ -307,13 +309,17 @@ def plot_performance_profile(means: Mapping[str, Mapping[str, float]], instances
     taus = np.geomspace(1.0, max(top * 1.05, 1.01), 400)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for solver in sorted(ratios):
+    for k, solver in enumerate(sorted(ratios)):
         r = np.asarray(ratios[solver], dtype=float)
         if r.size == 0:
             continue
         rho = [(r <= tau).mean() for tau in taus]
-        ax.step(taus, rho, where="post", label=solver)
+        ax.step(taus, rho, where="post", ls=_LINESTYLES[k % 4], label=solver)
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("tau (objective / best objective of the solvers)")
     ax.set_ylabel("fraction of instances within tau")

@@ -19,9 +19,17 @@ pytestmark = pytest.mark.skipif(not EXAMPLES.is_dir(), reason="spec examples not
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _solve(name: str, tmp_path: Path, *extra: str) -> Path:
+def _solve(name: str, tmp_path: Path, paths: bool = True) -> Path:
+    """Brute-force solution file of an example (the solver called directly: `main(["solve"])` in-process
+    would count the test session's time against its --time-limit)."""
+    from hybrid_sched.solution import solution_to_dict
+    from solvers import Budget, get_solver
+
+    ci = load_instance(EXAMPLES / f"{name}.json")
+    sol = get_solver("brute").solve(ci, Budget(time_limit_s=30.0), seed=0)
+    assert sol.status == "optimal"
     out = tmp_path / f"{name}.solution.json"
-    assert main(["solve", str(EXAMPLES / f"{name}.json"), "--solver", "brute", "--output", str(out), *extra]) == 0
+    out.write_text(json.dumps(solution_to_dict(ci, sol, paths=paths)))
     return out
 
 
@@ -37,7 +45,7 @@ def test_plot_writes_a_png_for_a_brute_solution(name, tmp_path):
 
 def test_plot_without_paths_draws_straight_lines(tmp_path):
     """A solution file without `path` fields is still drawn (default output name: SOLUTION.png)."""
-    sol = _solve("ex-001-grid", tmp_path, "--no-paths")
+    sol = _solve("ex-001-grid", tmp_path, paths=False)
     assert main(["plot", str(sol), "-i", str(EXAMPLES / "ex-001-grid.json")]) == 0
     assert sol.with_suffix(".png").read_bytes()[:8] == PNG
 
