@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import logging
 import math
 import sys
@@ -63,13 +64,13 @@ from typing import Any
 import numpy as np
 
 from hybrid_sched.errors import InputError
+from hybrid_sched.schema import INSTANCE_FORMAT
 
 log = logging.getLogger(__name__)
 
 MAP_KINDS = ("warehouse", "graph", "euclidean")
 MODES = ("hard", "soft", "off")
 PRESETS = ("paper",)
-INSTANCE_FORMAT = "hybrid-sched/instance@1"
 
 
 @dataclass(frozen=True)
@@ -273,10 +274,6 @@ def validate_config(cfg: GeneratorConfig) -> None:
 
 
 # --- maps --------------------------------------------------------------------
-
-def _round(x: np.ndarray | float, digits: int = 1):
-    return np.round(x, digits) if isinstance(x, np.ndarray) else round(float(x), digits)
-
 
 def _uniform(rng: np.random.Generator, bounds: tuple[float, float], size: int, digits: int = 1) -> np.ndarray:
     lo, hi = bounds
@@ -556,6 +553,8 @@ def generate_instance(cfg: GeneratorConfig) -> dict[str, Any]:
         for t, task in enumerate(doc["tasks"]):
             task["due"] = float(due[t])
         check_instance(doc)
+    log.info("generated %s: %d tasks, %d AGVs, %d key nodes", doc["name"], cfg.num_tasks, cfg.num_agvs,
+             len(ci.key_nodes))
     return doc
 
 
@@ -710,7 +709,6 @@ def generate_from_args(args: argparse.Namespace) -> int:
         For a bad option, naming it (the CLI prints one line and exits 2).
     """
     from hybrid_sched.jsonio import write_json_atomic
-    import json
 
     if args.count < 1:
         raise InputError(f"--count: must be >= 1 (got {args.count})")
@@ -732,7 +730,10 @@ def generate_from_args(args: argparse.Namespace) -> int:
             raise InputError(f"--out-dir: cannot create {out_dir}: {exc.strerror}") from None
     for cfg in configs:
         doc = generate_instance(cfg)
-        target = out_dir / f"{doc['name']}.json" if out_dir is not None else (Path(args.output) if args.output else None)
+        if out_dir is not None:
+            target = out_dir / f"{doc['name']}.json"
+        else:
+            target = Path(args.output) if args.output else None
         if target is None:
             sys.stdout.write(json.dumps(doc, indent=1, allow_nan=False) + "\n")
             sys.stdout.flush()
@@ -748,8 +749,6 @@ def generate_from_args(args: argparse.Namespace) -> int:
 
 def _main(argv: list[str] | None = None) -> int:
     """``python -m hybrid_sched.generate --bench-compile``: the compile benchmark."""
-    import json
-
     p = argparse.ArgumentParser(prog="python -m hybrid_sched.generate",
                                 description="Benchmark compile_instance on a generated warehouse instance.")
     p.add_argument("--bench-compile", action="store_true", required=True)
