@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 _T0 = time.monotonic()  # before the heavy imports: the time limit counts start-up
+_CALLS = 0  # calls of main() in this process; later ones time from their own start
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -233,6 +234,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hybrid-sched`` console script."""
+    global _T0, _CALLS
+    if _CALLS:  # an in-process call after the first (tests, notebooks): not timed from the import
+        _T0 = time.monotonic()
+    _CALLS += 1
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,

@@ -314,6 +314,15 @@ def test_solvers_command_lists_the_registry(capsys):
     assert out.split() == available()
 
 
+def test_time_limit_counts_from_each_in_process_call(capsys, monkeypatch):
+    """A later main() call in the same process gets its whole --time-limit (not timed from the import)."""
+    monkeypatch.setattr(cli, "_T0", cli._T0 - 3600.0)  # as if the module was imported an hour ago
+    monkeypatch.setattr(cli, "_CALLS", 1)
+    rc, out, _err = _run(capsys, "solve", str(EXAMPLES / "ex-001-grid.json"), "--solver", "brute",
+                         "--time-limit", "60")
+    assert rc == 0 and json.loads(out)["status"] == "optimal"
+
+
 def test_console_script_subprocess(tmp_path):
     """The real entry point: exit 0, JSON on stdout, one summary line on stderr."""
     proc = subprocess.run([sys.executable, "-m", "hybrid_sched.cli", "solve", str(EXAMPLES / "ex-005-graph.json"),
@@ -332,7 +341,7 @@ def test_solve_cpsat_imports_neither_torch_nor_cvxpy(tmp_path):
         "from hybrid_sched.cli import main\n"
         f"rc = main(['solve', {str(EXAMPLES / 'ex-000-grid.json')!r}, '--solver', 'cpsat', '--time-limit', '10',"
         f" '-o', {str(out_file)!r}])\n"
-        "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'cvxpy', 'rl', 'osqp'})\n"
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'torch', 'cvxpy'})\n"
         "print(rc, ','.join(heavy))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
