@@ -74,6 +74,10 @@ TIME_MARGIN_S = 0.05
 INITIAL_TANGENTS = 6
 """Tangent lines placed on each convex power term before the first solve."""
 
+MAX_DESCENT_S = 1.0
+DESCENT_SHARE = 0.05
+"""The incumbent descent gets at most MAX_DESCENT_S seconds and DESCENT_SHARE of the budget."""
+
 
 @contextlib.contextmanager
 def _stdout_to_stderr():
@@ -143,7 +147,7 @@ class _Power:
 class _Model:
     """The arc MILP of one instance (columns, rows, and the maps back to the plan)."""
 
-    def __init__(self, ci: CompiledInstance):
+    def __init__(self, ci: CompiledInstance, cap: float = math.inf):
         self.ci = ci
         inst = ci.instance
         obj, con = inst.objective, inst.constraints
@@ -170,14 +174,22 @@ class _Model:
         origin = np.concatenate([D[S0][:, P], D[Q][:, P]], axis=0).max(axis=0)
         H = max(float(avail.max()), float(rel.max())) + float(((origin + loaded) / v.min() + dur).sum())
         Tcap = H + (float(ret_len.max() / v.min()) if ret_on else 0.0)
+        # No plan at most as costly as the incumbent ends after cap (every term of F is >= 0).
+        H, Tcap = min(H, cap), min(Tcap, cap)
         self.H = H
-        # Earliest possible completion (any AGV) and arrival at each pickup, for tighter big-Ms.
+        # Earliest possible completion (any AGV, fastest speed) and arrival at each pickup,
+        # propagated to a fixpoint: an arrival comes from a start or after some other task.
         min_c = rel + dur + loaded / v.max()
         lb_arr = np.empty(n)
-        for j in range(n):
-            via_start = avail + start_len[:, j] / v
-            via_task = [min_c[i] + arc_len[i, j] / v.max() for i in range(n) if i != j]
-            lb_arr[j] = min(float(via_start.min()), min(via_task, default=math.inf))
+        via_start = (avail[:, None] + start_len / v[:, None]).min(axis=0)
+        off_diag = ~np.eye(n, dtype=bool)
+        for _ in range(n + 1):
+            via_task = np.where(off_diag, min_c[:, None] + arc_len / v.max(), math.inf).min(axis=0)
+            lb_arr = np.minimum(via_start, via_task)
+            new = np.maximum(min_c, np.maximum(rel, lb_arr) + dur + loaded / v.max())
+            if np.array_equal(new, min_c):
+                break
+            min_c = new
 
         R = _Rows()
         self.R = R
@@ -201,6 +213,23 @@ class _Model:
                 ub = min(H, float(ci.due[j]))
             self.c[j] = R.var(float(min_c[j]), ub, mc)
         self.w = {j: R.binary() for j in range(n) if rel[j] > lb_arr[j]}  # release binds
+        # Arcs that would complete a task after its latest possible completion are fixed to 0.
+        slack = 1e-9 * max(1.0, H)
+        self.fixed = 0
+        for a in range(m):
+            for j in range(n):
+                c_last = R.upper[self.c[j]] + slack
+                first = max(rel[j], avail[a] + start_len[a, j] / v[a]) + dur[j] + loaded[j] / v[a]
+                if first > c_last:
+                    R.upper[self.y[a, j]] = 0.0
+                    self.fixed += 1
+                if min_c[j] + ret_len[a, j] / v[a] > Tcap + slack:
+                    R.upper[self.e[a, j]] = 0.0
+                    self.fixed += 1
+                for i in range(n):
+                    if i != j and max(rel[j], min_c[i] + arc_len[i, j] / v[a]) + dur[j] + loaded[j] / v[a] > c_last:
+                        R.upper[self.x[a, i, j]] = 0.0
+                        self.fixed += 1
         self.T = {a: R.var(float(avail[a]), Tcap) for a in range(m)}
         self.Tmax = R.var(0.0, Tcap, obj.makespan)
 
@@ -248,10 +277,11 @@ class _Model:
             t = {self.y[a, j]: 1.0 for j in range(n)}
             t[self.o[a]] = 1.0
             R.row(t, 1.0, 1.0)
-        # MTZ: u_j >= u_i + 1 when j follows i on any AGV (no detached cycles).
+        # MTZ: u_j >= u_i + 1 when j follows i on any AGV (no detached cycles). Only arcs
+        # that take no time need it: along any other arc the completion time strictly grows.
         for i in range(n):
             for j in range(n):
-                if i != j:
+                if i != j and arc_len[i, j] + loaded[j] + dur[j] <= 0:
                     t = {self.u[i]: 1.0, self.u[j]: -1.0}
                     for a in range(m):
                         t[self.x[a, i, j]] = float(n)
@@ -260,7 +290,7 @@ class _Model:
         for a in range(m):
             for j in range(n):
                 c = float(avail[a] + start_len[a, j] / v[a])
-                self._eq_if(self.arr[j], {}, c, {self.y[a, j]: 1.0}, H)
+                self._eq_if(self.arr[j], {}, c, {self.y[a, j]: 1.0})
         # Arrival after a task: arr_j = C_i + travel_a(i, j) when some x[a, i, j] = 1.
         for i in range(n):
             for j in range(n):
@@ -268,7 +298,7 @@ class _Model:
                     continue
                 travel = {self.x[a, i, j]: -float(arc_len[i, j] / v[a]) for a in range(m)}
                 travel[self.c[i]] = -1.0
-                self._eq_if(self.arr[j], travel, 0.0, {self.x[a, i, j]: 1.0 for a in range(m)}, H)
+                self._eq_if(self.arr[j], travel, 0.0, {self.x[a, i, j]: 1.0 for a in range(m)})
         # Pickup start S_j = max(arr_j, release_j): S_j >= both, and <= the one w_j picks.
         for j in range(n):
             if j in self.w:
@@ -290,9 +320,52 @@ class _Model:
         # Finish time: T_a = C_last + return travel, or available_at when idle.
         for a in range(m):
             for j in range(n):
-                self._eq_if(self.T[a], {self.c[j]: -1.0}, float(ret_len[a, j] / v[a]), {self.e[a, j]: 1.0}, Tcap)
+                self._eq_if(self.T[a], {self.c[j]: -1.0}, float(ret_len[a, j] / v[a]), {self.e[a, j]: 1.0})
             R.row({self.T[a]: 1.0, self.o[a]: Tcap - float(avail[a])}, -math.inf, Tcap)
             R.row({self.Tmax: 1.0, self.T[a]: -1.0}, 0.0, math.inf)
+        # Valid cuts (tighten the LP): arrival after the earliest completion of the predecessor,
+        # and every AGV busy at least its travel and service time (no waiting counted).
+        for j in range(n):
+            t = {self.arr[j]: 1.0}
+            for a in range(m):
+                _add(t, self.y[a, j], -float(avail[a] + start_len[a, j] / v[a]))
+                for i in range(n):
+                    if i != j:
+                        _add(t, self.x[a, i, j], -float(min_c[i] + arc_len[i, j] / v[a]))
+            R.row(t, 0.0, math.inf)
+        for a in range(m):
+            t = {self.T[a]: 1.0}
+            for j in range(n):
+                work = float((loaded[j] / v[a]) + dur[j])
+                _add(t, self.y[a, j], -(start_len[a, j] / v[a] + work))
+                _add(t, self.e[a, j], -float(ret_len[a, j] / v[a]))
+                for i in range(n):
+                    if i != j:
+                        _add(t, self.x[a, i, j], -(arc_len[i, j] / v[a] + work))
+            R.row(t, float(avail[a]), math.inf)
+            t = {self.T[a]: 1.0}
+            for j in range(n):
+                _add(t, self.e[a, j], -float(min_c[j] + ret_len[a, j] / v[a]))
+            R.row(t, 0.0, math.inf)
+        # No 2-cycles (implied by the times, but not in the LP relaxation).
+        for i in range(n):
+            for j in range(i + 1, n):
+                R.row({self.x[a, k, l]: 1.0 for a in range(m) for k, l in ((i, j), (j, i))}, -math.inf, 1.0)
+        # Symmetry: among interchangeable AGVs, idle ones come last and first tasks ascend.
+        self.twins = 0
+        agv = inst.agvs
+        for a in range(m - 1):
+            b = a + 1
+            if (agv[a].start, agv[a].speed, agv[a].available_at, agv[a].max_distance) != \
+                    (agv[b].start, agv[b].speed, agv[b].available_at, agv[b].max_distance):
+                continue
+            self.twins += 1
+            R.row({self.o[a]: 1.0, self.o[b]: -1.0}, -math.inf, 0.0)
+            t = {self.o[b]: -(n + 1.0)}
+            for j in range(n):
+                t[self.y[a, j]] = j + 1.0
+                t[self.y[b, j]] = -(j + 1.0)
+            R.row(t, -math.inf, -1.0)
         # Balance: T_max - zeta * T_avg, as a hard row or priced through g >= it.
         if con.balance != "off":
             t = {self.Tmax: 1.0}
@@ -338,17 +411,27 @@ class _Model:
             self.powers.append(_Power(t, q, p))
         return t
 
-    def _eq_if(self, lhs: int, rest: dict[int, float], const: float, ind: dict[int, float], big: float) -> None:
+    def _eq_if(self, lhs: int, rest: dict[int, float], const: float, ind: dict[int, float]) -> None:
         """Rows making ``lhs + rest == const`` whenever the indicator sum ``ind`` is 1."""
         t = dict(rest)
         _add(t, lhs, 1.0)
+        # The big-Ms are the range of the left side when the indicator is 0, from column bounds.
+        lo_sum = hi_sum = 0.0
+        for col, val in t.items():
+            if col in ind:
+                continue
+            lb, ub = self.R.lower[col], self.R.upper[col]
+            lo_sum += val * (lb if val > 0 else ub)
+            hi_sum += val * (ub if val > 0 else lb)
+        m_lo = max(0.0, const - lo_sum)
+        m_hi = max(0.0, hi_sum - const)
         lo = dict(t)
         hi = dict(t)
         for col, val in ind.items():
-            _add(lo, col, -big * val)
-            _add(hi, col, big * val)
-        self.R.row(lo, const - big, math.inf)
-        self.R.row(hi, -math.inf, const + big)
+            _add(lo, col, -m_lo * val)
+            _add(hi, col, m_hi * val)
+        self.R.row(lo, const - m_lo, math.inf)
+        self.R.row(hi, -math.inf, const + m_hi)
 
     def tangent(self, pw: _Power, t0: float) -> tuple[dict[int, float], float]:
         """The tangent of ``t^p`` at ``t0`` as ``q - p t0^(p-1) t >= -(p-1) t0^p``."""
@@ -433,12 +516,19 @@ class MipSolver:
         import highspy
 
         t0 = time.perf_counter()
-        model = _Model(ci)
-        R = model.R
         rule_routes = dispatch_shortest_first(ci)
         rule_ev = evaluate(ci, rule_routes)
-        best: Evaluation | None = rule_ev if rule_ev.is_valid else None
-        best_source = "rule"
+        # Incumbent: the rule plan improved by a short descent (it prunes the MILP search).
+        search_s = min(MAX_DESCENT_S, DESCENT_SHARE * budget.remaining())
+        improved = _descend(ci, rule_ev, time.monotonic() + search_s)
+        best: Evaluation | None = improved if improved.is_valid else None
+        best_source = "rule" if improved.routes == rule_ev.routes else "rule+descent"
+        cap = math.inf
+        mk_w = ci.instance.objective.makespan
+        if best is not None and mk_w > 0:
+            cap = (best.objective + _tol(best.objective)) / mk_w
+        model = _Model(ci, cap)
+        R = model.R
 
         with _stdout_to_stderr():
             h = highspy.Highs()
@@ -527,6 +617,9 @@ class MipSolver:
 
         stats = {
             "model": "arc MILP (HiGHS %s)" % h.version(),
+            "interchangeable_agv_pairs": model.twins,
+            "arcs_fixed_to_zero": model.fixed,
+            "horizon": model.H,
             "approximation": "none: exact MILP" if model.exact else
                              "tangent outer approximation of convex powers, refined adaptively",
             "columns": len(R.lower),
@@ -555,6 +648,46 @@ class MipSolver:
                                   seed=seed, stats=stats)
         return build_solution(ci, self.name, best.routes, "optimal" if proven else "feasible", bound=bound,
                               runtime_s=runtime, seed=seed, stats=stats)
+
+
+def _better(a: Evaluation, b: Evaluation) -> bool:
+    """Fewer broken constraints, or as many and a lower objective."""
+    if len(a.violations) != len(b.violations):
+        return len(a.violations) < len(b.violations)
+    return a.objective < b.objective - 1e-9 * max(1.0, abs(b.objective))
+
+
+def _descend(ci: CompiledInstance, ev: Evaluation, deadline: float) -> Evaluation:
+    """First-improvement descent over task relocations and swaps, scored by the evaluator."""
+    best = ev
+    improved = True
+    while improved and time.monotonic() < deadline:
+        improved = False
+        routes = [list(r) for r in best.routes]
+        moves = []
+        for a, r in enumerate(routes):
+            for p, j in enumerate(r):
+                for b in range(len(routes)):
+                    for q in range(len(routes[b]) + (0 if a == b else 1)):
+                        if (a, p) != (b, q):
+                            moves.append(("move", a, p, b, q))
+                for b in range(a, len(routes)):
+                    for q in range(p + 1 if a == b else 0, len(routes[b])):
+                        moves.append(("swap", a, p, b, q))
+        for kind, a, p, b, q in moves:
+            if time.monotonic() >= deadline:
+                break
+            cand = [list(r) for r in routes]
+            if kind == "move":
+                j = cand[a].pop(p)
+                cand[b].insert(q, j)
+            else:
+                cand[a][p], cand[b][q] = cand[b][q], cand[a][p]
+            trial = evaluate(ci, cand)
+            if _better(trial, best):
+                best, improved = trial, True
+                break
+    return best
 
 
 def _tol(x: float) -> float:
