@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -263,3 +265,30 @@ def test_tiny_optima_table_covers_the_suite_and_small_ones_recheck():
         assert sol.status == r["status"]
         if sol.status == "optimal":
             assert sol.evaluation.objective == pytest.approx(float(r["optimal_objective"]), rel=1e-9, abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    kind=st.sampled_from(["warehouse", "graph", "euclidean"]),
+    rows=st.integers(4, 14), cols=st.integers(4, 14), density=st.floats(0.0, 0.4),
+    depth=st.integers(1, 3), block=st.integers(1, 6), storage=st.floats(0.0, 1.0),
+    nodes=st.integers(2, 16), one_way=st.floats(0.0, 1.0),
+    tasks=st.integers(1, 8), agvs=st.integers(1, 4), seed=st.integers(0, 2**32),
+    speed_lo=st.floats(0.1, 2.0), speed_span=st.floats(0.0, 1.0), tight=st.floats(0.0, 3.0),
+)
+def test_any_accepted_config_gives_a_valid_instance(kind, rows, cols, density, depth, block, storage, nodes,
+                                                     one_way, tasks, agvs, seed, speed_lo, speed_span, tight):
+    """Every config either is refused with an error naming an option, or yields a valid instance."""
+    cfg = GeneratorConfig(map=kind, rows=rows, cols=cols, shelf_density=density, shelf_depth=depth,
+                          block_len=block, storage_fraction=storage, num_nodes=nodes, one_way=one_way,
+                          num_tasks=tasks, num_agvs=agvs, seed=seed, speed=(speed_lo, speed_lo + speed_span),
+                          tightness=(tight, tight + 0.5))
+    try:
+        doc = generate_instance(cfg)
+    except InputError as exc:
+        assert str(exc).startswith("--")
+        return
+    ci = check_instance(doc)
+    assert ci.num_tasks == tasks and ci.num_agvs == agvs
+    assert ((ci.speed >= speed_lo) & (ci.speed <= speed_lo + speed_span)).all()
+    assert instance_to_dict(parse_instance(doc)) == doc
