@@ -168,14 +168,12 @@ def pack(ci: CompiledInstance, cfg: EnvConfig) -> dict[str, np.ndarray]:
     empty_mean = dp[loc_real][:, :n].mean(axis=0)
     scale = float(np.mean(empty_mean / mean_speed + ci.loaded_dist / mean_speed + services))
     scale = scale if scale > 1e-9 else 1.0
-    if cfg.reward_scale == "rule":
-        if cfg.reward_mode == "objective":
-            from solvers.rule import dispatch_shortest_first
+    from solvers.rule import dispatch_shortest_first
 
-            rule_obj = evaluate(ci, dispatch_shortest_first(ci)).objective
-            rscale = rule_obj if rule_obj > 1e-9 else 1.0
-        else:
-            rscale = TASK_REWARD
+    rule_obj = evaluate(ci, dispatch_shortest_first(ci)).objective
+    rule_obj = rule_obj if rule_obj > 1e-9 else 1.0
+    if cfg.reward_scale == "rule":
+        rscale = rule_obj if cfg.reward_mode == "objective" else TASK_REWARD
     else:
         rscale = float(cfg.reward_scale)
     return {
@@ -192,6 +190,7 @@ def pack(ci: CompiledInstance, cfg: EnvConfig) -> dict[str, np.ndarray]:
         "bal_on": np.float64(con.balance == "soft"), "bal_track": np.float64(con.balance != "off"),
         "dl_on": np.float64(con.deadlines != "off"), "rts": np.float64(con.return_to_start),
         "scale": np.float64(scale), "rscale": np.float64(rscale), "mean_speed": np.float64(mean_speed),
+        "rule_obj": np.float64(rule_obj),
     }
 
 
@@ -474,7 +473,7 @@ class DispatchEnv(_Multipliers, gym.Env):
             obs, info = self._observe()
         else:
             obs, info = self._observe_final()
-            info["episode"] = _episode_figures(ev, self.ep_return, float(self.st["rscale"][0]))
+            info["episode"] = _episode_figures(ev, self.ep_return, float(self.st["rule_obj"][0]))
         info["violations"] = c
         return obs, float(reward), done, False, info
 
@@ -482,9 +481,9 @@ class DispatchEnv(_Multipliers, gym.Env):
         return self._observe()
 
 
-def _episode_figures(ev, ret: float, rscale: float) -> dict[str, float]:
+def _episode_figures(ev, ret: float, rule_obj: float) -> dict[str, float]:
     m = ev.metrics
-    return {"return": ret, "objective": m["objective"], "rel_objective": m["objective"] / rscale,
+    return {"return": ret, "objective": m["objective"], "rel_objective": m["objective"] / rule_obj,
             "makespan": m["makespan"], "mean_completion": m["mean_completion"], "penalty": m["penalty"],
             "mean_tardiness": m["mean_tardiness"], "valid": float(ev.is_valid)}
 
@@ -586,6 +585,17 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         self._load(np.arange(B), idx)
         return self._observe()
 
+    def rule_actions(self) -> np.ndarray:
+        """The shortest-distance-first rule's choice in every slot (``solvers.rule``): the pending
+        task whose pickup is nearest to the decider (ties: earlier release, then lower index)."""
+        st, d = self.st, self.dyn
+        rows = np.arange(self.num_envs)
+        near = st["dp"][rows, d["loc"][rows, d["decider"]]]  # (B, N)
+        pending = self.mask[:, :-1]
+        near = np.where(pending, near, np.inf)
+        cand = pending & (near == near.min(axis=1, keepdims=True))
+        return np.argmin(np.where(cand, st["release"], np.inf), axis=1)
+
     def _observe(self) -> tuple[dict, dict]:
         obs = observe(self.st, self.dyn, self.cfg)
         self.mask = action_masks(self.st, self.dyn, self.cfg)
@@ -637,7 +647,7 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         S = st["scale"]
         c = np.zeros((B, len(CONSTRAINTS)))
         c[:, 0] = np.maximum(0.0, gplus - self.prev_gplus) / S
-        c[:, 1] = np.where(take, tard[rows, j], 0.0) / S
+        c[:, 1] = np.where(take, tard[rows, j], 0.0) * st["dl_on"] / S
         c[:, 2] = np.maximum(0.0, over[rows, a] - self.prev_over[rows, a]) / S
         if cfg.reward_mode == "objective":
             reward = (self.prev_f - f_new) / st["rscale"]
@@ -654,9 +664,9 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         final = {k: np.full(B, np.nan) for k in EPISODE_KEYS}
         final["return"][done] = self.ep_return[done]
         final["objective"][done] = f_new[done]
-        final["rel_objective"][done] = f_new[done] / st["rscale"][done]
+        final["rel_objective"][done] = f_new[done] / st["rule_obj"][done]
         for r, ev in evs.items():
-            for k, v in _episode_figures(ev, float(self.ep_return[r]), float(st["rscale"][r])).items():
+            for k, v in _episode_figures(ev, float(self.ep_return[r]), float(st["rule_obj"][r])).items():
                 final[k][r] = v
         done_rows = np.flatnonzero(done)
         if len(done_rows):

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import logging
 import random
@@ -105,6 +106,11 @@ class Args:
     target_kl: float = 0.05
     """stop the epochs of an update when the approximate KL passes this"""
 
+    bc_steps: int = 0
+    """rule demonstrations (decisions) for a behaviour-cloning warm start, ippo.md Eq. 8-10 (0: none)"""
+    bc_epochs: int = 4
+    """epochs of the warm start (cross-entropy on the rule's actions + value regression)"""
+
     lambda0: float = 0.0
     """initial multiplier of every constraint"""
     mu0: float = 1.0
@@ -130,6 +136,8 @@ class Args:
     """most AGVs of a training instance"""
     pool_size: int = 2000
     """training instances drawn once with the seed"""
+    sampler: str = "mix"
+    """instance distribution: mix, paper or builtin (see rl.sampling.SamplerSpec)"""
     reward_scale: str = "rule"
     """'rule' (objective of the rule baseline per instance) or a number"""
 
@@ -202,6 +210,10 @@ def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
     if args.batch_size % args.num_minibatches:
         raise InputError(f"config: num_envs * num_steps ({args.batch_size}) must be divisible by "
                          f"num_minibatches ({args.num_minibatches})", source)
+    from rl.sampling import SOURCES
+
+    if args.sampler not in SOURCES:
+        raise InputError(f"config: sampler: expected one of {SOURCES}, got {args.sampler!r}", source)
     if args.reward_scale != "rule":
         try:
             if not float(args.reward_scale) > 0:
@@ -243,7 +255,7 @@ def validation_set(args: Args) -> tuple[list, list[float | None], list[float]]:
             instances.append(ci)
             optima.append(known.get(ci.instance.name, known.get(path.stem)))
     if not instances:
-        spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max))
+        spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler)
         instances = sample_pool(args.val_seed, args.val_size, spec)
         optima = [None] * len(instances)
     rule = [evaluate(ci, dispatch_shortest_first(ci)).objective for ci in instances]
@@ -322,10 +334,17 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(args), indent=1) + "\n", encoding="utf-8")
 
-    spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max))
+    spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler)
     pool = sample_pool(args.seed, args.pool_size, spec)
     envs = DispatchVectorEnv(pool, args.num_envs, config=args.env_config())
     val = validation_set(args) if args.eval_every > 0 else None
+
+    if not resume and args.bc_steps > 0:
+        bc = behaviour_clone(agent, optimizer, pool, args, np_rng)
+        (out / "bc.json").write_text(json.dumps(bc, indent=1) + "\n", encoding="utf-8")
+        if val is not None:
+            bc.update(validate(agent, args, val))
+        log.info("behaviour cloning: %s", bc)
 
     csv_path = out / "log.csv"
     rows: list[dict] = []
@@ -490,6 +509,58 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     except ImportError:  # matplotlib is optional at run time
         log.warning("matplotlib missing: no curves.png")
     return final
+
+
+def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: Args,
+                    np_rng: np.random.Generator) -> dict[str, float]:
+    """Warm start on the shortest-distance-first rule (ippo.md: Eq. 8-10 as behaviour cloning).
+
+    Rolls the rule out in the vector env for ``bc_steps`` decisions, then fits
+    the actor by cross-entropy on the rule's actions and the critic on the
+    discounted returns of those episodes (same reward as PPO).
+    """
+    slots = 64
+    T = max(1, args.bc_steps // slots)
+    envs = DispatchVectorEnv(pool, slots, config=dataclasses.replace(args.env_config(), dynamic_penalty=False))
+    obs, info = envs.reset(seed=_rollout_seed(args.seed, 0))
+    space = envs.single_observation_space
+    obs_buf = {k: np.zeros((T, slots) + sp.shape, dtype=sp.dtype) for k, sp in space.spaces.items()}
+    masks = np.zeros((T, slots, args.max_tasks + 1), dtype=bool)
+    acts = np.zeros((T, slots), dtype=np.int64)
+    rew, done = np.zeros((T, slots)), np.zeros((T, slots))
+    for t in range(T):
+        for k in obs_buf:
+            obs_buf[k][t] = obs[k]
+        masks[t] = info["action_mask"]
+        acts[t] = envs.rule_actions()
+        obs, r, term, _, info = envs.step(acts[t])
+        rew[t] = np.clip(r, -args.reward_clip, args.reward_clip) if args.reward_clip > 0 else r
+        done[t] = term
+    ret, running = np.zeros((T, slots)), np.zeros(slots)
+    for t in reversed(range(T)):
+        running = rew[t] + args.gamma * running * (1.0 - done[t])
+        ret[t] = running
+    n = T * slots
+    b_obs = {k: torch.as_tensor(v.reshape((n,) + v.shape[2:])) for k, v in obs_buf.items()}
+    b_mask = torch.as_tensor(masks.reshape(n, -1))
+    b_act = torch.as_tensor(acts.reshape(-1))
+    b_ret = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
+    agent.train()
+    mb_size = max(1, args.minibatch_size)
+    ce = acc = torch.zeros(())
+    for _ in range(args.bc_epochs):
+        perm = np_rng.permutation(n)
+        for start in range(0, n, mb_size):
+            mb = torch.as_tensor(perm[start:start + mb_size])
+            logits, value = agent.logits({k: v[mb] for k, v in b_obs.items()}, b_mask[mb])
+            ce = nn.functional.cross_entropy(logits, b_act[mb])
+            loss = ce + args.vf_coef * 0.5 * ((value[:, 0] - b_ret[mb]) ** 2).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+            optimizer.step()
+            acc = (logits.argmax(-1) == b_act[mb]).float().mean()
+    return {"bc/decisions": n, "bc/cross_entropy": float(ce.item()), "bc/accuracy": float(acc.item())}
 
 
 def load_agent(stem: str | Path) -> tuple[Agent, Args]:

@@ -1,0 +1,66 @@
+"""The rl solver: valid, honestly labelled schedules within the budget, from a safetensors checkpoint."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hybrid_sched.instance import load_instance
+from hybrid_sched.solution import check_solution, solution_to_dict
+from rl.sampling import SamplerSpec, sample_pool
+from rl.solver import DEFAULT_CHECKPOINT, RlSolver
+from rl.train import args_from_dict, train
+from solvers import Budget, get_solver
+
+EXAMPLES = Path("/work/shared/spec/examples")
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A one-update model (any weights will do: the solver must stay valid whatever the policy)."""
+    out = tmp_path_factory.mktemp("rl") / "run"
+    args = args_from_dict({"total_timesteps": 48, "num_envs": 2, "num_steps": 24, "num_minibatches": 2,
+                           "update_epochs": 1, "pool_size": 4, "eval_every": 0, "d_model": 16, "num_heads": 2,
+                           "num_layers": 1, "max_agvs": 5, "max_tasks": 12, "task_max": 6, "agv_max": 3,
+                           "sampler": "builtin", "bc_steps": 64, "bc_epochs": 1})
+    return train(args, out, progress=False)
+
+
+def _instances():
+    cis = sample_pool(11, 4, SamplerSpec(task_range=(3, 14), agv_range=(1, 5), source="mix"))
+    if EXAMPLES.is_dir():
+        cis += [load_instance(p) for p in sorted(EXAMPLES.glob("ex-*.json"))[:8] if "expected" not in p.name]
+    return cis
+
+
+@pytest.mark.parametrize("samples", [0, 8])
+def test_solutions_pass_check_solution(tiny_checkpoint, samples):
+    """Every schedule passes check_solution with no problems; feasible iff valid, never optimal."""
+    solver = RlSolver(checkpoint=tiny_checkpoint, samples=samples)
+    for ci in _instances():
+        sol = solver.solve(ci, Budget(time_limit_s=5.0), seed=3)
+        assert sol.status in ("feasible", "unknown")
+        assert sol.evaluation is not None and sol.evaluation.num_unserved == 0
+        assert (sol.status == "feasible") == sol.evaluation.is_valid
+        check = check_solution(ci, solution_to_dict(ci, sol, paths=False))
+        assert not check.problems, check.problems
+        if samples:
+            assert sol.objective <= sol.stats["greedy_objective"] + 1e-9
+
+
+def test_larger_instance_than_training_padding(tiny_checkpoint):
+    """The attention policy serves more tasks and AGVs than the training padding (12 tasks here)."""
+    ci = sample_pool(12, 1, SamplerSpec(task_range=(16, 16), agv_range=(6, 6), source="builtin"))[0]
+    sol = RlSolver(checkpoint=tiny_checkpoint, samples=2).solve(ci, Budget(time_limit_s=5.0))
+    assert sol.evaluation.num_unserved == 0
+
+
+def test_registry_and_shipped_model():
+    """'rl' is registered and the shipped default checkpoint solves an example within its budget."""
+    assert DEFAULT_CHECKPOINT.with_suffix(".safetensors").stat().st_size < 5 * 2**20
+    solver = get_solver("rl")
+    ci = sample_pool(13, 1, SamplerSpec(task_range=(10, 10), agv_range=(3, 3), source="paper"))[0]
+    sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)
+    assert sol.solver == "rl" and sol.status in ("feasible", "unknown")
+    assert not check_solution(ci, solution_to_dict(ci, sol, paths=False)).problems

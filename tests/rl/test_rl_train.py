@@ -1,0 +1,112 @@
+"""The IPPO trainer: a smoke run, exact resume, divergence stop, safe checkpoint loading, config errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import csv
+import json
+import os
+import pickle
+
+import pytest
+import torch
+
+from hybrid_sched.errors import InputError
+from rl.checkpoint import CheckpointError, load_checkpoint
+from rl.train import Args, TrainingDivergedError, args_from_dict, load_agent, train
+
+TINY = {"total_timesteps": 192, "num_envs": 4, "num_steps": 24, "num_minibatches": 2, "update_epochs": 2,
+        "pool_size": 8, "eval_every": 0, "d_model": 16, "num_heads": 2, "num_layers": 1, "max_agvs": 5,
+        "max_tasks": 12, "task_max": 8, "agv_max": 3, "sampler": "builtin", "torch_threads": 1}
+
+
+def tiny(**changes) -> Args:
+    return dataclasses.replace(args_from_dict(TINY), **changes)
+
+
+def test_two_update_smoke_run(tmp_path):
+    """Two updates write the log, a checkpoint, the final model and the curves; every logged loss is finite."""
+    args = tiny(total_timesteps=192, eval_every=1, val_size=3, val_dir=str(tmp_path / "none"))
+    stem = train(args, tmp_path / "run", progress=False)
+    with open(tmp_path / "run" / "log.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["update"]) for r in rows] == [1, 2]
+    for r in rows:
+        for key in ("losses/pg", "losses/value", "losses/entropy", "losses/approx_kl", "mu",
+                    "lambda/balance", "val/ratio_to_rule"):
+            assert r[key] not in ("", "nan") and abs(float(r[key])) < 1e9, key
+    assert float(rows[1]["mu"]) == pytest.approx(1.05**2)
+    assert (tmp_path / "run" / "curves.png").stat().st_size > 0
+    agent, loaded = load_agent(stem)
+    assert loaded.d_model == 16
+    assert sum(p.numel() for p in agent.parameters()) > 0
+
+
+def test_resume_reproduces_uninterrupted_run(tmp_path):
+    """Stopping after one update and resuming gives bit-identical weights and multipliers."""
+    args = tiny()
+    train(args, tmp_path / "full", progress=False)
+    train(dataclasses.replace(args, total_timesteps=96), tmp_path / "part", progress=False)
+    train(args, tmp_path / "part", resume=True, progress=False)
+    full, meta_full = load_checkpoint(tmp_path / "full" / "model")
+    part, meta_part = load_checkpoint(tmp_path / "part" / "model")
+    assert full.keys() == part.keys()
+    for k in full:
+        assert torch.equal(full[k], part[k]), k
+    assert meta_full["multipliers"] == meta_part["multipliers"]
+    with open(tmp_path / "part" / "log.csv", newline="") as fh:
+        assert [int(r["update"]) for r in csv.DictReader(fh)] == [1, 2]
+
+
+def test_fresh_run_refuses_existing_run(tmp_path):
+    """Training into a folder that holds a run needs --resume."""
+    train(tiny(total_timesteps=96), tmp_path / "run", progress=False)
+    with pytest.raises(InputError, match="--resume"):
+        train(tiny(total_timesteps=96), tmp_path / "run", progress=False)
+
+
+def test_divergence_stops_and_keeps_last_good_checkpoint(tmp_path):
+    """An exploding loss stops the run with a clear message; the last checkpoint stays at the good update."""
+    train(tiny(total_timesteps=96), tmp_path / "run", progress=False)
+    with pytest.raises(TrainingDivergedError, match="diverged at update 2.*last good checkpoint"):
+        train(tiny(total_timesteps=192, loss_limit=1e-12), tmp_path / "run", resume=True, progress=False)
+    _, meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last")
+    assert meta["update"] == 1
+
+
+class _Payload:
+    def __init__(self, marker: str):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.mkdir, (self.marker,))
+
+
+@pytest.mark.parametrize("kind", ["raw-pickle", "torch-save"])
+def test_pickle_checkpoint_is_refused_without_running(tmp_path, kind):
+    """A pickle payload in place of the safetensors file is refused and never executed."""
+    marker = tmp_path / "payload-ran"
+    stem = tmp_path / "evil"
+    if kind == "raw-pickle":
+        stem.with_suffix(".safetensors").write_bytes(pickle.dumps(_Payload(str(marker))))
+    else:
+        torch.save({"w": _Payload(str(marker))}, stem.with_suffix(".safetensors"))
+    stem.with_suffix(".json").write_text(json.dumps({"format": "hybrid-sched/rl-checkpoint@1", "config": {}}))
+    with pytest.raises(CheckpointError, match="not a safetensors file"):
+        load_checkpoint(stem)
+    with pytest.raises(CheckpointError):
+        load_agent(stem)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("doc, message", [
+    ({"learning_rat": 0.1}, "unknown key 'learning_rat'"),
+    ({"num_envs": "8"}, "num_envs: expected int"),
+    ({"global_state": 1}, "global_state: expected bool"),
+    ({"sampler": "nope"}, "sampler: expected one of"),
+    ({"num_envs": 3, "num_steps": 3, "num_minibatches": 2}, "divisible"),
+])
+def test_bad_config_names_the_key(doc, message):
+    """Config errors are InputErrors naming the offending key."""
+    with pytest.raises(InputError, match=message):
+        args_from_dict(doc, "cfg.json")
