@@ -3,7 +3,8 @@
 This is the only code that computes timing, tardiness, penalties and the
 objective (spec sections 3 and 4). Solvers, the GA fitness, the RL reward,
 the repair objective, the CLI and the tests all call :func:`evaluate` (or its
-batched twin :func:`batch_objective`, held equal to it by a test).
+batched twin :func:`hybrid_sched.batch_eval.batch_evaluate`, held equal to it
+by a test).
 
 A plan is given as task orders: ``routes[a]`` is the tuple of task indices
 that AGV ``a`` serves, in order. Tasks in no route are unserved. The
