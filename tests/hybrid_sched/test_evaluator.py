@@ -436,3 +436,26 @@ def test_written_solutions_pass_check_solution(case):
     for route in written["routes"]:
         for entry in route["tasks"]:
             assert entry["path"][-1] == next(t["delivery"] for t in doc["tasks"] if t["id"] == entry["task"])
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(doc_and_orders(partial=True), st.randoms(use_true_random=False))
+def test_relabelling_agvs_and_tasks_changes_no_figure(case, rnd):
+    """Shuffling the AGV and task lists (and renaming the tasks) leaves every figure unchanged."""
+    doc, orders = case
+    ci = compile_instance(parse_instance(doc))
+    base = evaluate(ci, routes_from_ids(ci, orders))
+
+    shuffled = json.loads(json.dumps(doc))
+    rename = {t["id"]: f"job-{k}" for k, t in enumerate(reversed(shuffled["tasks"]))}
+    for t in shuffled["tasks"]:
+        t["id"] = rename[t["id"]]
+    rnd.shuffle(shuffled["tasks"])
+    agv_order = list(range(len(doc["agvs"])))
+    rnd.shuffle(agv_order)
+    shuffled["agvs"] = [shuffled["agvs"][a] for a in agv_order]
+    new_orders = [[rename[tid] for tid in orders[a]] for a in agv_order]
+    ci2 = compile_instance(parse_instance(shuffled))
+    other = evaluate(ci2, routes_from_ids(ci2, new_orders))
+    _assert_metrics(other.metrics, base.metrics, "relabelled")
+    assert sorted(v.constraint for v in other.violations) == sorted(v.constraint for v in base.violations)
