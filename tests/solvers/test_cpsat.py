@@ -112,7 +112,7 @@ def _random_instance(seed: int, *, decimal: bool) -> dict:
     }
 
 
-CASES = [(seed, dec) for seed in range(4) for dec in (True, False)]
+CASES = [(seed, dec) for seed in range(8) for dec in (True, False)]
 
 
 @pytest.mark.parametrize(("seed", "decimal"), CASES, ids=[f"s{s}-{'dec' if d else 'real'}" for s, d in CASES])
@@ -135,7 +135,7 @@ def test_equals_brute_force(seed: int, decimal: bool) -> None:
         assert sol.stats["certified_gap"] <= CERTIFIED_GAP
 
 
-@pytest.mark.parametrize(("seed", "decimal"), [(1, True), (2, False), (3, False)])
+@pytest.mark.parametrize(("seed", "decimal"), [(1, True), (6, False), (7, False)])
 def test_model_objective_matches_evaluator(seed: int, decimal: bool) -> None:
     """CP-SAT's own (unscaled) objective is the evaluator's, within the rounding bound it states."""
     ci = compile_instance(parse_instance(_random_instance(seed, decimal=decimal)))
