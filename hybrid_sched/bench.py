@@ -856,6 +856,19 @@ def add_bench_arguments(p) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
+def _log_command(out_dir: str) -> None:
+    """Append the exact command line to ``OUT/commands.txt`` (kept out of the summary: a resumed
+    sweep has two commands and the same summary)."""
+    import shlex
+
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    prog = "hybrid-sched" if Path(sys.argv[0]).name in ("hybrid-sched", "cli.py", "__main__.py") else sys.argv[0]
+    line = f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}  cwd={shlex.quote(os.getcwd())}  " \
+           f"{shlex.join([prog, *sys.argv[1:]])}\n"
+    with open(Path(out_dir) / "commands.txt", "a", encoding="utf-8") as fh:
+        fh.write(line)
+
+
 def cmd_bench(args) -> int:
     """Run ``hybrid-sched bench``: exit 0 when every cell ran, 1 when one failed, 2 on bad input."""
     reference = _merge_references(read_reference(f) for f in args.reference)
@@ -881,6 +894,7 @@ def cmd_bench(args) -> int:
     if not names or unknown:
         raise InputError(f"--solvers: unknown solver(s) {unknown} (choose from {', '.join(available())})")
     limits = list(dict.fromkeys(t for group in (args.time_limit or [[10.0]]) for t in group))
+    _log_command(args.out)
     cells = build_grid(discover(args.suites), list(dict.fromkeys(names)), range(args.seeds), limits)
     records = run_sweep(cells, args.out, jobs=args.jobs, workers=args.workers, deterministic=args.deterministic,
                         watchdog_factor=args.watchdog_factor, watchdog_grace_s=args.watchdog_grace,

@@ -266,7 +266,11 @@ def plot_gap_vs_time(rows: Sequence[Mapping[str, Any]], output: str | Path, *, t
     ax.set_ylabel("mean gap to best known [%]")
     ax.set_title(title, fontsize=10)
     ax.grid(color="#dddddd", lw=0.5)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no solver has a gap (no valid schedule or no best known value)",
+                transform=ax.transAxes, ha="center")
     fig.tight_layout()
     output = Path(output)
     fig.savefig(output, dpi=110)
@@ -325,7 +329,8 @@ def plot_performance_profile(means: Mapping[str, Mapping[str, float]], instances
     ax.set_ylabel("fraction of instances within tau")
     ax.set_title(title, fontsize=10)
     ax.grid(color="#dddddd", lw=0.5)
-    ax.legend(fontsize=8, loc="lower right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     output = Path(output)
     fig.savefig(output, dpi=110)

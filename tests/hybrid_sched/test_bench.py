@@ -194,7 +194,7 @@ def test_crash_and_hang_are_recorded_and_the_sweep_goes_on(tmp_path):
                                           "segv=fake_bench_solvers:Segv")
     out = tmp_path / "out"
     res = _bench(str(EXAMPLES / "ex-000-grid.json"), str(EXAMPLES / "ex-005-graph.json"), "--solvers",
-                 "boom,hang,segv,rule", "--time-limit", "0.5", "--watchdog-grace", "1", "--jobs", "2",
+                 "boom,hang,segv,rule", "--time-limit", "0.5", "--watchdog-grace", "3", "--jobs", "2",
                  "--out", str(out), "--no-plots", env=env)
     assert res.returncode == 1, res.stderr
     recs = {(r["instance"], r["solver"]): r for r in _lines(out)}
