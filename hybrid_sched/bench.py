@@ -287,6 +287,9 @@ def _cell_main(cell: Cell, conn, log_path: str, workers: int, deterministic: boo
         rec.update(status="error", error=_error_text(exc), wall_s=time.monotonic() - t0)
     conn.send(rec)
     conn.close()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # a thread a solver left behind must not keep the worker alive
 
 
 # -- the results file ------------------------------------------------------------
@@ -471,13 +474,19 @@ def run_sweep(cells: Sequence[Cell], out_dir: str | os.PathLike, *, jobs: int = 
         lock.close()
 
 
+def _receive(r: _Running) -> None:
+    """Read the worker's record if it has sent one (a worker that died mid-send sent none)."""
+    if r.record is None:
+        try:
+            if r.conn.poll():
+                r.record = r.conn.recv()
+        except Exception:  # EOF, a cut pickle: the exit code tells what happened
+            pass
+
+
 def _collect(r: _Running, factor: float, grace: float) -> dict | None:
     """The record of a finished (or overdue) cell, or None while it runs."""
-    if r.record is None and r.conn.poll():
-        try:
-            r.record = r.conn.recv()
-        except (EOFError, OSError):
-            pass
+    _receive(r)
     limit = factor * r.cell.time_limit_s + grace
     elapsed = time.monotonic() - r.t_start
     if r.proc.is_alive():
@@ -493,11 +502,7 @@ def _collect(r: _Running, factor: float, grace: float) -> dict | None:
                          f"({factor:g} x time limit + {grace:g} s); killed")
         return rec
     r.proc.join()
-    if r.record is None and r.conn.poll():
-        try:
-            r.record = r.conn.recv()
-        except (EOFError, OSError):
-            pass
+    _receive(r)
     if r.record is not None:
         return _finish(r, elapsed)
     rec = _base_record(r.cell)

@@ -47,6 +47,18 @@ class Segv:
 
     def solve(self, ci, budget, seed=0):
         os.kill(os.getpid(), signal.SIGSEGV)
+
+
+class Linger:
+    name = "linger"
+
+    def solve(self, ci, budget, seed=0):
+        import threading
+
+        from solvers.rule import RuleSolver
+
+        threading.Thread(target=time.sleep, args=(3600,), daemon=False).start()  # never joined
+        return RuleSolver().solve(ci, budget, seed)
 '''
 
 
@@ -187,20 +199,24 @@ def test_sigkill_then_resume_equals_uninterrupted(full_run, suite, tmp_path):
 
 
 def test_crash_and_hang_are_recorded_and_the_sweep_goes_on(tmp_path):
-    """A raising, a hanging and a segfaulting solver become error/timeout records; exit code 1."""
+    """A raising, a hanging and a segfaulting solver become error/timeout records; exit code 1.
+
+    A solver that returns but leaves a thread running is recorded normally.
+    """
     (tmp_path / "fake_bench_solvers.py").write_text(FAKE_SOLVERS)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]),
                HYBRID_SCHED_EXTRA_SOLVERS="boom=fake_bench_solvers:Boom, hang=fake_bench_solvers:Hang,"
-                                          "segv=fake_bench_solvers:Segv")
+                                          "segv=fake_bench_solvers:Segv,linger=fake_bench_solvers:Linger")
     out = tmp_path / "out"
     res = _bench(str(EXAMPLES / "ex-000-grid.json"), str(EXAMPLES / "ex-005-graph.json"), "--solvers",
-                 "boom,hang,segv,rule", "--time-limit", "0.5", "--watchdog-grace", "3", "--jobs", "2",
+                 "boom,hang,segv,linger,rule", "--time-limit", "0.5", "--watchdog-grace", "3", "--jobs", "2",
                  "--out", str(out), "--no-plots", env=env)
     assert res.returncode == 1, res.stderr
     recs = {(r["instance"], r["solver"]): r for r in _lines(out)}
-    assert len(recs) == 8
+    assert len(recs) == 10
     for inst in ("ex-000-grid", "ex-005-graph"):
         assert recs[inst, "rule"]["status"] == "feasible"
+        assert recs[inst, "linger"]["status"] == "feasible"  # a leftover thread does not hold the worker
         assert recs[inst, "boom"]["status"] == "error"
         assert "RuntimeError: boom on purpose" in recs[inst, "boom"]["error"]
         assert recs[inst, "hang"]["status"] == "timeout"
