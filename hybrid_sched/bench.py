@@ -447,6 +447,8 @@ def run_sweep(cells: Sequence[Cell], out_dir: str | os.PathLike, *, jobs: int = 
                     if rec is None:
                         still.append(r)
                         continue
+                    r.conn.close()  # a long sweep must not run out of file descriptors
+                    r.proc.close()
                     append_record(results, rec)
                     done[rec["key"]] = rec
                     if rec["status"] in FAILED_STATUSES:

@@ -319,3 +319,16 @@ def test_bad_usage_exits_2(tmp_path):
     assert res.returncode == 2 and "nosuch" in res.stderr and "Traceback" not in res.stderr
     res = _bench(str(tmp_path / "missing"), "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "no such file" in res.stderr
+
+
+def test_time_limit_sweep_builds_one_cell_per_budget():
+    """`--time-limit 1,10 --time-limit 30` gives every cell at each budget, with distinct resume keys."""
+    from hybrid_sched.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "s", "--time-limit", "1,10", "--time-limit", "30", "--out", "o"])
+    assert args.time_limit == [[1.0, 10.0], [30.0]]
+    cells = bench.build_grid([("s", "s/a.json"), ("s", "s/b.json")], ["rule", "ga"], range(2), [1.0, 10.0, 30.0])
+    assert len(cells) == 2 * 2 * 2 * 3 == len({c.key for c in cells})
+    assert cells[0].key == "s/a|rule|seed=0|T=1"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["bench", "s", "--time-limit", "1,0"])
