@@ -509,7 +509,10 @@ def _collect(r: _Running, factor: float, grace: float) -> dict | None:
         return _finish(r, elapsed)
     rec = _base_record(r.cell)
     code = r.proc.exitcode
-    why = f"worker killed by {_signal_name(-code)}" if code is not None and code < 0 else f"worker exited with code {code}"
+    if code is not None and code < 0:
+        why = f"worker killed by {_signal_name(-code)}"
+    else:
+        why = f"worker exited with code {code}"
     tail = _log_tail(r.log_path)
     rec.update(status="error", wall_s=elapsed, error=why + (f": {tail}" if tail else ""))
     return rec

@@ -9,7 +9,6 @@ import random
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from collections import Counter
 from pathlib import Path
@@ -238,7 +237,8 @@ def test_summarize_alone_reproduces_the_summary(full_run, tmp_path):
     res = _bench("--summarize", str(copy), "--no-plots")
     assert res.returncode == 0, res.stderr
     assert (copy / "summary.csv").read_text() == (full_run / "summary.csv").read_text()
-    assert (copy / "summary.md").read_text().split("\n", 1)[1] == (full_run / "summary.md").read_text().split("\n", 1)[1]
+    body = [(d / "summary.md").read_text().split("\n", 1)[1] for d in (copy, full_run)]  # line 1 names the file
+    assert body[0] == body[1]
 
 
 def test_summary_is_independent_of_record_order(full_run):
