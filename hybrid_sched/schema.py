@@ -27,14 +27,29 @@ class _Strict(BaseModel):
 
 
 NonEmptyStr = Annotated[str, Field(min_length=1, max_length=256)]
-NonNeg = Annotated[float, Field(ge=0)]
-Positive = Annotated[float, Field(gt=0)]
+MAX_MAGNITUDE = 1e9
+"""Largest absolute value of any number of an instance (coordinates, lengths, times, weights).
+
+The spec asks for finite numbers; finite is not enough: ``release = 1e308`` plus a
+service overflows to infinity, ``speed = 1e-310`` makes every travel time infinite,
+and ``tardiness ** k`` with ``k = 400`` raises OverflowError. With every number within
+``1e9`` (31 years in seconds), speeds of at least :data:`MIN_SPEED` and exponents of
+at most :data:`MAX_EXPONENT`, every figure of spec section 4 stays a finite float."""
+MIN_SPEED = 1e-6
+"""Slowest AGV speed accepted (length units per time unit)."""
+MAX_EXPONENT = 8.0
+"""Largest tardiness exponent ``k`` and penalty exponents ``a``, ``b`` (the paper uses 2)."""
+
+Coordinate = Annotated[float, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+NonNeg = Annotated[float, Field(ge=0, le=MAX_MAGNITUDE)]
+Positive = Annotated[float, Field(gt=0, le=MAX_MAGNITUDE)]
+Exponent = Annotated[float, Field(ge=1, le=MAX_EXPONENT)]
 
 
 class NodeModel(_Strict):
     id: NonEmptyStr
-    x: float
-    y: float
+    x: Coordinate
+    y: Coordinate
 
 
 class EdgeModel(_Strict):
@@ -80,7 +95,7 @@ MapModel = Annotated[
 class AgvModel(_Strict):
     id: NonEmptyStr
     start: NonEmptyStr
-    speed: Positive = 1.0
+    speed: Annotated[float, Field(ge=MIN_SPEED, le=MAX_MAGNITUDE)] = 1.0
     available_at: NonNeg = 0.0
     max_distance: Positive | None = None
 
@@ -98,7 +113,7 @@ class TaskModel(_Strict):
 
 class TardinessModel(_Strict):
     alpha: NonNeg = 1.0
-    k: Annotated[float, Field(ge=1)] = 1.0
+    k: Exponent = 1.0
 
 
 class ObjectiveModel(_Strict):
@@ -110,15 +125,15 @@ class ObjectiveModel(_Strict):
 
 class PenaltyModel(_Strict):
     mu: NonNeg = 100.0
-    a: Annotated[float, Field(ge=1)] = 1.0
-    b: Annotated[float, Field(ge=1)] = 1.0
+    a: Exponent = 1.0
+    b: Exponent = 1.0
 
 
 Mode = Literal["hard", "soft", "off"]
 
 
 class ConstraintsModel(_Strict):
-    zeta: Annotated[float, Field(ge=1)] = 1.5
+    zeta: Annotated[float, Field(ge=1, le=MAX_MAGNITUDE)] = 1.5
     balance: Mode = "soft"
     deadlines: Mode = "soft"
     return_to_start: bool = False
@@ -194,7 +209,7 @@ class SolutionModel(_Strict):
     status: Literal["optimal", "feasible", "infeasible", "unknown"]
     objective: float | None
     bound: float | None
-    runtime_s: NonNeg
+    runtime_s: Annotated[float, Field(ge=0)]
     seed: int
     routes: list[RouteModel]
     unassigned: list[NonEmptyStr]
@@ -248,6 +263,8 @@ def _expectation(err: Any) -> str:
         return f"must be > {ctx['gt']:g}"
     if kind == "greater_than_equal":
         return f"must be >= {ctx['ge']:g}"
+    if kind == "less_than_equal":
+        return f"must be <= {ctx['le']:g}"
     if kind in ("float_type", "float_parsing"):
         return "must be a number"
     if kind in ("int_type", "int_parsing", "int_from_float"):

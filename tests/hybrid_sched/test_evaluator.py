@@ -459,3 +459,31 @@ def test_relabelling_agvs_and_tasks_changes_no_figure(case, rnd):
     other = evaluate(ci2, routes_from_ids(ci2, new_orders))
     _assert_metrics(other.metrics, base.metrics, "relabelled")
     assert sorted(v.constraint for v in other.violations) == sorted(v.constraint for v in base.violations)
+
+
+def test_figures_stay_finite_at_the_extremes_the_format_allows():
+    """Every number at its cap (schema.MAX_MAGNITUDE, MIN_SPEED, MAX_EXPONENT): all figures finite."""
+    from hybrid_sched.schema import MAX_EXPONENT, MAX_MAGNITUDE, MIN_SPEED
+    from hybrid_sched.solution import build_solution, solution_to_dict
+
+    big = MAX_MAGNITUDE
+    nodes = [{"id": f"n{i}", "x": (-big if i % 2 else big), "y": (big if i > 1 else -big)} for i in range(4)]
+    doc = {
+        "format": "hybrid-sched/instance@1", "name": "extremes", "time_unit": "h",
+        "map": {"nodes": nodes, "edges": [{"from": f"n{i}", "to": f"n{i + 1}", "length": big} for i in range(3)]},
+        "agvs": [{"id": "slow", "start": "n0", "speed": MIN_SPEED, "available_at": big, "max_distance": 1e-300},
+                 {"id": "idle", "start": "n3", "speed": big}],
+        "tasks": [{"id": f"t{j}", "pickup": f"n{3 - j}", "delivery": f"n{j}", "release": big, "due": big,
+                   "pickup_service": big, "delivery_service": big, "weight": big} for j in range(4)],
+        "objective": {"makespan": big, "mean_completion": big, "distance": big,
+                      "tardiness": {"alpha": big, "k": MAX_EXPONENT}},
+        "constraints": {"zeta": 1.0, "balance": "soft", "deadlines": "soft", "return_to_start": True,
+                        "penalty": {"mu": big, "a": MAX_EXPONENT, "b": MAX_EXPONENT}},
+    }
+    ci = compile_instance(parse_instance(doc))
+    for routes in ([[0, 1, 2], []], [[0, 1, 2, 3], []], [[3, 2, 1, 0], []]):
+        ev = evaluate(ci, routes)
+        for name, value in ev.metrics.items():
+            assert value is None or math.isfinite(value), (name, value)
+        assert ev.metrics["tardiness_penalty"] > 0 and ev.metrics["penalty"] > 0
+        json.dumps(solution_to_dict(ci, build_solution(ci, "test", routes, "unknown")), allow_nan=False)
