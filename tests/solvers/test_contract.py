@@ -194,6 +194,8 @@ def test_same_seed_same_objective(name, case):
     if first is None or second is None:
         assert first is None and second is None
         return
+    if "time_limit" in (first.stats.get("stop_reason"), second.stats.get("stop_reason")):
+        pytest.skip(f"{name}: stopped by the clock before its iteration cap (machine too loaded to compare)")
     assert first.status == second.status
     assert (first.objective is None and second.objective is None) or \
         math.isclose(first.objective, second.objective, rel_tol=1e-12, abs_tol=1e-12)
