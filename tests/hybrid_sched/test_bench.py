@@ -17,10 +17,10 @@ import pytest
 
 from hybrid_sched import bench
 
-EXAMPLES = Path("/work/shared/spec/examples")
-if not EXAMPLES.is_dir():  # the examples ship with the spec; fall back to a copy under tests/data
-    EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "examples"
-pytestmark = pytest.mark.skipif(not EXAMPLES.is_dir(), reason="spec examples not found")
+TINY = Path(__file__).resolve().parents[2] / "instances" / "tiny"
+OPTIMA = TINY / "optima.csv"
+SUITE = ("tiny-01-wh-t3a1", "tiny-02-wh-t4a2", "tiny-13-graph-t3a1", "tiny-18-euclid-t3a2",
+         "tiny-23-wh-t2a3-infeasible-balance")
 
 FAKE_SOLVERS = '''
 import os, signal, time
@@ -78,17 +78,21 @@ def _csv(path: Path, drop: tuple[str, ...] = bench.TIMING_COLUMNS) -> list[dict]
 
 
 def _expected(name: str) -> float | None:
-    return json.loads((EXAMPLES / f"{name}.expected.json").read_text()).get("optimal_objective")
+    """The brute-force optimum shipped in instances/tiny/optima.csv (None: proven infeasible)."""
+    with open(OPTIMA, newline="") as fh:
+        row = next(r for r in csv.DictReader(fh) if r["instance"] == name)
+    return float(row["optimal_objective"]) if row["status"] == "optimal" else None
 
 
 @pytest.fixture(scope="module")
 def suite(tmp_path_factory) -> Path:
-    """A suite folder of five example instances (one of them infeasible)."""
+    """A suite folder of five tiny instances (grid, graph, euclidean; one infeasible) and two other files."""
     d = tmp_path_factory.mktemp("suite") / "tiny5"
     d.mkdir()
-    for name in ("ex-000-grid", "ex-002-grid", "ex-005-graph", "ex-007-euclid", "ex-014-infeasible"):
-        (d / f"{name}.json").write_text((EXAMPLES / f"{name}.json").read_text())
-    (d / "ex-000-grid.expected.json").write_text((EXAMPLES / "ex-000-grid.expected.json").read_text())
+    for name in SUITE:
+        (d / f"{name}.json").write_text((TINY / f"{name}.json").read_text())
+    (d / "tiny-01-wh-t3a1.expected.json").write_text('{"optimal_objective": 71.0}')
+    (d / "notes.json").write_text('{"format": "something-else"}')
     return d
 
 
@@ -97,7 +101,7 @@ def full_run(suite, tmp_path_factory) -> Path:
     """An uninterrupted sweep: 5 instances x rule, brute x 2 seeds."""
     out = tmp_path_factory.mktemp("full")
     res = _bench(str(suite), "--solvers", "rule,brute", "--seeds", "2", "--time-limit", "5", "--jobs", "2",
-                 "--out", str(out))
+                 "--out", str(out), "--reference", str(OPTIMA))
     assert res.returncode == 0, res.stderr
     return out
 
@@ -107,7 +111,7 @@ def test_every_cell_exactly_once(full_run):
     recs = _lines(full_run)
     keys = Counter(r["key"] for r in recs)
     assert len(keys) == 5 * 2 * 2 and set(keys.values()) == {1}
-    assert not any("expected" in r["instance_path"] for r in recs)
+    assert {Path(r["instance_path"]).stem for r in recs} == set(SUITE)
     for r in recs:
         assert r["suite"] == "tiny5" and r["time_limit_s"] == 5.0
         for field in ("instance", "solver", "seed", "status", "objective", "bound", "runtime_s", "wall_s",
@@ -135,13 +139,12 @@ def test_completion_std_is_the_spread_of_task_completions(full_run):
     """completion_std is the population std of the solution's per-task completion times."""
     import numpy as np
 
-    from hybrid_sched.evaluator import evaluate, routes_from_ids
     from hybrid_sched.instance import load_instance
+    from solvers import Budget, get_solver
 
-    exp = json.loads((EXAMPLES / "ex-000-grid.expected.json").read_text())
-    ci = load_instance(EXAMPLES / "ex-000-grid.json")
-    ev = evaluate(ci, routes_from_ids(ci, exp["optimal_routes"]))
-    rec = next(r for r in _lines(full_run) if r["instance"] == "ex-000-grid" and r["solver"] == "brute")
+    ci = load_instance(TINY / "tiny-02-wh-t4a2.json")
+    ev = get_solver("brute").solve(ci, Budget(time_limit_s=30.0), seed=0).evaluation
+    rec = next(r for r in _lines(full_run) if r["instance"] == "tiny-02-wh-t4a2" and r["solver"] == "brute")
     assert rec["completion_std"] == pytest.approx(float(np.std(ev.completion)))
     assert rec["metrics"]["mean_completion"] == pytest.approx(float(np.mean(ev.completion)))
 
@@ -149,7 +152,8 @@ def test_completion_std_is_the_spread_of_task_completions(full_run):
 def test_summary_figures(full_run):
     """The brute rows have gap 0 to the optimum; rule never beats brute; Wilcoxon is a p-value or n/a."""
     rows = {r["solver"]: r for r in _csv(full_run / "summary.csv", drop=())}
-    assert float(rows["brute"]["mean_gap_opt_pct"]) == 0.0
+    assert float(rows["brute"]["mean_gap_opt_pct"]) == pytest.approx(0.0, abs=1e-9)
+    assert int(rows["brute"]["gap_opt_cells"]) == 8
     assert float(rows["brute"]["solved_share"]) == 1.0
     assert int(rows["brute"]["infeasible"]) == 2 and int(rows["brute"]["failed"]) == 0
     assert float(rows["rule"]["mean_gap_best_pct"]) >= 0.0
@@ -207,13 +211,13 @@ def test_crash_and_hang_are_recorded_and_the_sweep_goes_on(tmp_path):
                HYBRID_SCHED_EXTRA_SOLVERS="boom=fake_bench_solvers:Boom, hang=fake_bench_solvers:Hang,"
                                           "segv=fake_bench_solvers:Segv,linger=fake_bench_solvers:Linger")
     out = tmp_path / "out"
-    res = _bench(str(EXAMPLES / "ex-000-grid.json"), str(EXAMPLES / "ex-005-graph.json"), "--solvers",
+    res = _bench(str(TINY / "tiny-02-wh-t4a2.json"), str(TINY / "tiny-13-graph-t3a1.json"), "--solvers",
                  "boom,hang,segv,linger,rule", "--time-limit", "0.5", "--watchdog-grace", "3", "--jobs", "2",
                  "--out", str(out), "--no-plots", env=env)
     assert res.returncode == 1, res.stderr
     recs = {(r["instance"], r["solver"]): r for r in _lines(out)}
     assert len(recs) == 10
-    for inst in ("ex-000-grid", "ex-005-graph"):
+    for inst in ("tiny-02-wh-t4a2", "tiny-13-graph-t3a1"):
         assert recs[inst, "rule"]["status"] == "feasible"
         assert recs[inst, "linger"]["status"] == "feasible"  # a leftover thread does not hold the worker
         assert recs[inst, "boom"]["status"] == "error"
@@ -253,11 +257,11 @@ def test_summary_is_independent_of_record_order(full_run):
 def test_reference_table_sets_the_gaps(full_run, tmp_path):
     """A reference best_known below every result raises the gaps; accepted column spellings."""
     ref = tmp_path / "optima.csv"
-    ref.write_text("instance,optimal_objective\nex-000-grid,19.6\nex-014-infeasible,\n")
+    ref.write_text("instance,optimal_objective\ntiny-01-wh-t3a1,35.5\ntiny-23-wh-t2a3-infeasible-balance,\n")
     table = bench.read_reference(str(ref))
-    assert table["ex-000-grid"] == bench.Reference(19.6, 19.6)
-    assert table["ex-014-infeasible"] == bench.Reference(None, None)
-    recs = [r for r in _lines(full_run) if r["instance"] == "ex-000-grid" and r["solver"] == "brute"]
+    assert table["tiny-01-wh-t3a1"] == bench.Reference(35.5, 35.5)
+    assert table["tiny-23-wh-t2a3-infeasible-balance"] == bench.Reference(None, None)
+    recs = [r for r in _lines(full_run) if r["instance"] == "tiny-01-wh-t3a1" and r["solver"] == "brute"]
     (row,) = bench.summarize(recs, table)["rows"]
     assert row["mean_gap_opt_pct"] == pytest.approx(100.0) and row["mean_gap_best_pct"] == pytest.approx(100.0)
     flags = tmp_path / "best.csv"
@@ -315,7 +319,7 @@ def test_incomplete_last_line_is_skipped_and_repaired(tmp_path):
 
 def test_bad_usage_exits_2(tmp_path):
     """Unknown solvers and missing suites are one-line usage errors (exit 2)."""
-    res = _bench(str(EXAMPLES / "ex-000-grid.json"), "--solvers", "nosuch", "--out", str(tmp_path / "o"))
+    res = _bench(str(TINY / "tiny-01-wh-t3a1.json"), "--solvers", "nosuch", "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "nosuch" in res.stderr and "Traceback" not in res.stderr
     res = _bench(str(tmp_path / "missing"), "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "no such file" in res.stderr
