@@ -12,9 +12,14 @@ cells that were running, and a rerun skips every cell already recorded.
 
 A cell solves like ``hybrid-sched solve --time-limit T``: the solver comes
 from the registry (:func:`solvers.get_solver`) and gets the CLI's
-:class:`solvers.Budget` (deadline = cell start + ``T`` minus the CLI's output
-reserve; instance loading counts against it). The solution is re-checked with
-:func:`hybrid_sched.solution.check_solution` before it is recorded.
+:class:`solvers.Budget` (deadline = start + ``T`` minus the CLI's output
+reserve; loading and compiling the instance count against it). One
+difference: the clock starts after the solver's module is imported
+(``import_s`` in the record; OR-Tools takes 1-1.5 s to import on the 2-core
+development machine, which would otherwise leave CP-SAT no search time at
+``T = 2``), so that short budgets measure the algorithm, not the import. The
+solution is re-checked with :func:`hybrid_sched.solution.check_solution`
+before it is recorded.
 
 Cell statuses: the solver's ``optimal | feasible | infeasible | unknown``;
 ``refused`` (the solver declined the instance, e.g. brute force above its size
@@ -25,7 +30,10 @@ of the last two are failures: the sweep goes on and exits with code 1.
 The summary (``summary.md``, ``summary.csv``, ``pairwise.csv`` and PNG plots
 under ``plots/``) is a pure function of ``results.jsonl`` and the optional
 reference tables, regenerated at the end of a sweep and by
-``hybrid-sched bench --summarize OUT``. Definitions:
+``hybrid-sched bench --summarize OUT``. It covers every record of the file,
+so several invocations (e.g. brute force on the tiny suite only, the other
+solvers on every suite) can share one ``OUT`` and one summary; each
+invocation's command line is appended to ``OUT/commands.txt``. Definitions:
 
 - *best known* of an instance: the smallest objective of a valid schedule
   (status ``optimal`` or ``feasible``) over every record of the results file
@@ -191,14 +199,19 @@ def _base_record(cell: Cell) -> dict[str, Any]:
     return {"key": cell.key, "suite": cell.suite, "instance": cell.instance_file,
             "instance_file": cell.instance_file, "instance_path": cell.instance_path, "solver": cell.solver,
             "seed": cell.seed, "time_limit_s": cell.time_limit_s, "status": None, "objective": None,
-            "bound": None, "runtime_s": None, "wall_s": None, "metrics": None, "completion_std": None,
+            "bound": None, "runtime_s": None, "wall_s": None, "import_s": None, "metrics": None, "completion_std": None,
             "num_tasks": None, "num_agvs": None, "violations": [], "error": None, "host": host_info(),
             "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
 def run_cell(cell: Cell, *, workers: int = 1, deterministic: bool = False,
-             t_start: float | None = None) -> dict[str, Any]:
+             record: dict[str, Any] | None = None) -> dict[str, Any]:
     """Solve one cell and return its record (raises on solver or input errors).
+
+    The budget's clock starts once the solver's module is imported (recorded
+    as ``import_s``); loading and compiling the instance count against it,
+    as in ``hybrid-sched solve``. The deadline is that start plus
+    ``time_limit_s`` minus the CLI's ``OUTPUT_RESERVE_S``.
 
     Parameters
     ----------
@@ -206,9 +219,9 @@ def run_cell(cell: Cell, *, workers: int = 1, deterministic: bool = False,
         What to run.
     workers, deterministic
         Passed to the :class:`solvers.Budget`, as ``hybrid-sched solve`` does.
-    t_start
-        ``time.monotonic()`` at which the cell started; the deadline is
-        ``t_start + time_limit_s - OUTPUT_RESERVE_S``.
+    record
+        Filled in place as the cell goes (so that a failing cell keeps what
+        was known, e.g. ``import_s``); a new one when None.
     """
     import numpy as np
 
@@ -217,10 +230,12 @@ def run_cell(cell: Cell, *, workers: int = 1, deterministic: bool = False,
     from hybrid_sched.solution import check_solution, solution_to_dict
     from solvers import Budget, get_solver
 
-    t0 = time.monotonic() if t_start is None else t_start
-    rec = _base_record(cell)
-    deadline = t0 + cell.time_limit_s - OUTPUT_RESERVE_S
+    rec = _base_record(cell) if record is None else record
+    t_import = time.monotonic()
     solver = get_solver(cell.solver)
+    t0 = time.monotonic()
+    rec["import_s"] = t0 - t_import
+    deadline = t0 + cell.time_limit_s - OUTPUT_RESERVE_S
     ci = load_instance(cell.instance_path)
     rec.update(instance=ci.instance.name, num_tasks=ci.num_tasks, num_agvs=ci.num_agvs)
     budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
@@ -280,10 +295,10 @@ def _cell_main(cell: Cell, conn, log_path: str, workers: int, deterministic: boo
     faulthandler.enable()
     # If the parent died (SIGKILL), nobody enforces the watchdog: the cell ends itself.
     faulthandler.dump_traceback_later(backstop_s, exit=True)
+    rec = _base_record(cell)
     try:
-        rec = run_cell(cell, workers=workers, deterministic=deterministic, t_start=t0)
+        run_cell(cell, workers=workers, deterministic=deterministic, record=rec)
     except BaseException as exc:  # every failure becomes a record; the sweep goes on
-        rec = _base_record(cell)
         rec.update(status="error", error=_error_text(exc), wall_s=time.monotonic() - t0)
     conn.send(rec)
     conn.close()

@@ -61,6 +61,21 @@ class Linger:
 '''
 
 
+SLOW_IMPORT = '''
+import time
+
+time.sleep(1.5)  # a heavy library import
+IMPORTED_AT = time.monotonic()
+
+
+class SlowImport:
+    name = "slowimport"
+
+    def solve(self, ci, budget, seed=0):
+        raise RuntimeError(f"deadline minus import end = {budget.deadline - IMPORTED_AT:.3f} s")
+'''
+
+
 def _bench(*args: str, env: dict | None = None, wait: bool = True):
     cmd = [sys.executable, "-m", "hybrid_sched.cli", "bench", *args, "--no-progress"]
     if not wait:
@@ -207,16 +222,18 @@ def test_crash_and_hang_are_recorded_and_the_sweep_goes_on(tmp_path):
     A solver that returns but leaves a thread running is recorded normally.
     """
     (tmp_path / "fake_bench_solvers.py").write_text(FAKE_SOLVERS)
+    (tmp_path / "fake_bench_slow.py").write_text(SLOW_IMPORT)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]),
                HYBRID_SCHED_EXTRA_SOLVERS="boom=fake_bench_solvers:Boom, hang=fake_bench_solvers:Hang,"
-                                          "segv=fake_bench_solvers:Segv,linger=fake_bench_solvers:Linger")
+                                          "segv=fake_bench_solvers:Segv,linger=fake_bench_solvers:Linger,"
+                                          "slowimport=fake_bench_slow:SlowImport")
     out = tmp_path / "out"
     res = _bench(str(TINY / "tiny-02-wh-t4a2.json"), str(TINY / "tiny-13-graph-t3a1.json"), "--solvers",
-                 "boom,hang,segv,linger,rule", "--time-limit", "0.5", "--watchdog-grace", "3", "--jobs", "2",
+                 "boom,hang,segv,linger,slowimport,rule", "--time-limit", "0.5", "--watchdog-grace", "3", "--jobs", "2",
                  "--out", str(out), "--no-plots", env=env)
     assert res.returncode == 1, res.stderr
     recs = {(r["instance"], r["solver"]): r for r in _lines(out)}
-    assert len(recs) == 10
+    assert len(recs) == 12
     for inst in ("tiny-02-wh-t4a2", "tiny-13-graph-t3a1"):
         assert recs[inst, "rule"]["status"] == "feasible"
         assert recs[inst, "linger"]["status"] == "feasible"  # a leftover thread does not hold the worker
@@ -226,6 +243,10 @@ def test_crash_and_hang_are_recorded_and_the_sweep_goes_on(tmp_path):
         assert "watchdog" in recs[inst, "hang"]["error"]
         assert recs[inst, "segv"]["status"] == "error"
         assert "SIGSEGV" in recs[inst, "segv"]["error"]
+        # the budget's clock starts after the solver module's import (1.5 s here; T = 0.5 s)
+        slow = recs[inst, "slowimport"]
+        assert slow["import_s"] >= 1.5
+        assert float(slow["error"].split("= ")[1].split(" s")[0]) > 0.0
     (row,) = [r for r in _csv(out / "summary.csv") if r["solver"] == "hang"]
     assert row["failed"] == "2"
     md = (out / "summary.md").read_text()
