@@ -3,42 +3,57 @@
 A second exact model, written independently of the CP-SAT one: a
 three-index arc formulation in which ``x[a, i, j] = 1`` when AGV ``a`` serves
 task ``j`` right after task ``i``, with a start arc ``y[a, j]`` (first task),
-an end arc ``e[a, j]`` (last task) and ``o[a]`` (AGV ``a`` stays idle). Times
-are continuous variables tied to the arcs by big-M constraints in *both*
-directions, so that the model's timetable is the earliest one of spec
-section 3 exactly:
+an end arc ``e[a, j]`` (last task) and ``o[a]`` (AGV ``a`` stays idle). The
+timetable is the earliest one of spec section 3 *exactly*, through a time
+flow: ``tau[a, i, j]`` carries ``C_i`` along the one arc that leaves task
+``i`` (``lb(C_i) x <= tau <= ub(C_i) x``, ``sum of tau out of i = C_i``), so
 
-- ``arr_j = C_i + travel_a(i, j)`` whenever ``x[a, i, j] = 1`` (and likewise
-  from the AGV's start at ``available_at``);
+- ``arr_j = sum_a y[a, j] (available_at_a + start travel) + sum tau[., i, j]
+  + sum x[a, i, j] travel_a(i, j)``;
 - ``S_j = max(arr_j, release_j)`` through a binary ``w_j`` choosing which of
   the two is active (dropped when no arrival can precede the release);
 - ``C_j = S_j + pickup_service + loaded / speed + delivery_service``;
-- ``T_a = C_last + return`` (or ``available_at`` for an idle AGV).
+- ``T_a = sum_j tau[a, j, end] + return travel`` (``available_at`` if idle).
 
 Exactness matters because the soft balance term ``max(0, T_max - zeta *
 T_avg)`` rewards a later ``T_avg``: a model that lets AGVs wait would find
-schedules the evaluator does not accept. Subtours of zero-duration tasks are
-excluded by Miller-Tucker-Zemlin order variables.
+schedules the evaluator does not accept. Subtours through zero-time arcs are
+excluded by Miller-Tucker-Zemlin order variables (along any other arc the
+completion time strictly grows).
+
+Strengthening, none of which cuts off a plan at most as costly as the
+incumbent: the incumbent is the rule plan improved by a short
+relocate/swap descent scored by the evaluator; since every term of ``F`` is
+non-negative, every time is capped at ``F_inc / makespan_weight``; earliest
+completions are propagated, and arcs that cannot meet the cap or a hard due
+time are fixed to 0; busy-time cuts (``T_a`` at least the AGV's travel and
+service time), no 2-cycles, and symmetry breaking among interchangeable AGVs
+(same start, speed, availability and range: idle ones last, first tasks in
+increasing order).
 
 The objective is ``F`` of spec section 4. The linear terms (makespan, mean
 completion, distance, tardiness with ``k = 1``, balance and range penalties
 with ``a = 1``) are exact. A convex power ``t^p`` (tardiness with ``k > 1``,
 penalties with ``a > 1``) is not expressible in a MILP (HiGHS has no MIQP):
 it is replaced by the maximum of tangent lines (an outer approximation, so
-every MILP bound is a valid lower bound on the true optimum), and refined
-adaptively: after each solve the plan found is scored by the evaluator and
-tangents are added at its exact tardiness and penalty values. The loop stops
-when the evaluator's objective of the best plan meets the MILP's proven
-bound (then it is optimal) or when time runs out (then it is ``feasible``,
-with the best bound). It converges in finitely many rounds, since a plan met
-twice is priced exactly the second time. ``stats["approximation"]`` says
-which model was solved.
+every MILP bound is a valid lower bound on the true optimum): tangents at 0,
+on a geometric grid and at the incumbent's values, refined adaptively: after
+each solve to optimality the plan found is scored by the evaluator and
+tangents are added at its exact values. The loop stops when the evaluator's
+objective of the best plan meets the MILP's proven bound (then it is
+optimal) or when time runs out (then it is ``feasible``, with the best
+bound). It converges in finitely many rounds, since a plan met twice is
+priced exactly the second time. ``stats["approximation"]`` says which model
+was solved.
 
 Statuses: ``optimal`` only when HiGHS proves optimality with gap 0 and the
-evaluator's objective of the plan meets the bound; ``infeasible`` only when
-HiGHS proves the (exact) hard-constraint system infeasible; otherwise
-``feasible`` with the best plan, or the rule plan when HiGHS finds nothing in
-time (``unknown`` when that plan breaks a hard constraint).
+evaluator's objective of the plan meets the bound (within
+:data:`OPTIMALITY_TOLERANCE`); ``infeasible`` only when HiGHS proves the
+(exact) hard-constraint system infeasible and no valid plan is known;
+otherwise ``feasible`` with the best plan, or the rule plan when nothing
+valid is found in time (``unknown``: it breaks a hard constraint). The bound
+is the MILP's dual bound minus :data:`OPTIMALITY_TOLERANCE` (relative).
+``budget.workers`` sets HiGHS ``threads``, the seed its ``random_seed``.
 """
 
 from __future__ import annotations
@@ -68,11 +83,21 @@ OPTIMALITY_TOLERANCE = 1e-6
 """Relative (and absolute, below 1) gap between the evaluator's objective and the MILP bound
 accepted as "met"; also what is subtracted from the MILP bound before it is reported."""
 
+TIMINGS = ("bigm", "flow", "both")
+"""How arrival and finish times are tied to the arcs: two-sided big-M rows with bounds-derived
+Ms, the time flow ``tau`` (a stronger LP, slower nodes), or both sets of rows."""
+
+AUTO_PHASES = (("bigm", 0.25), ("both", 0.75))
+"""``timing="auto"``: big-M first (fast proofs, good plans), then, with the cap of the better
+incumbent, both row sets for the rest of the time (stronger bounds)."""
+
 TIME_MARGIN_S = 0.05
 """Seconds kept back from the budget for extraction and evaluation."""
 
-INITIAL_TANGENTS = 6
-"""Tangent lines placed on each convex power term before the first solve."""
+TANGENT_RATIO = 2.0**0.5
+TANGENT_RANGE = 2.0**-14
+"""Initial tangents of each convex power: at 0 and on a geometric grid (ratio TANGENT_RATIO)
+from TANGENT_RANGE times the term's largest possible argument up to it."""
 
 MAX_DESCENT_S = 1.0
 DESCENT_SHARE = 0.05
@@ -147,7 +172,9 @@ class _Power:
 class _Model:
     """The arc MILP of one instance (columns, rows, and the maps back to the plan)."""
 
-    def __init__(self, ci: CompiledInstance, cap: float = math.inf):
+    def __init__(self, ci: CompiledInstance, cap: float = math.inf, timing: str = "bigm"):
+        if timing not in TIMINGS:
+            raise ValueError(f"mip: timing={timing!r}, expected one of {TIMINGS}")
         self.ci = ci
         inst = ci.instance
         obj, con = inst.objective, inst.constraints
@@ -286,19 +313,59 @@ class _Model:
                     for a in range(m):
                         t[self.x[a, i, j]] = float(n)
                     R.row(t, -math.inf, n - 1.0)
-        # Arrival from the start: arr_j = available_at + start travel when y[a, j] = 1.
-        for a in range(m):
+        self.tau, self.tau_end = {}, {}
+        if timing in ("bigm", "both"):
+            # Arrival from the start: arr_j = available_at + start travel when y[a, j] = 1.
+            for a in range(m):
+                for j in range(n):
+                    self._eq_if(self.arr[j], {}, float(avail[a] + start_len[a, j] / v[a]), {self.y[a, j]: 1.0})
+            # Arrival after a task: arr_j = C_i + travel_a(i, j) when some x[a, i, j] = 1.
+            for i in range(n):
+                for j in range(n):
+                    if i != j:
+                        travel = {self.x[a, i, j]: -float(arc_len[i, j] / v[a]) for a in range(m)}
+                        travel[self.c[i]] = -1.0
+                        self._eq_if(self.arr[j], travel, 0.0, {self.x[a, i, j]: 1.0 for a in range(m)})
+            # Valid cut: arrival after the earliest completion of the predecessor.
             for j in range(n):
-                c = float(avail[a] + start_len[a, j] / v[a])
-                self._eq_if(self.arr[j], {}, c, {self.y[a, j]: 1.0})
-        # Arrival after a task: arr_j = C_i + travel_a(i, j) when some x[a, i, j] = 1.
-        for i in range(n):
+                t = {self.arr[j]: 1.0}
+                for a in range(m):
+                    _add(t, self.y[a, j], -float(avail[a] + start_len[a, j] / v[a]))
+                    for i in range(n):
+                        if i != j:
+                            _add(t, self.x[a, i, j], -float(min_c[i] + arc_len[i, j] / v[a]))
+                R.row(t, 0.0, math.inf)
+        if timing in ("flow", "both"):
+            # Time flow: tau[a, i, k] carries C_i along the arc leaving task i (0 on the other arcs),
+            # so arrivals and finish times are exact linear sums (stronger than big-M rows).
+            self.tau = {}
+            for (a, i, k), col in self.x.items():
+                self.tau[a, i, k] = R.var(0.0, R.upper[self.c[i]] if R.upper[col] > 0 else 0.0)
+            self.tau_end = {(a, j): R.var(0.0, R.upper[self.c[j]] if R.upper[self.e[a, j]] > 0 else 0.0)
+                            for a in range(m) for j in range(n)}
+            for (a, i, k), col in self.x.items():
+                self._link(self.tau[a, i, k], col, i)
+            for (a, j), col in self.e.items():
+                self._link(self.tau_end[a, j], col, j)
+            # C_i leaves task i on its one outgoing arc.
+            for i in range(n):
+                t = {self.c[i]: -1.0}
+                for a in range(m):
+                    t[self.tau_end[a, i]] = 1.0
+                    for k in range(n):
+                        if k != i:
+                            t[self.tau[a, i, k]] = 1.0
+                R.row(t, 0.0, 0.0)
+            # Arrival: from the start at available_at + travel, or C_i + travel_a(i, j).
             for j in range(n):
-                if i == j:
-                    continue
-                travel = {self.x[a, i, j]: -float(arc_len[i, j] / v[a]) for a in range(m)}
-                travel[self.c[i]] = -1.0
-                self._eq_if(self.arr[j], travel, 0.0, {self.x[a, i, j]: 1.0 for a in range(m)})
+                t = {self.arr[j]: 1.0}
+                for a in range(m):
+                    _add(t, self.y[a, j], -float(avail[a] + start_len[a, j] / v[a]))
+                    for i in range(n):
+                        if i != j:
+                            _add(t, self.tau[a, i, j], -1.0)
+                            _add(t, self.x[a, i, j], -float(arc_len[i, j] / v[a]))
+                R.row(t, 0.0, 0.0)
         # Pickup start S_j = max(arr_j, release_j): S_j >= both, and <= the one w_j picks.
         for j in range(n):
             if j in self.w:
@@ -319,20 +386,22 @@ class _Model:
             R.row(t, float(dur[j]), float(dur[j]))
         # Finish time: T_a = C_last + return travel, or available_at when idle.
         for a in range(m):
-            for j in range(n):
-                self._eq_if(self.T[a], {self.c[j]: -1.0}, float(ret_len[a, j] / v[a]), {self.e[a, j]: 1.0})
-            R.row({self.T[a]: 1.0, self.o[a]: Tcap - float(avail[a])}, -math.inf, Tcap)
+            if timing in ("bigm", "both"):
+                for j in range(n):
+                    self._eq_if(self.T[a], {self.c[j]: -1.0}, float(ret_len[a, j] / v[a]), {self.e[a, j]: 1.0})
+                R.row({self.T[a]: 1.0, self.o[a]: Tcap - float(avail[a])}, -math.inf, Tcap)
+                t = {self.T[a]: 1.0}
+                for j in range(n):
+                    _add(t, self.e[a, j], -float(min_c[j] + ret_len[a, j] / v[a]))
+                R.row(t, 0.0, math.inf)
+            if timing in ("flow", "both"):
+                t = {self.T[a]: 1.0, self.o[a]: -float(avail[a])}
+                for j in range(n):
+                    t[self.tau_end[a, j]] = -1.0
+                    t[self.e[a, j]] = -float(ret_len[a, j] / v[a])
+                R.row(t, 0.0, 0.0)
             R.row({self.Tmax: 1.0, self.T[a]: -1.0}, 0.0, math.inf)
-        # Valid cuts (tighten the LP): arrival after the earliest completion of the predecessor,
-        # and every AGV busy at least its travel and service time (no waiting counted).
-        for j in range(n):
-            t = {self.arr[j]: 1.0}
-            for a in range(m):
-                _add(t, self.y[a, j], -float(avail[a] + start_len[a, j] / v[a]))
-                for i in range(n):
-                    if i != j:
-                        _add(t, self.x[a, i, j], -float(min_c[i] + arc_len[i, j] / v[a]))
-            R.row(t, 0.0, math.inf)
+        # Valid cut (tightens the LP): every AGV is busy at least its travel and service time.
         for a in range(m):
             t = {self.T[a]: 1.0}
             for j in range(n):
@@ -395,8 +464,16 @@ class _Model:
         for pw in self.powers:
             if pw.p != 1.0:
                 top = self.R.upper[pw.t]
-                for f in np.linspace(0.0, 1.0, INITIAL_TANGENTS):
-                    self.initial_cuts.append((pw, float(f * top)))
+                points = [0.0]
+                if top > 0:
+                    p = top * TANGENT_RANGE
+                    while p < top:
+                        points.append(p)
+                        p *= TANGENT_RATIO
+                    points.append(top)
+                for point in points:
+                    pw.points.append(point)
+                    self.initial_cuts.append((pw, point))
 
     @property
     def exact(self) -> bool:
@@ -412,7 +489,7 @@ class _Model:
         return t
 
     def _eq_if(self, lhs: int, rest: dict[int, float], const: float, ind: dict[int, float]) -> None:
-        """Rows making ``lhs + rest == const`` whenever the indicator sum ``ind`` is 1."""
+        """Rows making ``lhs + rest == const`` whenever the indicator sum ``ind`` is 1 (big-M)."""
         t = dict(rest)
         _add(t, lhs, 1.0)
         # The big-Ms are the range of the left side when the indicator is 0, from column bounds.
@@ -432,6 +509,12 @@ class _Model:
             _add(hi, col, m_hi * val)
         self.R.row(lo, const - m_lo, math.inf)
         self.R.row(hi, -math.inf, const + m_hi)
+
+    def _link(self, tau: int, arc: int, task: int) -> None:
+        """``lb(C_task) * arc <= tau <= ub(C_task) * arc``: tau is C_task on the arc used, else 0."""
+        R = self.R
+        R.row({tau: 1.0, arc: -R.upper[self.c[task]]}, -math.inf, 0.0)
+        R.row({tau: 1.0, arc: -R.lower[self.c[task]]}, 0.0, math.inf)
 
     def tangent(self, pw: _Power, t0: float) -> tuple[dict[int, float], float]:
         """The tangent of ``t^p`` at ``t0`` as ``q - p t0^(p-1) t >= -(p-1) t0^p``."""
@@ -464,11 +547,15 @@ class _Model:
                 continue
             val[self.y[a, route[0]]] = 1.0
             val[self.e[a, route[-1]]] = 1.0
+            if self.tau_end:
+                val[self.tau_end[a, route[-1]]] = float(ev.completion[route[-1]])
             prev_c = float(ci.available_at[a])
             for pos, j in enumerate(route):
                 if pos:
                     i = route[pos - 1]
                     val[self.x[a, i, j]] = 1.0
+                    if self.tau:
+                        val[self.tau[a, i, j]] = float(ev.completion[i])
                     arr = float(ev.completion[i]) + self.arc_len[i, j] / v[a]
                 else:
                     arr = prev_c + self.start_len[a, j] / v[a]
@@ -505,31 +592,77 @@ class MipSolver:
     ----------
     log_to_console
         Let HiGHS print its log (on stderr).
+    timing
+        ``"auto"`` (default: the phases of :data:`AUTO_PHASES`) or one of :data:`TIMINGS`.
     """
 
     name = "mip"
 
-    def __init__(self, log_to_console: bool = False):
+    def __init__(self, log_to_console: bool = False, timing: str = "auto"):
+        if timing not in TIMINGS + ("auto",):
+            raise ValueError(f"mip: timing={timing!r}, expected one of {TIMINGS}")
         self.log_to_console = log_to_console
+        self.timing = timing
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
-        import highspy
-
         t0 = time.perf_counter()
-        rule_routes = dispatch_shortest_first(ci)
-        rule_ev = evaluate(ci, rule_routes)
+        rule_ev = evaluate(ci, dispatch_shortest_first(ci))
         # Incumbent: the rule plan improved by a short descent (it prunes the MILP search).
         search_s = min(MAX_DESCENT_S, DESCENT_SHARE * budget.remaining())
         improved = _descend(ci, rule_ev, time.monotonic() + search_s)
-        best: Evaluation | None = improved if improved.is_valid else None
-        best_source = "rule" if improved.routes == rule_ev.routes else "rule+descent"
+        run = _Run(best=improved if improved.is_valid else None,
+                   source="rule" if improved.routes == rule_ev.routes else "rule+descent")
+        phases = [(self.timing, 1.0)] if self.timing != "auto" else list(AUTO_PHASES)
+        for k, (timing, share) in enumerate(phases):
+            left = budget.remaining() - TIME_MARGIN_S
+            if left <= 0 or run.proven or run.infeasible:
+                break
+            last = k == len(phases) - 1
+            phase_deadline = time.monotonic() + (left if last else share * left)
+            self._phase(ci, run, timing, phase_deadline, budget, seed)
+
+        stats = {
+            "model": "arc MILP (HiGHS)",
+            "timing": self.timing,
+            "approximation": "none: exact MILP" if run.exact else
+                             "tangent outer approximation of convex powers, refined adaptively",
+            "milp_bound": run.lower if math.isfinite(run.lower) else None,
+            "plan_from": run.source,
+            "phases": run.phases,
+        }
+        runtime = time.perf_counter() - t0
+        best = run.best
+        if run.infeasible:
+            if best is not None:  # a valid plan contradicts HiGHS: numerical trouble, claim nothing
+                log.warning("mip: HiGHS reports infeasible but a valid plan exists")
+                return build_solution(ci, self.name, best.routes, "feasible", runtime_s=runtime,
+                                      seed=seed, stats=stats)
+            return build_solution(ci, self.name, None, "infeasible", runtime_s=runtime, seed=seed, stats=stats)
+        bound = None
+        if math.isfinite(run.lower):
+            bound = run.lower - _tol(run.lower)
+            if best is not None:
+                bound = min(bound, best.objective)
+        if best is None:
+            # No valid plan known: show the attempt with the fewest broken constraints.
+            return build_solution(ci, self.name, improved.routes, "unknown", bound=bound, runtime_s=runtime,
+                                  seed=seed, stats=stats)
+        return build_solution(ci, self.name, best.routes, "optimal" if run.proven else "feasible", bound=bound,
+                              runtime_s=runtime, seed=seed, stats=stats)
+
+    def _phase(self, ci: CompiledInstance, run: "_Run", timing: str, deadline: float, budget: Budget,
+               seed: int) -> None:
+        """Build the model for the current incumbent and solve it (with tangent rounds) until the deadline."""
+        import highspy
+
+        best = run.best
         cap = math.inf
         mk_w = ci.instance.objective.makespan
         if best is not None and mk_w > 0:
             cap = (best.objective + _tol(best.objective)) / mk_w
-        model = _Model(ci, cap)
+        model = _Model(ci, cap, timing)
+        run.exact = model.exact
         R = model.R
-
         with _stdout_to_stderr():
             h = highspy.Highs()
         h.setOptionValue("output_flag", bool(self.log_to_console))
@@ -556,98 +689,69 @@ class MipSolver:
                            for b in R.integer]
         h.passModel(lp)
         num_cuts = 0
-        for pw, t0_ in model.initial_cuts:
-            terms, lo = model.tangent(pw, t0_)
-            h.addRow(lo, math.inf, len(terms), np.array(list(terms), dtype=np.int32),
-                     np.array(list(terms.values())))
+        for pw, point in model.initial_cuts:
+            _add_row(h, *model.tangent(pw, point))
             num_cuts += 1
+        if best is not None:
+            num_cuts += _add_tangents(h, model, best)
 
-        lower = -math.inf
-        proven = False
-        infeasible = False
-        rounds = 0
         statuses: list[str] = []
         while True:
-            left = budget.remaining() - TIME_MARGIN_S
+            left = min(deadline - time.monotonic(), budget.remaining() - TIME_MARGIN_S)
             if left <= 0:
                 break
-            h.setOptionValue("time_limit", float(h.getRunTime() + left))
-            if best is not None:
-                h.setSolution(_solution(highspy, model.values_of(best)))
+            h.setOptionValue("time_limit", float(left))  # per run (getRunTime is cumulative)
+            if run.best is not None:
+                h.setSolution(_solution(highspy, model.values_of(run.best)))
             h.run()
-            rounds += 1
             status = h.getModelStatus()
             statuses.append(h.modelStatusToString(status))
             if status == highspy.HighsModelStatus.kInfeasible:
-                infeasible = True
+                run.infeasible = True
                 break
             info = h.getInfo()
             if info.mip_dual_bound is not None and math.isfinite(info.mip_dual_bound):
-                lower = max(lower, float(info.mip_dual_bound))
+                run.lower = max(run.lower, float(info.mip_dual_bound))
             found = None
             if info.primal_solution_status == 2:  # kSolutionStatusFeasible
                 found = evaluate(ci, model.routes_from(h.getSolution().col_value))
-                if found.is_valid and (best is None or found.objective < best.objective):
-                    best, best_source = found, "mip"
+                if found.is_valid and (run.best is None or found.objective < run.best.objective):
+                    run.best, run.source = found, f"mip ({timing})"
             if status != highspy.HighsModelStatus.kOptimal:
                 break
-            if best is not None and best.objective <= lower + _tol(best.objective):
-                proven = True
+            if run.best is not None and run.best.objective <= run.lower + _tol(run.best.objective):
+                run.proven = True
                 break
             if model.exact:
                 # HiGHS proved gap 0 but the evaluator disagrees: report honestly, claim nothing.
                 log.warning("mip: HiGHS optimum %.9g but the evaluator scores its plan %.9g",
-                            lower, found.objective if found else math.nan)
+                            run.lower, found.objective if found else math.nan)
                 break
             # Refine the tangents where the plan found (and the best one) actually lie.
-            new = 0
-            for ev in {id(e): e for e in (found, best) if e is not None}.values():
-                for pw, point in model.power_points(ev):
-                    if any(abs(point - q) <= 1e-9 * max(1.0, abs(q)) for q in pw.points):
-                        continue
-                    pw.points.append(point)
-                    terms, lo = model.tangent(pw, point)
-                    h.addRow(lo, math.inf, len(terms), np.array(list(terms), dtype=np.int32),
-                             np.array(list(terms.values())))
-                    new += 1
+            new = sum(_add_tangents(h, model, ev) for ev in {id(e): e for e in (found, run.best) if e}.values())
             num_cuts += new
             if new == 0:
-                log.warning("mip: tangent refinement stalled at bound %.9g", lower)
+                log.warning("mip: tangent refinement stalled at bound %.9g", run.lower)
                 break
+        run.phases.append({
+            "timing": timing, "highs": h.version(), "cap": cap if math.isfinite(cap) else None,
+            "columns": len(R.lower), "rows": h.getNumRow(), "binaries": int(sum(R.integer)),
+            "interchangeable_agv_pairs": model.twins, "arcs_fixed_to_zero": model.fixed,
+            "tangent_cuts": num_cuts, "highs_status": statuses, "seconds": round(h.getRunTime(), 3),
+        })
 
-        stats = {
-            "model": "arc MILP (HiGHS %s)" % h.version(),
-            "interchangeable_agv_pairs": model.twins,
-            "arcs_fixed_to_zero": model.fixed,
-            "horizon": model.H,
-            "approximation": "none: exact MILP" if model.exact else
-                             "tangent outer approximation of convex powers, refined adaptively",
-            "columns": len(R.lower),
-            "rows": h.getNumRow(),
-            "binaries": int(sum(R.integer)),
-            "rounds": rounds,
-            "tangent_cuts": num_cuts,
-            "highs_status": statuses,
-            "milp_bound": lower if math.isfinite(lower) else None,
-            "plan_from": best_source if best is not None else None,
-        }
-        runtime = time.perf_counter() - t0
-        if infeasible:
-            if best is not None:  # a valid plan contradicts HiGHS: numerical trouble, claim nothing
-                log.warning("mip: HiGHS reports infeasible but a valid plan exists")
-                return build_solution(ci, self.name, best.routes, "feasible", runtime_s=runtime,
-                                      seed=seed, stats=stats)
-            return build_solution(ci, self.name, None, "infeasible", runtime_s=runtime, seed=seed, stats=stats)
-        bound = None
-        if math.isfinite(lower):
-            bound = lower - _tol(lower)
-            if best is not None:
-                bound = min(bound, best.objective)
-        if best is None:
-            return build_solution(ci, self.name, rule_routes, "unknown", bound=None, runtime_s=runtime,
-                                  seed=seed, stats=stats)
-        return build_solution(ci, self.name, best.routes, "optimal" if proven else "feasible", bound=bound,
-                              runtime_s=runtime, seed=seed, stats=stats)
+
+@dataclass
+class _Run:
+    """What the phases of one solve share: the incumbent, the best bound and the verdicts."""
+
+    best: Evaluation | None
+    source: str
+    lower: float = -math.inf
+    proven: bool = False
+    infeasible: bool = False
+    exact: bool = True
+    phases: list[dict] = field(default_factory=list)
 
 
 def _better(a: Evaluation, b: Evaluation) -> bool:
@@ -688,6 +792,22 @@ def _descend(ci: CompiledInstance, ev: Evaluation, deadline: float) -> Evaluatio
                 best, improved = trial, True
                 break
     return best
+
+
+def _add_row(h, terms: dict[int, float], lower: float) -> None:
+    h.addRow(lower, math.inf, len(terms), np.array(list(terms), dtype=np.int32), np.array(list(terms.values())))
+
+
+def _add_tangents(h, model: _Model, ev: Evaluation) -> int:
+    """Tangents of every convex power at the plan's values (where none is yet); returns how many."""
+    new = 0
+    for pw, point in model.power_points(ev):
+        if any(abs(point - q) <= 1e-9 * max(1.0, abs(q)) for q in pw.points):
+            continue
+        pw.points.append(point)
+        _add_row(h, *model.tangent(pw, point))
+        new += 1
+    return new
 
 
 def _tol(x: float) -> float:
