@@ -27,7 +27,8 @@ cap: not a failure); ``error`` (an exception, a nonzero exit, a signal, or a
 solution the checker rejects) and ``timeout`` (killed by the watchdog). Both
 of the last two are failures: the sweep goes on and exits with code 1.
 
-The summary (``summary.md``, ``summary.csv``, ``pairwise.csv`` and PNG plots
+The summary (``summary.md``, ``summary.csv``, ``pairwise.csv``, per-instance
+``instances.csv`` and PNG plots
 under ``plots/``) is a pure function of ``results.jsonl`` and the optional
 reference tables, regenerated at the end of a sweep and by
 ``hybrid-sched bench --summarize OUT``. It covers every record of the file,
@@ -668,6 +669,8 @@ SUMMARY_COLUMNS = (
 )
 PAIR_COLUMNS = ("suite", "time_limit_s", "solver_a", "solver_b", "pairs", "wins_a", "losses_a", "ties",
                 "only_a", "only_b", "wilcoxon_p")
+INSTANCE_COLUMNS = ("suite", "time_limit_s", "solver", "instance", "cells", "statuses", "mean_objective",
+                    "best_known", "optimum", "gap_best_pct", "gap_opt_pct", "mean_runtime_s")
 _FIGURES = ("makespan", "mean_completion", "mean_tardiness", "tardiness_penalty", "penalty",
             "throughput_per_hour", "distance", "balance_ratio")
 
@@ -751,7 +754,23 @@ def summarize(records: Sequence[dict], reference: dict[str, Reference] | None = 
                               "only_b": len(set(mb) - set(ma)), "wilcoxon_p": _wilcoxon(xa, xb)})
     failures = [{"key": r["key"], "status": r["status"], "error": r.get("error")}
                 for r in records if r["status"] in FAILED_STATUSES]
-    return {"rows": rows, "pairs": pairs, "failures": failures, "references": refs, "means": means}
+    per_instance = []
+    cells: dict[tuple, list[dict]] = defaultdict(list)
+    for r in records:
+        cells[(r["suite"], float(r["time_limit_s"]), r["solver"], r["instance"])].append(r)
+    for (suite, t, solver, inst), recs in sorted(cells.items()):
+        ref = refs[(suite, inst)]
+        mean = means.get((suite, t, solver), {}).get(inst)
+        per_instance.append({
+            "suite": suite, "time_limit_s": t, "solver": solver, "instance": inst, "cells": len(recs),
+            "statuses": " ".join(sorted(r["status"] for r in recs)), "mean_objective": mean,
+            "best_known": ref.best_known, "optimum": ref.optimal,
+            "gap_best_pct": None if mean is None or ref.best_known is None else _gap(mean, ref.best_known),
+            "gap_opt_pct": None if mean is None or ref.optimal is None else _gap(mean, ref.optimal),
+            "mean_runtime_s": _mean([r.get("runtime_s") for r in recs]),
+        })
+    return {"rows": rows, "pairs": pairs, "failures": failures, "references": refs, "means": means,
+            "instances": per_instance}
 
 
 def _fmt(value: Any) -> str:
@@ -817,6 +836,7 @@ def write_summary(out_dir: str | os.PathLike, reference: dict[str, Reference] | 
     summary = summarize(records, reference)
     _write_csv(out / "summary.csv", SUMMARY_COLUMNS, summary["rows"])
     _write_csv(out / "pairwise.csv", PAIR_COLUMNS, summary["pairs"])
+    _write_csv(out / "instances.csv", INSTANCE_COLUMNS, summary["instances"])
     tmp = out / "summary.md.tmp"
     tmp.write_text(_markdown(summary, str(results)), encoding="utf-8")
     os.replace(tmp, out / "summary.md")

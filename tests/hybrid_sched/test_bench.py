@@ -176,6 +176,17 @@ def test_summary_figures(full_run):
     assert (pair["solver_a"], pair["solver_b"]) == ("brute", "rule")
     assert int(pair["losses_a"]) == 0 and int(pair["pairs"]) == 4
     assert int(pair["wins_a"]) + int(pair["ties"]) == 4
+    per = {(r["solver"], r["instance"]): r for r in _csv(full_run / "instances.csv", drop=())}
+    assert len(per) == 10
+    for (solver, inst), r in per.items():
+        want = _expected(inst)
+        if want is None:
+            assert r["mean_objective"] == "" and r["optimum"] == ""
+        else:
+            assert float(r["optimum"]) == pytest.approx(want)
+            assert float(r["gap_opt_pct"]) >= -1e-9
+            if solver == "brute":
+                assert r["statuses"] == "optimal optimal" and float(r["gap_opt_pct"]) == pytest.approx(0, abs=1e-9)
     md = (full_run / "summary.md").read_text()
     assert "| tiny5 | 5 | brute |" in md and "## Failed cells" in md
     for png in ("gap_vs_time_tiny5.png", "profile_tiny5_T5.png"):
@@ -214,6 +225,8 @@ def test_sigkill_then_resume_equals_uninterrupted(full_run, suite, tmp_path):
     assert len(keys) == 20 and set(keys.values()) == {1}
     assert _csv(out / "summary.csv") == _csv(full_run / "summary.csv")
     assert _csv(out / "pairwise.csv") == _csv(full_run / "pairwise.csv")
+    assert _csv(out / "instances.csv", drop=("mean_runtime_s",)) == _csv(full_run / "instances.csv",
+                                                                         drop=("mean_runtime_s",))
 
 
 def test_crash_and_hang_are_recorded_and_the_sweep_goes_on(tmp_path):
