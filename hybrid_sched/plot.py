@@ -189,8 +189,7 @@ def plot_solution(ci: CompiledInstance, doc: Mapping[str, Any], output: str | Pa
                      hatch="///" if k == "wait" else None, label=SEGMENT_LABELS[k]) for k in SEGMENT_COLORS
                if k != "return" or inst.constraints.return_to_start]
     handles.append(Patch(fill=False, edgecolor="red", lw=1.6, label="late task (red tick: due time)"))
-    ax_g.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=4, fontsize=8,
-                frameon=False)
+    ax_g.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     metrics = doc.get("metrics") or {}
     head = title or (f"{doc['instance']} - {doc['solver']} ({doc['status']})" +
                      (f", objective {metrics['objective']:.6g}, makespan {metrics['makespan']:.6g}"
