@@ -98,6 +98,7 @@ from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE, evaluate
 from hybrid_sched.solution import Solution, build_solution
 from solvers.base import Budget
+from solvers.cpsat_routes import TooManyLabels, enumerate_columns, solve_master
 from solvers.rule import dispatch_shortest_first
 
 logger = logging.getLogger(__name__)
@@ -113,6 +114,12 @@ MAX_OBJECTIVE_ACTIVITY = 2**60
 
 CERTIFIED_GAP = 1e-5
 """Largest relative gap ``(objective - bound) / max(1, objective)`` that is still reported optimal."""
+
+ROUTE_MAX_TASKS = 14
+"""Largest instance on which the route-enumeration model is tried."""
+
+QUICK_SHARE, QUICK_S = 0.15, 1.5
+"""Before the route model: the circuit model runs this share of the budget, at most this many seconds."""
 
 EXTRACT_MARGIN_S = 0.05
 """Seconds kept from the budget for reading the solution and building the result."""
@@ -266,6 +273,9 @@ class CpSatSolver:
     exact_timetable
         Force (True) or drop (False) the exact earliest-timetable equalities; None
         (default) keeps them exactly where idling could pay: soft or hard balance.
+    routes
+        Use the route-enumeration (set-partitioning) model on instances of at most
+        :data:`ROUTE_MAX_TASKS` tasks.
     log_search
         Let CP-SAT log its search to stderr.
     parameters
@@ -275,7 +285,8 @@ class CpSatSolver:
     name = "cpsat"
 
     def __init__(self, no_overlap: bool = True, symmetry: bool = True, exact_timetable: bool | None = None,
-                 log_search: bool = False, parameters: dict | None = None):
+                 routes: bool = True, log_search: bool = False, parameters: dict | None = None):
+        self.routes = routes
         self.parameters = dict(parameters or {})
         self.exact_timetable = exact_timetable
         self.no_overlap = no_overlap
@@ -285,87 +296,186 @@ class CpSatSolver:
     # ------------------------------------------------------------------ solve
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         t0 = time.perf_counter()
-        inst = ci.instance
         rule_routes = dispatch_shortest_first(ci)
         rule_ev = evaluate(ci, rule_routes)
-        incumbent = rule_ev.objective if rule_ev.is_valid else math.inf
-        built = _Model(ci, incumbent, self.no_overlap, self.symmetry, self.exact_timetable)
-        built.hint(rule_routes)
-        build_s = time.perf_counter() - t0
+        best = _Incumbent()
+        best.offer(rule_ev, rule_routes, "rule")
+        stats: dict = {"rule_objective": rule_ev.objective if rule_ev.is_valid else None}
+        lower = -math.inf  # proven lower bound of the real optimum
+        lower_exact = True  # False when the bound rests on an approximated model
+        infeasible = False
+        use_routes = self.routes and ci.num_tasks <= ROUTE_MAX_TASKS
 
-        solver = cp_model.CpSolver()
-        prm = solver.parameters
+        # phase 1: the circuit model; short when the route model follows (it finds good plans fast,
+        # and their value prunes the route enumeration)
         left = budget.remaining() - EXTRACT_MARGIN_S
-        prm.max_time_in_seconds = max(0.001, left)
-        prm.random_seed = int(seed) % (2**31)
-        prm.relative_gap_limit = 0.0
-        prm.absolute_gap_limit = 0.0
-        if budget.deterministic:
-            prm.num_workers = 1
-            prm.max_deterministic_time = max(0.001, left)
-        else:
-            prm.num_workers = int(budget.workers)
-        prm.log_search_progress = self.log_search
-        for key, value in self.parameters.items():
-            setattr(prm, key, value)
-        if left > 0:
-            code = solver.solve(built.model)
-        else:
-            code = cp_model.UNKNOWN
-        status_name = solver.status_name(code)
+        limit = min(left * QUICK_SHARE, QUICK_S) if use_routes else left
+        circ = self._circuit(ci, budget, seed, limit, best, stats)
+        if circ.infeasible:
+            infeasible = True
+        elif circ.bound is not None:
+            lower, lower_exact = circ.bound, circ.exact
+        done = infeasible or best.certified(lower)
 
-        stats = built.stats()
-        stats.update(cp_status=status_name, build_s=round(build_s, 4),
-                     cp_wall_s=round(solver.wall_time, 4) if left > 0 else 0.0,
-                     cp_deterministic_time=round(solver.deterministic_time, 4) if left > 0 else 0.0,
-                     num_workers=prm.num_workers, rule_objective=rule_ev.objective if rule_ev.is_valid else None)
+        # phase 2: route enumeration and the set-partitioning model (a relaxation when the soft
+        # balance is priced by finish upper bounds); then, if a soft balance keeps the gap open,
+        # the balance-exact enumeration (weaker dominance, exact finishes)
+        con = ci.instance.constraints
+        exact_ok = con.balance == "soft" and con.mu > 0 and ci.num_agvs > 1
+        for balance_exact in (False, True):
+            if done or not use_routes or budget.remaining() <= 2 * EXTRACT_MARGIN_S:
+                break
+            if balance_exact and not (exact_ok and best.valid):
+                break
+            res = self._routes(ci, budget, seed, best, stats, balance_exact)
+            if res is not None:
+                if res.bound == math.inf and not best.valid:
+                    infeasible = True
+                elif res.bound is not None and math.isfinite(res.bound) and res.bound > lower:
+                    lower, lower_exact = res.bound, True
+                    stats["bound_source"] = "route_exact" if balance_exact else "route"
+            done = infeasible or best.certified(lower)
 
-        routes = None
-        if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-            routes = built.routes(solver)
-            stats["model_objective"] = solver.objective_value / built.q
-            stats["model_bound"] = solver.best_objective_bound / built.q
-            stats["num_conflicts"] = solver.num_conflicts
-            stats["num_branches"] = solver.num_branches
+        # phase 3: the circuit model again with what is left, from the best plan
+        if not done and use_routes and budget.remaining() > 0.25:
+            circ = self._circuit(ci, budget, seed, budget.remaining() - EXTRACT_MARGIN_S, best, stats)
+            if circ.infeasible:
+                infeasible = True
+            elif circ.bound is not None and circ.bound > lower:
+                lower, lower_exact = circ.bound, circ.exact
+                stats["bound_source"] = "circuit"
 
-        status, bound = "unknown", None
-        chosen = None
-        if routes is not None:
-            ev = evaluate(ci, routes)
-            stats["cpsat_plan_objective"] = ev.objective  # the evaluator's value of CP-SAT's own plan
-            cands = [(ev, routes, "cpsat")]
-            if rule_ev.is_valid:
-                cands.append((rule_ev, rule_routes, "rule"))
-            valid = [c for c in cands if c[0].is_valid]
-            if valid:
-                best = min(valid, key=lambda c: c[0].objective)
-                chosen = best[1]
-                stats["schedule_from"] = best[2]
-                u = best[0].objective
-                b_scaled = solver.best_objective_bound / built.q
-                err = built.model_error(u)
-                bound = min(u, b_scaled - err)
-                stats["model_error_bound"] = err
-                gap = (u - bound) / max(1.0, abs(u))
-                stats["certified_gap"] = gap
-                exact = not built.approximations
-                if code == cp_model.OPTIMAL and exact and gap <= CERTIFIED_GAP:
-                    status = "optimal"
-                else:
-                    status = "feasible"
-            else:
-                chosen = routes  # shown with its violations, never claimed
-                stats["schedule_from"] = "cpsat"
-        elif code == cp_model.INFEASIBLE and not built.narrowed:
-            status = "infeasible"
+        stats["schedule_from"] = best.source
+        if infeasible:
+            status, chosen, bound = "infeasible", None, None
+        elif best.valid:
+            chosen = best.routes
+            u = best.objective
+            bound = min(u, lower) if math.isfinite(lower) else None
+            if bound is not None:
+                stats["certified_gap"] = (u - bound) / max(1.0, abs(u))
+            status = "optimal" if best.certified(lower) and lower_exact else "feasible"
         else:
-            if code == cp_model.INFEASIBLE:
-                logger.warning("cpsat: model with incumbent-narrowed domains is infeasible; keeping the rule plan")
-            chosen = rule_routes
-            stats["schedule_from"] = "rule"
-            status = "feasible" if rule_ev.is_valid else "unknown"
+            chosen, bound = best.routes, None  # shown with its violations, never claimed
+            status = "unknown"
         return build_solution(ci, self.name, chosen, status, bound=bound,
                               runtime_s=time.perf_counter() - t0, seed=seed, stats=stats)
+
+    def _parameters(self, budget: Budget, seed: int, limit: float) -> dict:
+        """CP-SAT parameters for one solve of at most ``limit`` seconds."""
+        prm = {"max_time_in_seconds": max(0.001, limit), "random_seed": int(seed) % (2**31),
+               "relative_gap_limit": 0.0, "absolute_gap_limit": 0.0, "log_search_progress": self.log_search}
+        if budget.deterministic:
+            prm["num_workers"] = 1
+            prm["max_deterministic_time"] = max(0.001, limit)
+        else:
+            prm["num_workers"] = int(budget.workers)
+        prm.update(self.parameters)
+        return prm
+
+    def _circuit(self, ci: CompiledInstance, budget: Budget, seed: int, limit: float, best: "_Incumbent",
+                 stats: dict) -> "_CircuitResult":
+        """One solve of the circuit model (warm-started from the best plan); offers its plan to ``best``."""
+        t0 = time.perf_counter()
+        incumbent = best.objective if best.valid else math.inf
+        built = _Model(ci, incumbent, self.no_overlap, self.symmetry, self.exact_timetable)
+        built.hint(best.routes)
+        stats.update(built.stats())
+        stats["build_s"] = round(time.perf_counter() - t0, 4)
+        limit = min(limit, budget.remaining() - EXTRACT_MARGIN_S)
+        if limit <= 0:
+            stats["cp_status"] = "NOT_RUN"
+            return _CircuitResult(False, None, not built.approximations)
+        solver = cp_model.CpSolver()
+        prm = self._parameters(budget, seed, limit)
+        for key, value in prm.items():
+            setattr(solver.parameters, key, value)
+        code = solver.solve(built.model)
+        stats.update(cp_status=solver.status_name(code), cp_wall_s=round(solver.wall_time, 4),
+                     cp_deterministic_time=round(solver.deterministic_time, 4), num_workers=prm["num_workers"])
+        if code == cp_model.INFEASIBLE:
+            if not built.narrowed:
+                return _CircuitResult(True, None, True)
+            logger.warning("cpsat: circuit model with incumbent-narrowed domains is infeasible; keeping the plan")
+            return _CircuitResult(False, None, True)
+        if code not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+            return _CircuitResult(False, None, not built.approximations)
+        routes = built.routes(solver)
+        ev = evaluate(ci, routes)
+        stats.update(model_objective=solver.objective_value / built.q,
+                     model_bound=solver.best_objective_bound / built.q, cpsat_plan_objective=ev.objective,
+                     num_conflicts=solver.num_conflicts, num_branches=solver.num_branches)
+        best.offer(ev, routes, "cpsat")
+        bound = None
+        if best.valid:
+            u = best.objective
+            err = built.model_error(u)
+            stats["model_error_bound"] = err
+            bound = min(u, solver.best_objective_bound / built.q - err)
+        return _CircuitResult(False, bound, not built.approximations)
+
+    def _routes(self, ci: CompiledInstance, budget: Budget, seed: int, best: "_Incumbent", stats: dict,
+                balance_exact: bool = False):
+        """Route enumeration and the set-partitioning model; offers its plan to ``best``."""
+        t0 = time.perf_counter()
+        incumbent = best.objective if best.valid else math.inf
+        reserve = max(0.2, 0.1 * budget.remaining())
+        groups: dict[tuple, list[int]] = {}
+        for a, agv in enumerate(ci.instance.agvs):
+            groups.setdefault((agv.start, agv.speed, agv.available_at, agv.max_distance), []).append(a)
+        columns: list = [None] * ci.num_agvs
+        tag = "route_exact" if balance_exact else "route"
+        try:
+            for members in groups.values():
+                cols = enumerate_columns(ci, members[0], incumbent, lambda: budget.remaining() < reserve,
+                                         balance_exact=balance_exact)
+                for a in members:
+                    columns[a] = cols
+        except TooManyLabels as exc:
+            stats[f"{tag}_enumeration"] = f"stopped: {exc}"
+            return None
+        enum_s = time.perf_counter() - t0
+        limit = budget.remaining() - EXTRACT_MARGIN_S
+        if limit <= 0:
+            return None
+        res = solve_master(ci, columns, [g for g in groups.values() if len(g) > 1],
+                           self._parameters(budget, seed, limit), incumbent)
+        stats.update({f"{tag}_columns": res.num_columns, f"{tag}_enum_s": round(enum_s, 4),
+                      f"{tag}_cp_status": res.cp_status, f"{tag}_cp_wall_s": round(res.wall_s, 4),
+                      f"{tag}_model_objective": res.model_objective, f"{tag}_model_bound": res.bound})
+        if res.routes is not None:
+            ev = evaluate(ci, res.routes)
+            stats[f"{tag}_plan_objective"] = ev.objective
+            best.offer(ev, res.routes, "routes")
+        return res
+
+
+@dataclass
+class _CircuitResult:
+    infeasible: bool
+    bound: float | None
+    exact: bool
+
+
+class _Incumbent:
+    """The best plan seen: valid plans by objective; an invalid one only while no valid one exists."""
+
+    def __init__(self) -> None:
+        self.valid = False
+        self.objective = math.inf
+        self.routes = None
+        self.source = None
+
+    def offer(self, ev, routes, source: str) -> None:
+        if ev.is_valid:
+            if not self.valid or ev.objective < self.objective:
+                self.valid, self.objective, self.routes, self.source = True, ev.objective, ev.routes, source
+        elif not self.valid and (self.routes is None or source != "rule"):
+            self.routes, self.source = ev.routes, source
+
+    def certified(self, lower: float) -> bool:
+        """The best plan is within :data:`CERTIFIED_GAP` of a proven lower bound."""
+        return self.valid and (self.objective - lower) <= CERTIFIED_GAP * max(1.0, abs(self.objective))
 
 
 class _Model:

@@ -4,10 +4,11 @@
   infeasibility verdicts, also as exit code 3 of ``hybrid-sched solve``.
 - On tiny random instances (every map form, squared tardiness, soft and hard
   constraints, ranges, return legs) it equals the brute-force optimum and its
-  bound never exceeds it; with decimal data (exact at the chosen resolution)
-  it says ``optimal``.
-- Its own objective (``stats["model_objective"]``) agrees with the
-  evaluator's within the rounding-error bound it states.
+  bound never exceeds it, and says ``optimal``; so does the circuit model
+  alone on decimal data (exact at the chosen resolution).
+- The circuit model's own objective (``stats["model_objective"]``) agrees
+  with the evaluator's within the rounding-error bound it states; the route
+  model's value of its plan never exceeds the real one (it is a relaxation).
 - A hard deadline met exactly (irrational travel times) is not declared
   infeasible: the scaled model is a relaxation.
 - ``Budget(deterministic=True)`` gives the same schedule twice; a budget too
@@ -52,9 +53,29 @@ def test_examples_optimum_or_infeasible(path: Path) -> None:
     assert sol.status in ("optimal", "feasible")
     assert _close(sol.objective, opt), (sol.objective, opt)
     assert sol.bound is not None and sol.bound <= opt * (1 + 1e-9) + 1e-9
-    # CP-SAT proved its scaled model, so what is left is the stated rounding gap
+    assert sol.status == "optimal"
+    assert sol.stats["certified_gap"] <= CERTIFIED_GAP
+
+
+@pytest.mark.parametrize("path", EXAMPLE_FILES, ids=lambda p: p.stem)
+def test_examples_circuit_model_alone(path: Path) -> None:
+    """The circuit model alone (no route enumeration) reaches every example's optimum or verdict.
+
+    Its certificate rests on the rounding-error bound, so inexact data (speeds like
+    1.38, euclidean maps) may leave it ``feasible`` with a bound within 1e-3.
+    """
+    expected = json.loads(path.with_name(path.stem + ".expected.json").read_text())
+    sol = CpSatSolver(routes=False).solve(load_instance(path), Budget(time_limit_s=30.0), seed=0)
+    opt = expected.get("optimal_objective")
+    if opt is None:
+        assert sol.status == "infeasible"
+        return
+    assert _close(sol.objective, opt), (sol.objective, opt)
     assert sol.stats["cp_status"] == "OPTIMAL"
+    assert sol.bound <= opt * (1 + 1e-9) + 1e-9
     assert (sol.objective - sol.bound) / max(1.0, sol.objective) <= 1e-3
+    if sol.stats["delta_t"] == 0.0:
+        assert sol.status == "optimal"
 
 
 @pytest.mark.parametrize("name", ["ex-013-hard-deadlines", "ex-014-infeasible"])
@@ -112,15 +133,16 @@ def _random_instance(seed: int, *, decimal: bool) -> dict:
     }
 
 
-CASES = [(seed, dec) for seed in range(8) for dec in (True, False)]
+CASES = [(seed, dec, routes) for seed in range(8) for dec in (True, False) for routes in (True, False)]
 
 
-@pytest.mark.parametrize(("seed", "decimal"), CASES, ids=[f"s{s}-{'dec' if d else 'real'}" for s, d in CASES])
-def test_equals_brute_force(seed: int, decimal: bool) -> None:
-    """cpsat equals the brute-force optimum; bound <= optimum; decimal data are proved optimal."""
+@pytest.mark.parametrize(("seed", "decimal", "routes"), CASES,
+                         ids=[f"s{s}-{'dec' if d else 'real'}-{'routes' if r else 'circuit'}" for s, d, r in CASES])
+def test_equals_brute_force(seed: int, decimal: bool, routes: bool) -> None:
+    """cpsat equals the brute-force optimum; bound <= optimum; it says optimal (circuit alone: on decimal data)."""
     ci = compile_instance(parse_instance(_random_instance(seed, decimal=decimal)))
     brute = BruteForceSolver().solve(ci, Budget(time_limit_s=60.0), seed=0)
-    sol = CpSatSolver().solve(ci, Budget(time_limit_s=30.0), seed=0)
+    sol = CpSatSolver(routes=routes).solve(ci, Budget(time_limit_s=30.0), seed=0)
     if brute.status == "infeasible":
         assert sol.status == "infeasible"
         return
@@ -128,8 +150,9 @@ def test_equals_brute_force(seed: int, decimal: bool) -> None:
     assert sol.status in ("optimal", "feasible"), sol.stats
     assert _close(sol.objective, brute.objective), (sol.objective, brute.objective)
     assert sol.bound <= brute.objective * (1 + 1e-9) + 1e-9
-    if decimal:
+    if routes or decimal:
         assert sol.status == "optimal"
+    if decimal:
         assert sol.stats["delta_t"] < 1e-9
     if sol.status == "optimal":
         assert sol.stats["certified_gap"] <= CERTIFIED_GAP
@@ -139,12 +162,24 @@ def test_equals_brute_force(seed: int, decimal: bool) -> None:
 def test_model_objective_matches_evaluator(seed: int, decimal: bool) -> None:
     """CP-SAT's own (unscaled) objective is the evaluator's, within the rounding bound it states."""
     ci = compile_instance(parse_instance(_random_instance(seed, decimal=decimal)))
-    sol = CpSatSolver().solve(ci, Budget(time_limit_s=30.0), seed=0)
+    sol = CpSatSolver(routes=False).solve(ci, Budget(time_limit_s=30.0), seed=0)
     real = sol.stats["cpsat_plan_objective"]  # the evaluator on CP-SAT's own plan
     diff = abs(sol.stats["model_objective"] - real)
     assert diff <= sol.stats["model_error_bound"] + 1e-9 * max(1.0, real)
     if decimal:
         assert diff <= 1e-9 * max(1.0, real)
+
+
+@pytest.mark.parametrize("seed", [1, 5, 7])
+def test_route_model_is_a_relaxation(seed: int) -> None:
+    """The set-partitioning model's value of its own plan is at most the plan's real objective."""
+    ci = compile_instance(parse_instance(_random_instance(seed, decimal=False)))
+    sol = CpSatSolver(parameters={}).solve(ci, Budget(time_limit_s=30.0), seed=0)
+    if "route_plan_objective" not in sol.stats:
+        pytest.skip("the circuit model closed the gap before the route model ran")
+    real = sol.stats["route_plan_objective"]
+    assert sol.stats["route_model_objective"] <= real * (1 + 1e-9) + 1e-9
+    assert sol.stats["route_model_bound"] <= sol.objective * (1 + 1e-9) + 1e-9
 
 
 def test_tight_hard_deadline_is_not_infeasible() -> None:
