@@ -144,10 +144,12 @@ class RoutingSolver:
         horizon = float(max(ci.available_at.max(), ci.release.max())) + float(
             ((length.max(axis=0)[: 2 * n] / speed.min()) + service[: 2 * n]).sum()) + float(length.max() / speed.min())
         cap = int(math.ceil(horizon * TIME_RES)) + 1
-        time_cbs = []
-        for a in range(m):
-            tt = np.rint((service[:, None] + length / speed[a]) * TIME_RES).astype(np.int64)
-            time_cbs.append(routing.RegisterTransitMatrix(tt.tolist()))
+        # One transit matrix per distinct speed (fleets usually share a few speeds).
+        by_speed: dict[float, int] = {}
+        for sp in sorted(set(speed.tolist())):
+            tt = np.rint((service[:, None] + length / sp) * TIME_RES).astype(np.int64)
+            by_speed[sp] = routing.RegisterTransitMatrix(tt.tolist())
+        time_cbs = [by_speed[sp] for sp in speed.tolist()]
         routing.AddDimensionWithVehicleTransits(time_cbs, cap, cap, False, "time")
         time_dim = routing.GetDimensionOrDie("time")
         for a in range(m):
@@ -210,16 +212,22 @@ class RoutingSolver:
 
         rule_routes = dispatch_shortest_first(ci)
         rule_ev = evaluate(ci, rule_routes)
-        left = budget.remaining() - TIME_MARGIN_S - (time.perf_counter() - t0) * 0.1
         stats: dict = {"time_res": TIME_RES, "cost_res": COST_RES, "metaheuristic": self.metaheuristic,
                        "seed_unused": True}
         found: Evaluation | None = None
         status_name = "ROUTING_NOT_SOLVED"
-        if left > 0.01:
-            params.time_limit.FromMilliseconds(max(1, int(left * 1000)))
+        hint = None
+        if budget.remaining() > TIME_MARGIN_S:
+            # Closing the model and reading the hint take time on large instances: the search
+            # limit is set after them.
+            params.time_limit.FromMilliseconds(max(1, int((budget.remaining() - TIME_MARGIN_S) * 1000)))
+            routing.CloseModelWithParameters(params)
             hint_routes = [[index[2 * j + s] for j in r for s in (0, 1)] for r in rule_routes]
             hint = routing.ReadAssignmentFromRoutes(hint_routes, True)
             stats["hinted"] = hint is not None
+        left = budget.remaining() - TIME_MARGIN_S
+        if left > 0.01:
+            params.time_limit.FromMilliseconds(max(1, int(left * 1000)))
             if hint is not None:
                 assignment = routing.SolveFromAssignmentWithParameters(hint, params)
             else:
