@@ -118,6 +118,9 @@ CERTIFIED_GAP = 1e-5
 ROUTE_MAX_TASKS = 14
 """Largest instance on which the route-enumeration model is tried."""
 
+PRESOLVE_MAX_TASKS = 20
+"""Above this many tasks the circuit model is solved without CP-SAT presolve."""
+
 QUICK_SHARE, QUICK_S = 0.15, 1.5
 """Before the route model: the circuit model runs this share of the budget, at most this many seconds."""
 
@@ -388,6 +391,10 @@ class CpSatSolver:
             return _CircuitResult(False, None, not built.approximations)
         solver = cp_model.CpSolver()
         prm = self._parameters(budget, seed, limit)
+        if ci.num_tasks > PRESOLVE_MAX_TASKS and "cp_model_presolve" not in self.parameters:
+            # presolve of a big circuit model (n^2 arcs per AGV) can eat a short budget whole
+            # before the hinted plan is even improved
+            prm["cp_model_presolve"] = False
         for key, value in prm.items():
             setattr(solver.parameters, key, value)
         code = solver.solve(built.model)
@@ -559,7 +566,8 @@ class _Model:
         C = [md.new_int_var(int(first_done[j]), H, f"C[{j}]") for j in range(n)]
         T = [md.new_int_var(int(sc.avail[a]), H, f"T[{a}]") for a in range(m)]
         tmax = md.new_int_var(int(sc.avail.max()), H, "Tmax")
-        self.S, self.C, self.T, self.tmax = S, C, T, tmax
+        self.S, self.C, self.T, self.tmax, self.A = S, C, T, tmax, A
+        self.sym_groups: list[list[int]] = []
         ret_on = con.return_to_start
 
         # -- constraints: timetable ----------------------------------------------------
@@ -612,6 +620,7 @@ class _Model:
                 if len(members) < 2:
                     continue
                 self.num_symmetry_groups += 1
+                self.sym_groups.append(members)
                 u = {}
                 for a in members:
                     prev = None
@@ -766,8 +775,14 @@ class _Model:
         return self.coef_rel_err * (u + delta) + delta
 
     def hint(self, routes) -> None:
-        """Warm start from a plan (arcs, times)."""
-        md, n = self.model, self.n
+        """Warm start from a plan: arcs, assignment and the model's own times (a complete hint)."""
+        md, n, sc = self.model, self.n, self.sc
+        routes = [tuple(r) for r in routes]
+        # identical AGVs: hand the routes out in the order the symmetry constraint wants
+        for members in self.sym_groups:
+            rs = sorted((routes[a] for a in members), key=lambda r: min(r) if r else n)
+            for a, r in zip(members, rs):
+                routes[a] = r
         on = set()
         for a, r in enumerate(routes):
             prev = -1
@@ -778,11 +793,27 @@ class _Model:
                 on.add((a, prev, n))
         for key, lit in self.x.items():
             md.add_hint(lit, key in on)
+        ret_on = self.ci.instance.constraints.return_to_start
+        finish = []
         for a in range(self.m):
             served = set(routes[a])
             for j in range(n):
                 md.add_hint(self.y[a][j], j in served)
             md.add_hint(self._used[a], bool(routes[a]))
+            t, prev = int(sc.avail[a]), -1
+            for j in routes[a]:
+                arrive = t + int(sc.empty[a, prev + 1, j])
+                start = max(arrive, int(sc.release[j])) if self.exact_timetable else max(arrive, int(self.S[j].proto.domain[0]))
+                md.add_hint(self.A[j], arrive)
+                md.add_hint(self.S[j], start)
+                t = start + int(sc.proc[a, j])
+                md.add_hint(self.C[j], t)
+                prev = j
+            if routes[a] and ret_on:
+                t += int(sc.ret[a, prev])
+            md.add_hint(self.T[a], t)
+            finish.append(t)
+        md.add_hint(self.tmax, max(finish))
 
     def routes(self, solver: cp_model.CpSolver) -> tuple[tuple[int, ...], ...]:
         """Task orders read off the arc literals of a solution."""

@@ -216,3 +216,27 @@ def test_no_time_returns_rule_schedule() -> None:
     assert sol.status == "feasible"
     assert sol.stats["schedule_from"] == "rule"
     assert sol.evaluation.is_valid
+
+
+TINY = Path(__file__).resolve().parents[2] / "instances" / "tiny"
+
+
+def _tiny_optima() -> list[dict]:
+    import csv
+
+    path = TINY / "optima.csv"
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.parametrize("row", _tiny_optima(), ids=lambda r: r["instance"])
+def test_tiny_suite_equals_brute_force_optima(row: dict) -> None:
+    """Every instance of instances/tiny: cpsat says optimal with the brute-force optimum (or infeasible)."""
+    sol = CpSatSolver().solve(load_instance(TINY / f"{row['instance']}.json"), Budget(time_limit_s=30.0), seed=0)
+    if row["status"] == "infeasible":
+        assert sol.status == "infeasible"
+        return
+    assert sol.status == "optimal"
+    assert _close(sol.objective, float(row["optimal_objective"]))
