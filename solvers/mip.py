@@ -15,6 +15,14 @@ flow: ``tau[a, i, j]`` carries ``C_i`` along the one arc that leaves task
 - ``C_j = S_j + pickup_service + loaded / speed + delivery_service``;
 - ``T_a = sum_j tau[a, j, end] + return travel`` (``available_at`` if idle).
 
+The big-M alternative (``timing="bigm"``: two-sided rows
+``arr_j - C_i - travel = 0`` whenever the arc is used, each M the range of
+the row from column bounds) solves small models faster; the time flow gives
+a stronger LP. The default ``timing="auto"`` spends a quarter of the time on
+the big-M model, then rebuilds with both row sets under the (better)
+incumbent's cap for the rest (:data:`AUTO_PHASES`); the best bound of any
+phase is kept, as each is a valid bound.
+
 Exactness matters because the soft balance term ``max(0, T_max - zeta *
 T_avg)`` rewards a later ``T_avg``: a model that lets AGVs wait would find
 schedules the evaluator does not accept. Subtours through zero-time arcs are
@@ -69,6 +77,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.errors import SolverRefusedError
 from hybrid_sched.evaluator import Evaluation, evaluate
 from hybrid_sched.solution import Solution, build_solution
 from solvers.base import Budget
@@ -98,6 +107,10 @@ TANGENT_RATIO = 2.0**0.5
 TANGENT_RANGE = 2.0**-14
 """Initial tangents of each convex power: at 0 and on a geometric grid (ratio TANGENT_RATIO)
 from TANGENT_RANGE times the term's largest possible argument up to it."""
+
+MAX_ARCS = 200_000
+"""Largest number of arc variables ``num_agvs * num_tasks**2`` the solver accepts (beyond it
+building the model alone outlasts any sensible budget; use cpsat or routing)."""
 
 MAX_DESCENT_S = 1.0
 DESCENT_SHARE = 0.05
@@ -605,6 +618,11 @@ class MipSolver:
         self.timing = timing
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
+        arcs = ci.num_agvs * ci.num_tasks**2
+        if arcs > MAX_ARCS:
+            raise SolverRefusedError(
+                f"--solver mip: {ci.num_tasks} tasks x {ci.num_agvs} AGVs needs {arcs:,} arc variables, "
+                f"above the cap of {MAX_ARCS:,}; use cpsat or routing")
         t0 = time.perf_counter()
         rule_ev = evaluate(ci, dispatch_shortest_first(ci))
         # Incumbent: the rule plan improved by a short descent (it prunes the MILP search).

@@ -9,11 +9,12 @@ from pathlib import Path
 import pytest
 
 from hybrid_sched.compiled import compile_instance
+from hybrid_sched.errors import SolverRefusedError
 from hybrid_sched.instance import load_instance, parse_instance
 from hybrid_sched.solution import check_solution, solution_to_dict
 from solvers.base import Budget
 from solvers.brute import BruteForceSolver
-from solvers.mip import MipSolver
+from solvers.mip import MAX_ARCS, MipSolver
 
 EXAMPLES = Path("/work/shared/spec/examples")
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
@@ -76,6 +77,26 @@ def test_mip_equals_brute_force(seed):
         assert sol.bound <= brute.objective + 1e-9
 
 
+@pytest.mark.parametrize("timing", ["bigm", "flow", "both"])
+@pytest.mark.parametrize("seed", range(3))
+def test_mip_every_timing_model_is_exact(timing, seed):
+    """Each way of tying times to arcs (big-M, time flow, both) gives the brute-force optimum."""
+    rng = random.Random(3000 + seed)
+    ci = compile_instance(parse_instance(tiny_instance(rng, 4, 2)))
+    brute = BruteForceSolver().solve(ci, Budget(time_limit_s=60.0))
+    sol = MipSolver(timing=timing).solve(ci, Budget(time_limit_s=30.0))
+    assert sol.status == brute.status
+    assert sol.stats["phases"][0]["timing"] == timing
+    if brute.objective is not None:
+        assert sol.objective == pytest.approx(brute.objective, rel=1e-6, abs=1e-9)
+
+
+def test_mip_rejects_an_unknown_timing():
+    """A misspelt model option is an error naming it, not a silent default."""
+    with pytest.raises(ValueError, match="timing"):
+        MipSolver(timing="big-m")
+
+
 def test_mip_zero_duration_tasks_need_no_time_to_order():
     """Tasks with zero services at one node (no timing can order them): MTZ keeps routes whole."""
     doc = {
@@ -105,3 +126,17 @@ def test_mip_tiny_time_limit_returns_an_honest_plan():
     assert sol.status in ("feasible", "unknown")
     assert sol.evaluation is not None
     assert check_solution(ci, solution_to_dict(ci, sol)).problems == ()
+
+
+def test_mip_refuses_models_beyond_its_size_cap():
+    """Above MAX_ARCS arc variables the solver refuses (naming the alternative), it does not hang."""
+    num_tasks = int((MAX_ARCS / 3) ** 0.5) + 1
+    doc = {
+        "format": "hybrid-sched/instance@1", "name": "big", "map": {"metric": "euclidean",
+        "nodes": [{"id": "A", "x": 0, "y": 0}, {"id": "B", "x": 1, "y": 0}]},
+        "agvs": [{"id": f"a{a}", "start": "A"} for a in range(3)],
+        "tasks": [{"id": f"t{j}", "pickup": "A", "delivery": "B"} for j in range(num_tasks)],
+    }
+    ci = compile_instance(parse_instance(doc))
+    with pytest.raises(SolverRefusedError, match="cpsat or routing"):
+        MipSolver().solve(ci, Budget(time_limit_s=1.0))
