@@ -647,6 +647,10 @@ class MipSolver:
             "milp_bound": run.lower if math.isfinite(run.lower) else None,
             "plan_from": run.source,
             "phases": run.phases,
+            "stop_reason": "optimal" if run.proven else "infeasible" if run.infeasible else
+                           "time_limit" if budget.remaining() <= TIME_MARGIN_S + 1e-3 or any(
+                               "Time limit" in st for ph in run.phases for st in ph["highs_status"])
+                           else "stalled",
         }
         runtime = time.perf_counter() - t0
         best = run.best

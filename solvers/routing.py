@@ -36,6 +36,9 @@ routing plan and the rule plan that seeds it.
 
 The routing solver is deterministic for a model: the seed is recorded and
 otherwise unused, and it runs on one thread whatever ``budget.workers`` is.
+The search stops at the time limit or, when ``budget.iterations`` is set, after
+that many solutions (``solution_limit``, reproducible run to run);
+``stats["stop_reason"]`` says which.
 It never claims ``optimal`` or ``infeasible``.
 """
 
@@ -228,10 +231,18 @@ class RoutingSolver:
         left = budget.remaining() - TIME_MARGIN_S
         if left > 0.01:
             params.time_limit.FromMilliseconds(max(1, int(left * 1000)))
+            if budget.iterations is not None:
+                # A work limit makes the search reproducible (same model, same solutions).
+                params.solution_limit = max(1, int(budget.iterations))
+            search_t0 = time.monotonic()
             if hint is not None:
                 assignment = routing.SolveFromAssignmentWithParameters(hint, params)
             else:
                 assignment = routing.SolveWithParameters(params)
+            searched = time.monotonic() - search_t0
+            stats["search_s"] = round(searched, 3)
+            stats["stop_reason"] = "time_limit" if searched >= 0.95 * left else \
+                "solution_limit" if budget.iterations is not None else "search_done"
             status_name = routing_enums_pb2.RoutingSearchStatus.Value.Name(routing.status())
             if status_name == "ROUTING_INVALID":
                 raise SolverBugError(f"solver {self.name!r}: OR-Tools rejects the routing model (ROUTING_INVALID)")
