@@ -3,6 +3,7 @@
 Usage::
 
     python -m solvers.bench_cpsat instances/small --time-limit 60 --out instances/small/cpsat_proofs.csv
+    python -m solvers.bench_cpsat --from instances/small/cpsat_proofs.csv --optima instances/small/optima.csv
 
 Every ``*.json`` instance of the folder (sorted by name) is solved once by
 :class:`solvers.cpsat.CpSatSolver`; one CSV row per instance is written (and
@@ -92,16 +93,52 @@ def run(folder: Path, time_limit_s: float, out: Path, workers: int, seed: int, c
     return rows
 
 
+OPTIMA_COLUMNS = ["instance", "num_tasks", "num_agvs", "optimal_objective", "status", "proof_time_s", "command"]
+
+
+def read_results(path: Path) -> tuple[list[dict], str]:
+    """Rows and the ``# command:`` line of a result file written by :func:`run`."""
+    lines = path.read_text().splitlines()
+    command = next((ln[len("# command: "):] for ln in lines if ln.startswith("# command: ")), "")
+    body = [ln for ln in lines if not ln.startswith("#")]
+    return list(csv.DictReader(body)), command
+
+
+def write_optima(rows: list[dict], command: str, path: Path) -> int:
+    """Write the proven rows (``optimal`` or ``infeasible``) as an optima table; return how many."""
+    proved = [r for r in rows if r["status"] in ("optimal", "infeasible")]
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=OPTIMA_COLUMNS)
+        writer.writeheader()
+        for r in proved:
+            writer.writerow({"instance": r["instance"], "num_tasks": r["num_tasks"], "num_agvs": r["num_agvs"],
+                             "optimal_objective": r["objective"], "status": r["status"],
+                             "proof_time_s": r["proof_time_s"], "command": command})
+    return len(proved)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m solvers.bench_cpsat", description=__doc__.split("\n\n")[0])
-    p.add_argument("folder", type=Path, help="folder of instance files")
+    p.add_argument("folder", type=Path, nargs="?", help="folder of instance files")
     p.add_argument("--time-limit", type=float, default=60.0, help="seconds per instance (default 60)")
-    p.add_argument("--out", type=Path, required=True, help="CSV file to write")
+    p.add_argument("--out", type=Path, help="CSV file to write")
+    p.add_argument("--optima", type=Path, help="also write the table of proven optima here")
+    p.add_argument("--from", dest="from_csv", type=Path, help="take the rows from this result file (no solving)")
     p.add_argument("--workers", type=int, default=2, help="CP-SAT workers (default 2)")
     p.add_argument("--seed", type=int, default=0, help="CP-SAT random seed (default 0)")
     args = p.parse_args(argv)
-    command = "python -m solvers.bench_cpsat " + " ".join(sys.argv[1:] if argv is None else argv)
-    run(args.folder, args.time_limit, args.out, args.workers, args.seed, command)
+    if args.from_csv is not None:
+        if args.optima is None:
+            p.error("--from needs --optima")
+        rows, command = read_results(args.from_csv)
+    else:
+        if args.folder is None or args.out is None:
+            p.error("give FOLDER and --out (or --from with --optima)")
+        command = "python -m solvers.bench_cpsat " + " ".join(sys.argv[1:] if argv is None else argv)
+        rows = run(args.folder, args.time_limit, args.out, args.workers, args.seed, command)
+    if args.optima is not None:
+        count = write_optima(rows, command, args.optima)
+        print(f"{args.optima}: {count} proven of {len(rows)}", file=sys.stderr)
     return 0
 
 

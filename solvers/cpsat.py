@@ -1,13 +1,37 @@
-"""Exact CP-SAT model of assignment and sequencing (OR-Tools).
+"""Exact CP-SAT models of assignment and sequencing (OR-Tools).
 
-The model (fixed sections, as in the OR-Tools samples)
--------------------------------------------------------
+Two models, run in three phases within ``budget.remaining()``:
+
+1. the *circuit model* below (one ``add_circuit`` per AGV), warm-started from
+   the shortest-distance-first rule; on instances of at most
+   :data:`ROUTE_MAX_TASKS` tasks it runs only briefly (:data:`QUICK_SHARE` of
+   the budget, at most :data:`QUICK_S` seconds), to find a good incumbent;
+2. on those instances, the *route model* of :mod:`solvers.cpsat_routes`:
+   a labelling enumeration of non-dominated routes per AGV (pruned by the
+   incumbent) and a set-partitioning CP-SAT model over them, built as a
+   relaxation, so that its proven bound is a lower bound of the real optimum
+   with no rounding argument; when a soft balance penalty keeps the gap
+   open, a second enumeration with balance-aware dominance makes the
+   set-partitioning model exact;
+3. the circuit model again with the time left, from the best plan, when no
+   certificate was reached.
+
+Every plan is timed by the evaluator; the reported ``bound`` is the best
+proven lower bound of the real objective; ``optimal`` is claimed only when
+the best valid plan is within :data:`CERTIFIED_GAP` (relative) of it, and the
+bound does not rest on an approximation (below). ``stats`` records each
+phase (``cp_status``, ``route_*``, ``route_exact_*``), the resolution, the
+rounding-error bounds, ``bound_source`` and ``certified_gap``.
+
+The circuit model (fixed sections, as in the OR-Tools samples)
+--------------------------------------------------------------
 Data
     Every duration is an integer number of *ticks*: ``1 tick = 1 / time_scale``
-    time units, with ``time_scale = 10**p`` the largest power of ten that keeps
-    the horizon (an upper bound on every completion time of every plan) below
-    :data:`MAX_TIME_TICKS` (:data:`MAX_TIME_TICKS_POWERS` when a squared or
-    higher term exists). Per AGV ``a`` and task ``j``: the empty travel into
+    time units, with ``time_scale = 10**p`` the smallest power of ten at which
+    every duration is an integer (decimal data), else the largest one that
+    keeps the horizon (an upper bound on every completion time of every plan)
+    below :data:`MAX_TIME_TICKS` and every power term (squared tardiness or
+    balance excess, bounded through the incumbent) below :data:`MAX_PRODUCT`. Per AGV ``a`` and task ``j``: the empty travel into
     ``j`` from every possible predecessor (the AGV's start or another task's
     delivery), the task's processing ``pickup_service + loaded travel +
     delivery_service``, the return leg. Lengths (distance weight, range
@@ -57,8 +81,8 @@ Extract
     The routes are read off the arcs; objective, figures and status checks
     come from the evaluator through :func:`build_solution`.
 
-Rounding and what the statuses mean
------------------------------------
+Rounding and what the statuses mean (circuit model)
+---------------------------------------------------
 Rounding each duration to the nearest tick moves a model time away from the
 real one by at most ``delta_t`` (recorded in ``stats``): the sum, over the
 tasks, of the largest rounding error of any way of reaching and processing
@@ -70,17 +94,27 @@ whose real objective is at most ``U`` can exceed that real objective. If
 CP-SAT proves the scaled objective ``>= B`` then every plan better than the
 best one found (real objective ``U``) has a real objective ``>= B - E(U)``,
 so ``bound = min(U, B - E(U))`` is a proven lower bound of the real optimum.
-The status is ``optimal`` only when CP-SAT proves OPTIMAL (relative and
-absolute gap limits 0), every exponent is an integer (the model is exact up
-to rounding) and the certified gap ``(U - bound) / max(1, U)`` is at most
-:data:`CERTIFIED_GAP`; otherwise a valid schedule is ``feasible`` with that
-bound. Integer data at the chosen resolution (grid maps, speed 1, integer
+CP-SAT runs with relative and absolute gap limits 0. The bound counts as
+exact only when every exponent is an integer (a non-integer one is relaxed by
+tangents, recorded in ``stats["approximation"]``, and then the solve is never
+called optimal); ``optimal`` needs the certified gap ``(U - bound) / max(1,
+U)`` to be at most :data:`CERTIFIED_GAP`, else a valid schedule is
+``feasible`` with that bound. Integer data at the chosen resolution (grid maps, speed 1, integer
 services) round without error, and then ``E`` is only coefficient rounding.
 ``infeasible`` is reported only when CP-SAT proves the relaxed model
 infeasible (and no domain was narrowed by an incumbent's value). A model
 solution that breaks a hard constraint under the evaluator (possible, as the
 model is relaxed by the rounding error) is returned as ``unknown`` with its
 violations, unless a valid schedule is at hand.
+
+Determinism
+-----------
+With ``budget.deterministic`` every CP-SAT solve uses one worker and a
+deterministic-time limit (``max_deterministic_time``) equal to its wall-clock
+share, and the route enumeration is deterministic; the same seed then gives
+the same schedule whenever every phase ends by proof or by its deterministic
+limit. It can differ when the wall clock stops a phase first (a heavily
+loaded machine) or stops the enumeration.
 """
 
 from __future__ import annotations
@@ -446,7 +480,8 @@ class CpSatSolver:
         if limit <= 0:
             return None
         res = solve_master(ci, columns, [g for g in groups.values() if len(g) > 1],
-                           self._parameters(budget, seed, limit), incumbent)
+                           self._parameters(budget, seed, limit), incumbent,
+                           deadline=budget.deadline - EXTRACT_MARGIN_S)
         stats.update({f"{tag}_columns": res.num_columns, f"{tag}_enum_s": round(enum_s, 4),
                       f"{tag}_cp_status": res.cp_status, f"{tag}_cp_wall_s": round(res.wall_s, 4),
                       f"{tag}_model_objective": res.model_objective, f"{tag}_model_bound": res.bound})

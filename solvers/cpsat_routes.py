@@ -33,6 +33,7 @@ Everything here is private to the ``cpsat`` solver.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -297,7 +298,7 @@ class MasterResult:
 
 
 def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list[list[int]],
-                 parameters: dict, incumbent: float = math.inf) -> MasterResult:
+                 parameters: dict, incumbent: float = math.inf, deadline: float | None = None) -> MasterResult:
     """Pick one column per AGV covering every task once, minimising the relaxed objective.
 
     Every quantity that raises the objective is rounded down to integers and the
@@ -345,10 +346,10 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
         up = [math.ceil(col.finish_up * qt) for col in cols]
         t_hi = max(fin + [avail[a]])
         ta = md.new_int_var(0, max(t_hi, avail[a]), f"T[{a}]")
-        md.add(ta == avail[a] + sum((f - avail[a]) * lit for f, lit in zip(fin, lits)))
+        md.add(ta == avail[a] + cp_model.LinearExpr.weighted_sum(lits, [f - avail[a] for f in fin]))
         tu_hi = max(up + [avail[a]])
         tua = md.new_int_var(0, max(tu_hi, avail[a]), f"Tup[{a}]")
-        md.add(tua == avail[a] + sum((u - avail[a]) * lit for u, lit in zip(up, lits)))
+        md.add(tua == avail[a] + cp_model.LinearExpr.weighted_sum(lits, [u - avail[a] for u in up]))
         t_vars.append(ta)
         tup_vars.append(tua)
     for j in range(n):
@@ -357,13 +358,13 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
     for members in groups:
         for a, b in zip(members, members[1:]):
             big = len(columns[a]) + 1
-            ka = sum((c + 1) * lit for c, lit in enumerate(z[a])) + big * (1 - sum(z[a]))
-            kb = sum((c + 1) * lit for c, lit in enumerate(z[b])) + big * (1 - sum(z[b]))
+            ka = cp_model.LinearExpr.weighted_sum(z[a], [c + 1 - big for c in range(len(z[a]))]) + big
+            kb = cp_model.LinearExpr.weighted_sum(z[b], [c + 1 - big for c in range(len(z[b]))]) + big
             md.add(ka <= kb)
     t_hi_all = max(math.floor(h_real * qt), max(avail)) + 1
     tmax = md.new_int_var(0, t_hi_all, "Tmax")
     md.add_max_equality(tmax, t_vars)
-    expr = sum(c * lit for c, lit in obj_terms if c)
+    expr = cp_model.LinearExpr.weighted_sum([lit for c, lit in obj_terms if c], [c for c, lit in obj_terms if c])
     if obj.makespan > 0:
         expr += math.floor(obj.makespan * qc / qt) * tmax
     if bal_soft or bal_hard:
@@ -404,6 +405,9 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
     solver.parameters.cp_model_presolve = False
     for key, value in parameters.items():
         setattr(solver.parameters, key, value)
+    if deadline is not None:  # building the model took time: what is left of the budget now
+        left = max(0.001, deadline - time.monotonic())
+        solver.parameters.max_time_in_seconds = min(solver.parameters.max_time_in_seconds, left)
     code = solver.solve(md)
     name = solver.status_name(code)
     routes = None
