@@ -22,6 +22,9 @@ Reward
     the evaluator's objective without the unserved-task term; on the last
     step ``F`` is ``evaluate(ci, routes).objective`` itself, so the episode
     return is exactly ``-objective / reward_scale``.
+    ``reward_mode="terminal"``: 0 until the last step, which pays
+    ``-evaluate(ci, routes).objective / reward_scale`` (the same return without
+    the swings of partial-plan penalties).
     ``reward_mode="structured"`` (paper Table 1): +100 per task completed, +1
     per time unit it finishes before its due time, -0.1 per time unit the AGV
     waits at the pickup for the release, divided by ``reward_scale``.
@@ -63,7 +66,7 @@ TASK_FEATURES = 16
 GLOBAL_FEATURES = 5
 CONSTRAINTS = ("balance", "tardiness", "range")
 CLIP = 50.0
-REWARD_MODES = ("objective", "structured")
+REWARD_MODES = ("objective", "terminal", "structured")
 TASK_REWARD, EARLY_REWARD, IDLE_REWARD = 100.0, 1.0, -0.1  # paper Table 1
 
 
@@ -80,7 +83,7 @@ class EnvConfig:
     max_agvs, max_tasks
         Padding sizes of the observation; larger instances are refused.
     reward_mode
-        ``objective`` (difference of F) or ``structured`` (paper Table 1).
+        ``objective`` (difference of F), ``terminal`` (-F at the end) or ``structured`` (paper Table 1).
     reward_scale
         ``"rule"``: divide rewards by the objective of the shortest-distance-first
         rule on the instance (objective mode) or by 100 (structured mode);
@@ -173,7 +176,7 @@ def pack(ci: CompiledInstance, cfg: EnvConfig) -> dict[str, np.ndarray]:
     rule_obj = evaluate(ci, dispatch_shortest_first(ci)).objective
     rule_obj = rule_obj if rule_obj > 1e-9 else 1.0
     if cfg.reward_scale == "rule":
-        rscale = rule_obj if cfg.reward_mode == "objective" else TASK_REWARD
+        rscale = TASK_REWARD if cfg.reward_mode == "structured" else rule_obj
     else:
         rscale = float(cfg.reward_scale)
     return {
@@ -462,6 +465,8 @@ class DispatchEnv(_Multipliers, gym.Env):
         rscale = float(self.st["rscale"][0])
         if cfg.reward_mode == "objective":
             reward = (self.prev_f - f_new) / rscale
+        elif cfg.reward_mode == "terminal":
+            reward = -ev.objective / rscale if done else 0.0
         else:
             reward = base / rscale
         if cfg.dynamic_penalty:
@@ -472,13 +477,10 @@ class DispatchEnv(_Multipliers, gym.Env):
             self.decider = self._next_decider()
             obs, info = self._observe()
         else:
-            obs, info = self._observe_final()
+            obs, info = self._observe()  # the final state (the decider is the last one)
             info["episode"] = _episode_figures(ev, self.ep_return, float(self.st["rule_obj"][0]))
         info["violations"] = c
         return obs, float(reward), done, False, info
-
-    def _observe_final(self) -> tuple[dict, dict]:
-        return self._observe()
 
 
 def _episode_figures(ev, ret: float, rule_obj: float) -> dict[str, float]:
@@ -651,6 +653,8 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         c[:, 2] = np.maximum(0.0, over[rows, a] - self.prev_over[rows, a]) / S
         if cfg.reward_mode == "objective":
             reward = (self.prev_f - f_new) / st["rscale"]
+        elif cfg.reward_mode == "terminal":
+            reward = np.where(done, -f_new, 0.0) / st["rscale"]
         else:
             due = st["due"][rows, j]
             early = np.where(np.isfinite(due), np.maximum(0.0, np.where(np.isfinite(due), due, 0.0) - comp), 0.0)

@@ -24,6 +24,7 @@ def plot_training(csv_path: str | Path, png_path: str | Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     with open(csv_path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
@@ -47,6 +48,7 @@ def plot_training(csv_path: str | Path, png_path: str | Path) -> None:
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("environment steps", fontsize=8)
         ax.tick_params(labelsize=8)
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)

@@ -40,24 +40,20 @@ class RlSolver:
             raise ValueError(f"samples: must be >= 0, got {samples}")
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.samples = int(samples)
-        self._loaded = None
+        from rl.train import load_agent  # torch and the weights load here, before any budget starts
 
-    def _load(self):
-        if self._loaded is None:
-            from rl.train import load_agent
-
-            self._loaded = load_agent(self.checkpoint)
-        return self._loaded
+        self._loaded = load_agent(self.checkpoint)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         t0 = time.perf_counter()
         import torch
 
+        from hybrid_sched.evaluator import evaluate
         from rl.decode import decode
 
         if budget.workers > 0:
             torch.set_num_threads(min(budget.workers, torch.get_num_threads()))
-        agent, args = self._load()
+        agent, args = self._loaded
         cfg = args.env_config()
         deadline = time.monotonic() + max(0.0, budget.remaining() - RESERVE_S)
         best = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)[0]
@@ -73,8 +69,6 @@ class RlSolver:
         if best.routes is None:
             return build_solution(ci, self.name, None, "unknown", runtime_s=time.perf_counter() - t0, seed=seed,
                                   stats=stats)
-        from hybrid_sched.evaluator import evaluate
-
         status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
         return build_solution(ci, self.name, best.routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)

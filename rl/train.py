@@ -95,6 +95,8 @@ class Args:
 
     structured_reward: bool = True
     """improvement: paper Table 1 reward (else the objective difference)"""
+    terminal_reward: bool = False
+    """with structured_reward off: pay -F / scale once at the end instead of per-step differences of F"""
     dynamic_penalty: bool = True
     """improvement: per-step augmented-Lagrangian penalty on violations"""
     kl_correction: bool = True
@@ -176,7 +178,8 @@ class Args:
     def env_config(self) -> EnvConfig:
         scale: Any = self.reward_scale if self.reward_scale == "rule" else float(self.reward_scale)
         return EnvConfig(max_agvs=self.max_agvs, max_tasks=self.max_tasks,
-                         reward_mode="structured" if self.structured_reward else "objective",
+                         reward_mode="structured" if self.structured_reward else
+                         "terminal" if self.terminal_reward else "objective",
                          reward_scale=scale, dynamic_penalty=self.dynamic_penalty)
 
     def policy_config(self) -> PolicyConfig:
@@ -235,16 +238,9 @@ def validation_set(args: Args) -> tuple[list, list[float | None], list[float]]:
     if folder.is_dir() and any(folder.glob("*.json")):
         from hybrid_sched.instance import load_instance
 
-        known: dict[str, float] = {}
-        table = folder / "optima.csv"
-        if table.is_file():
-            with open(table, newline="", encoding="utf-8") as fh:
-                for row in csv.DictReader(fh):
-                    name = row.get("instance") or row.get("name")
-                    status = (row.get("status") or "optimal").strip()
-                    value = row.get("optimum") or row.get("objective")
-                    if name and value and status == "optimal":
-                        known[name] = float(value)
+        from rl.compare import read_optima
+
+        known = read_optima(folder)
         for path in sorted(folder.glob("*.json")):
             try:
                 ci = load_instance(path)
@@ -341,9 +337,9 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
 
     if not resume and args.bc_steps > 0:
         bc = behaviour_clone(agent, optimizer, pool, args, np_rng)
-        (out / "bc.json").write_text(json.dumps(bc, indent=1) + "\n", encoding="utf-8")
         if val is not None:
             bc.update(validate(agent, args, val))
+        (out / "bc.json").write_text(json.dumps(bc, indent=1) + "\n", encoding="utf-8")
         log.info("behaviour cloning: %s", bc)
 
     csv_path = out / "log.csv"

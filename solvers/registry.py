@@ -17,6 +17,7 @@ _REGISTRY: dict[str, str] = {
     "cpsat": "solvers.cpsat:CpSatSolver",
     "mip": "solvers.mip:MipSolver",
     "routing": "solvers.routing:RoutingSolver",
+    "rl": "rl.solver:RlSolver",
 }
 
 

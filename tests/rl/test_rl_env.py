@@ -70,7 +70,7 @@ def test_masked_action_is_refused(pool):
         env.step(0)
 
 
-@pytest.mark.parametrize("mode", ["objective", "structured"])
+@pytest.mark.parametrize("mode", ["objective", "terminal", "structured"])
 def test_vector_env_equals_single_env(pool, mode):
     """Same observations, masks, rewards, violations and terminations, action by action, across autoresets."""
     cfg = EnvConfig(reward_mode=mode, dynamic_penalty=(mode == "structured"))
@@ -105,9 +105,10 @@ def test_vector_env_equals_single_env(pool, mode):
     assert episodes >= 20
 
 
-def test_objective_return_is_minus_objective(pool):
-    """Objective mode, scale 1: the episode return equals -evaluate(final routes).objective."""
-    cfg = EnvConfig(reward_mode="objective", reward_scale=1.0)
+@pytest.mark.parametrize("mode", ["objective", "terminal"])
+def test_objective_return_is_minus_objective(pool, mode):
+    """Objective and terminal modes, scale 1: the episode return equals -evaluate(final routes).objective."""
+    cfg = EnvConfig(reward_mode=mode, reward_scale=1.0)
     env = DispatchEnv(pool, config=cfg)
     rng = np.random.default_rng(1)
     for ci in pool:

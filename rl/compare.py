@@ -1,0 +1,115 @@
+"""Greedy and best-of-K policy against the rule baseline (and proven optima) on instance suites.
+
+``python -m rl.compare [--model rl/models/default] [--samples 64] [--seed 0] SUITE_DIR...``
+prints, per suite, the mean objective of the rule, of the greedy policy and
+of the best of ``samples`` sampled schedules (plus the greedy one), the
+relative difference of the means, the per-instance win/tie/loss count of greedy
+against the rule, and the mean gap to the proven optima of
+``SUITE_DIR/optima.csv`` (else ``cpsat_proofs.csv``) where it exists. One JSON document on stdout; a
+markdown table on stderr. Every objective comes from the evaluator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def read_optima(folder: Path) -> dict[str, float]:
+    """Proven optima by instance name from ``optima.csv`` (else ``cpsat_proofs.csv``) of a suite.
+
+    Rows need ``instance`` (or ``name``) and ``optimal_objective`` (or ``optimum``, ``objective``); a
+    ``status`` column, when present, must say ``optimal``. ``#`` lines are comments.
+    """
+    for fname in ("optima.csv", "cpsat_proofs.csv"):
+        table = Path(folder) / fname
+        if not table.is_file():
+            continue
+        out: dict[str, float] = {}
+        with open(table, newline="", encoding="utf-8") as fh:
+            lines = [ln for ln in fh if not ln.startswith("#")]
+        for row in csv.DictReader(lines):
+            name = row.get("instance") or row.get("name")
+            status = (row.get("status") or "optimal").strip()
+            value = row.get("optimal_objective") or row.get("optimum") or row.get("objective")
+            if name and value and status == "optimal":
+                out[name] = float(value)
+        return out
+    return {}
+
+
+def compare_suite(agent, args, folder: Path, samples: int, seed: int) -> dict:
+    """Figures of one suite (see the module docstring)."""
+    from hybrid_sched.evaluator import evaluate
+    from hybrid_sched.instance import load_instance
+    from rl.decode import decode
+    from solvers.rule import dispatch_shortest_first
+
+    instances = [load_instance(p) for p in sorted(folder.glob("*.json"))]
+    rule = np.array([evaluate(ci, dispatch_shortest_first(ci)).objective for ci in instances])
+    greedy = decode(agent, instances, args.env_config(), greedy=True, samples=0, seed=seed)
+    g = np.array([d.objective for d in greedy])
+    out = {"suite": str(folder), "instances": len(instances), "rule_mean": float(rule.mean()),
+           "greedy_mean": float(g.mean()), "greedy_vs_rule": float(g.mean() / rule.mean() - 1.0),
+           "greedy_wins": int((g < rule - 1e-9).sum()), "greedy_ties": int((abs(g - rule) <= 1e-9).sum()),
+           "greedy_losses": int((g > rule + 1e-9).sum()),
+           "greedy_valid": int(sum(evaluate(ci, d.routes).is_valid for ci, d in zip(instances, greedy)))}
+    best = g
+    if samples:
+        sampled = decode(agent, instances, args.env_config(), greedy=True, samples=samples, seed=seed)
+        best = np.array([d.objective for d in sampled])
+        out.update({f"best_of_{samples}_mean": float(best.mean()),
+                    f"best_of_{samples}_vs_rule": float(best.mean() / rule.mean() - 1.0)})
+    opt = read_optima(folder)
+    pairs = [(i, opt[ci.instance.name]) for i, ci in enumerate(instances) if opt.get(ci.instance.name, 0) > 0]
+    if pairs:
+        idx, val = zip(*pairs)
+        idx, val = np.array(idx), np.array(val)
+        out["optima_known"] = len(pairs)
+        out["rule_gap_to_optimum"] = float(np.mean(rule[idx] / val - 1.0))
+        out["greedy_gap_to_optimum"] = float(np.mean(g[idx] / val - 1.0))
+        if samples:
+            out[f"best_of_{samples}_gap_to_optimum"] = float(np.mean(best[idx] / val - 1.0))
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m rl.compare", description=__doc__.splitlines()[0])
+    p.add_argument("suites", nargs="+", help="folders of instance files")
+    p.add_argument("--model", default=None, help="checkpoint stem (default: the shipped rl/models/default)")
+    p.add_argument("--samples", type=int, default=64, help="sampled schedules per instance (best kept)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    a = p.parse_args(argv)
+    import torch
+
+    from rl.solver import DEFAULT_CHECKPOINT
+    from rl.train import load_agent
+
+    torch.set_num_threads(a.threads)
+    agent, args = load_agent(a.model or DEFAULT_CHECKPOINT)
+    results = [compare_suite(agent, args, Path(s), a.samples, a.seed) for s in a.suites]
+    print(json.dumps({"model": str(a.model or DEFAULT_CHECKPOINT), "samples": a.samples, "seed": a.seed,
+                      "suites": results}, indent=1))
+    k = a.samples
+    print(f"| suite | n | rule mean | greedy mean | greedy vs rule | W/T/L | best-of-{k} vs rule | "
+          f"gap to opt (rule / greedy / best-of-{k}) |", file=sys.stderr)
+    print("|---|---|---|---|---|---|---|---|", file=sys.stderr)
+    for r in results:
+        gaps = "n/a"
+        if "optima_known" in r:
+            gaps = (f"{r['rule_gap_to_optimum']:+.1%} / {r['greedy_gap_to_optimum']:+.1%} / "
+                    f"{r.get(f'best_of_{k}_gap_to_optimum', float('nan')):+.1%} ({r['optima_known']} known)")
+        print(f"| {r['suite']} | {r['instances']} | {r['rule_mean']:.6g} | {r['greedy_mean']:.6g} | "
+              f"{r['greedy_vs_rule']:+.1%} | {r['greedy_wins']}/{r['greedy_ties']}/{r['greedy_losses']} | "
+              f"{r.get(f'best_of_{k}_vs_rule', float('nan')):+.1%} | {gaps} |", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
