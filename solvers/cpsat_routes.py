@@ -405,6 +405,9 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
     solver.parameters.cp_model_presolve = False
     for key, value in parameters.items():
         setattr(solver.parameters, key, value)
+    # one worker: its LP-guided search proves these models fastest, and with two workers
+    # (measured on instances/small) a solve overran its time limit by 40 s
+    solver.parameters.num_workers = 1
     if deadline is not None:  # building the model took time: what is left of the budget now
         left = max(0.001, deadline - time.monotonic())
         solver.parameters.max_time_in_seconds = min(solver.parameters.max_time_in_seconds, left)
