@@ -159,6 +159,9 @@ QUICK_SHARE, QUICK_S = 0.15, 1.5
 """Before the route model: the circuit model runs this share of the budget, at most this many seconds."""
 
 EXTRACT_MARGIN_S = 0.05
+
+MIN_SOLVE_S = 0.05
+"""A circuit-model solve is not even built with less time than this left."""
 """Seconds kept from the budget for reading the solution and building the result."""
 
 _TANGENTS = 24
@@ -414,6 +417,9 @@ class CpSatSolver:
                  stats: dict) -> "_CircuitResult":
         """One solve of the circuit model (warm-started from the best plan); offers its plan to ``best``."""
         t0 = time.perf_counter()
+        if min(limit, budget.remaining() - EXTRACT_MARGIN_S) <= MIN_SOLVE_S:
+            stats["cp_status"] = "NOT_RUN"  # no time left to build and search: keep the best plan
+            return _CircuitResult(False, None, True)
         incumbent = best.objective if best.valid else math.inf
         built = _Model(ci, incumbent, self.no_overlap, self.symmetry, self.exact_timetable)
         built.hint(best.routes)
