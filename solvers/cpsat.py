@@ -485,7 +485,7 @@ class CpSatSolver:
         limit = budget.remaining() - EXTRACT_MARGIN_S
         if limit <= 0:
             return None
-        res = solve_master(ci, columns, [g for g in groups.values() if len(g) > 1],
+        res = solve_master(ci, columns, list(groups.values()),
                            self._parameters(budget, seed, limit), incumbent,
                            deadline=budget.deadline - EXTRACT_MARGIN_S)
         stats.update({f"{tag}_columns": res.num_columns, f"{tag}_enum_s": round(enum_s, 4),

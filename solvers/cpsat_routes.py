@@ -301,6 +301,9 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
                  parameters: dict, incumbent: float = math.inf, deadline: float | None = None) -> MasterResult:
     """Pick one column per AGV covering every task once, minimising the relaxed objective.
 
+    ``groups`` partitions the AGVs into groups of identical ones (same start, speed,
+    availability, range), which share ``columns[group[0]]``.
+
     Every quantity that raises the objective is rounded down to integers and the
     finish upper bounds (which lower the balance excess) are rounded up, so the
     integer objective of any plan is at most its real objective: the proven
@@ -329,46 +332,44 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
     g_cap_real = (incumbent / con.mu) ** (1 / con.a) * 1.01 + 1e-6 if bal_soft and math.isfinite(incumbent) else h_real
     avail = [math.floor(float(a) * qt) for a in ci.available_at]
 
+    # one set of column literals per group of identical AGVs (``groups`` partitions the AGVs),
+    # at most one chosen column per AGV of the group: no copies, no symmetric solutions
+    W = cp_model.LinearExpr.weighted_sum
     z = []
     covers: list[list] = [[] for _ in range(n)]
     obj_terms = []
-    t_vars, tup_vars = [], []
-    for a in range(m):
-        cols = columns[a]
-        lits = [md.new_bool_var(f"z[{a},{c}]") for c in range(len(cols))]
+    t_hi_all = max(math.floor(h_real * qt), max(avail)) + 1
+    tmax = md.new_int_var(max(avail), t_hi_all, "Tmax")  # an idle AGV finishes at its availability
+    tup_sum = []  # (constant, literals, coefficients) of sum_a Tup[a]
+    for gi, members in enumerate(groups):
+        cols = columns[members[0]]
+        lits = [md.new_bool_var(f"z[{gi},{c}]") for c in range(len(cols))]
         z.append(lits)
-        md.add_at_most_one(lits)
+        if len(members) == 1:
+            md.add_at_most_one(lits)
+        else:
+            if lits:
+                md.add(W(lits, [1] * len(lits)) <= len(members))
+        av = avail[members[0]]
         for lit, col in zip(lits, cols):
             for j in col.tasks:
                 covers[j].append(lit)
             obj_terms.append((math.floor(col.cost * qc), lit))
-        fin = [math.floor(col.finish * qt) for col in cols]
-        up = [math.ceil(col.finish_up * qt) for col in cols]
-        t_hi = max(fin + [avail[a]])
-        ta = md.new_int_var(0, max(t_hi, avail[a]), f"T[{a}]")
-        md.add(ta == avail[a] + cp_model.LinearExpr.weighted_sum(lits, [f - avail[a] for f in fin]))
-        tu_hi = max(up + [avail[a]])
-        tua = md.new_int_var(0, max(tu_hi, avail[a]), f"Tup[{a}]")
-        md.add(tua == avail[a] + cp_model.LinearExpr.weighted_sum(lits, [u - avail[a] for u in up]))
-        t_vars.append(ta)
-        tup_vars.append(tua)
+            # Tmax >= the finish of every chosen route (a relaxation: the model may take the max)
+            fin = math.floor(col.finish * qt)
+            if fin > max(avail):
+                md.add(tmax >= fin).only_enforce_if(lit)
+        up = [math.ceil(col.finish_up * qt) - av for col in cols]
+        tup_sum.append((len(members) * av, lits, up))
     for j in range(n):
         md.add_exactly_one(covers[j])
-    # identical AGVs: chosen column indices increase, idle AGVs last
-    for members in groups:
-        for a, b in zip(members, members[1:]):
-            big = len(columns[a]) + 1
-            ka = cp_model.LinearExpr.weighted_sum(z[a], [c + 1 - big for c in range(len(z[a]))]) + big
-            kb = cp_model.LinearExpr.weighted_sum(z[b], [c + 1 - big for c in range(len(z[b]))]) + big
-            md.add(ka <= kb)
-    t_hi_all = max(math.floor(h_real * qt), max(avail)) + 1
-    tmax = md.new_int_var(0, t_hi_all, "Tmax")
-    md.add_max_equality(tmax, t_vars)
     expr = cp_model.LinearExpr.weighted_sum([lit for c, lit in obj_terms if c], [c for c, lit in obj_terms if c])
     if obj.makespan > 0:
         expr += math.floor(obj.makespan * qc / qt) * tmax
     if bal_soft or bal_hard:
-        excess = zd * m * tmax - zn * sum(tup_vars)
+        tup_total = sum(c for c, _, _ in tup_sum) + W([x for _, ls, _ in tup_sum for x in ls],
+                                                       [u for _, _, us in tup_sum for u in us])
+        excess = zd * m * tmax - zn * tup_total
     if bal_hard:
         slack = math.ceil(HARD_TOLERANCE * h_real * qt * zd * m) + zd * m
         md.add(excess <= slack)
@@ -417,13 +418,11 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
     bound = None
     model_obj = None
     if code in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        out = []
-        for a in range(m):
-            order = ()
-            for lit, col in zip(z[a], columns[a]):
-                if solver.boolean_value(lit):
-                    order = col.tasks
-            out.append(tuple(order))
+        out: list[tuple[int, ...]] = [()] * m
+        for gi, members in enumerate(groups):
+            chosen = sorted(col.tasks for lit, col in zip(z[gi], columns[members[0]]) if solver.boolean_value(lit))
+            for a, order in zip(members, chosen):
+                out[a] = tuple(order)
         routes = tuple(out)
         model_obj = solver.objective_value / qc
         bound = solver.best_objective_bound / qc
