@@ -355,10 +355,15 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
             for j in col.tasks:
                 covers[j].append(lit)
             obj_terms.append((math.floor(col.cost * qc), lit))
-            # Tmax >= the finish of every chosen route (a relaxation: the model may take the max)
-            fin = math.floor(col.finish * qt)
-            if fin > max(avail):
-                md.add(tmax >= fin).only_enforce_if(lit)
+        # Tmax >= the finish of every chosen route (a relaxation: the model may take the max)
+        fins = [math.floor(col.finish * qt) for col in cols]
+        if lits and len(members) == 1:
+            md.add(tmax >= av + W(lits, [f - av for f in fins]))  # one route at most: exact and LP-tight
+        elif lits:
+            for lit, fin in zip(lits, fins):
+                if fin > max(avail):
+                    md.add(tmax >= fin).only_enforce_if(lit)
+            md.add(len(members) * tmax >= W(lits, fins))  # the chosen finishes average below the max
         up = [math.ceil(col.finish_up * qt) - av for col in cols]
         tup_sum.append((len(members) * av, lits, up))
     for j in range(n):

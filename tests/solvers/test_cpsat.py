@@ -170,16 +170,29 @@ def test_model_objective_matches_evaluator(seed: int, decimal: bool) -> None:
         assert diff <= 1e-9 * max(1.0, real)
 
 
-@pytest.mark.parametrize("seed", [1, 5, 7])
-def test_route_model_is_a_relaxation(seed: int) -> None:
-    """The set-partitioning model's value of its own plan is at most the plan's real objective."""
+@pytest.mark.parametrize(("seed", "exact"), [(1, False), (5, False), (6, False), (6, True), (7, False)])
+def test_route_model_is_a_relaxation(seed: int, exact: bool) -> None:
+    """The set-partitioning model values its plan at most at the real objective; its bound <= the optimum."""
+    from hybrid_sched.evaluator import evaluate
+    from solvers.cpsat_routes import enumerate_columns, solve_master
+
     ci = compile_instance(parse_instance(_random_instance(seed, decimal=False)))
-    sol = CpSatSolver(parameters={}).solve(ci, Budget(time_limit_s=30.0), seed=0)
-    if "route_plan_objective" not in sol.stats:
-        pytest.skip("the circuit model closed the gap before the route model ran")
-    real = sol.stats["route_plan_objective"]
-    assert sol.stats["route_model_objective"] <= real * (1 + 1e-9) + 1e-9
-    assert sol.stats["route_model_bound"] <= sol.objective * (1 + 1e-9) + 1e-9
+    brute = BruteForceSolver().solve(ci, Budget(time_limit_s=60.0), seed=0)
+    incumbent = brute.objective * 1.5 if exact else math.inf
+    groups: dict = {}
+    for a, agv in enumerate(ci.instance.agvs):
+        groups.setdefault((agv.start, agv.speed, agv.available_at, agv.max_distance), []).append(a)
+    columns = [None] * ci.num_agvs
+    for members in groups.values():
+        cols = enumerate_columns(ci, members[0], incumbent, lambda: False, balance_exact=exact)
+        for a in members:
+            columns[a] = cols
+    res = solve_master(ci, columns, list(groups.values()), {"max_time_in_seconds": 20.0, "num_workers": 1},
+                       incumbent)
+    assert res.cp_status == "OPTIMAL"
+    real = evaluate(ci, res.routes).objective
+    assert res.model_objective <= real * (1 + 1e-9) + 1e-9
+    assert res.bound <= brute.objective * (1 + 1e-9) + 1e-9
 
 
 def test_tight_hard_deadline_is_not_infeasible() -> None:
