@@ -32,7 +32,9 @@ completion time strictly grows).
 Strengthening, none of which cuts off a plan at most as costly as the
 incumbent: the incumbent is the rule plan improved by a short
 relocate/swap descent scored by the evaluator; since every term of ``F`` is
-non-negative, every time is capped at ``F_inc / makespan_weight``; earliest
+non-negative, no term of a plan at most as costly can exceed ``F_inc`` minus
+the lower bounds of the other terms, which caps ``T_max``, every ``C_j``
+(through its tardiness or the mean completion) and the penalty arguments; earliest
 completions are propagated, and arcs that cannot meet the cap or a hard due
 time are fixed to 0; busy-time cuts (``T_a`` at least the AGV's travel and
 service time), no 2-cycles, and symmetry breaking among interchangeable AGVs
@@ -185,7 +187,7 @@ class _Power:
 class _Model:
     """The arc MILP of one instance (columns, rows, and the maps back to the plan)."""
 
-    def __init__(self, ci: CompiledInstance, cap: float = math.inf, timing: str = "bigm"):
+    def __init__(self, ci: CompiledInstance, f_cap: float = math.inf, timing: str = "bigm"):
         if timing not in TIMINGS:
             raise ValueError(f"mip: timing={timing!r}, expected one of {TIMINGS}")
         self.ci = ci
@@ -214,9 +216,6 @@ class _Model:
         origin = np.concatenate([D[S0][:, P], D[Q][:, P]], axis=0).max(axis=0)
         H = max(float(avail.max()), float(rel.max())) + float(((origin + loaded) / v.min() + dur).sum())
         Tcap = H + (float(ret_len.max() / v.min()) if ret_on else 0.0)
-        # No plan at most as costly as the incumbent ends after cap (every term of F is >= 0).
-        H, Tcap = min(H, cap), min(Tcap, cap)
-        self.H = H
         # Earliest possible completion (any AGV, fastest speed) and arrival at each pickup,
         # propagated to a fixpoint: an arrival comes from a start or after some other task.
         min_c = rel + dur + loaded / v.max()
@@ -230,6 +229,29 @@ class _Model:
             if np.array_equal(new, min_c):
                 break
             min_c = new
+
+        # Objective budget: a plan costing at most f_cap (a known plan's F, plus a tolerance)
+        # spends on any one term at most f_cap minus the lower bounds of all the other terms
+        # (every term of F is >= 0). This caps T_max, each C_j (through its tardiness or the
+        # mean completion) and the penalty arguments; it cuts off only costlier plans.
+        price = obj.alpha * np.asarray(ci.weight, dtype=float)
+        due = np.asarray(ci.due, dtype=float)
+        priced_due = (con.deadlines == "soft") & np.isfinite(due) & (price > 0)
+        j_lb = np.where(priced_due, price * np.maximum(0.0, min_c - np.where(priced_due, due, 0.0)) ** obj.k, 0.0)
+        tmax_lb = max(float(avail.max()), float((min_c + (ret_len / v[:, None]).min(axis=0)).max()))
+        mc_lb = obj.mean_completion / n * float(min_c.sum())
+        self.lb_total = obj.makespan * tmax_lb + mc_lb + obj.distance * float(loaded.sum()) + float(j_lb.sum())
+        spare = max(0.0, f_cap - self.lb_total) if math.isfinite(f_cap) else math.inf
+        if obj.makespan > 0:
+            H = min(H, tmax_lb + spare / obj.makespan)
+            Tcap = min(Tcap, tmax_lb + spare / obj.makespan)
+        self.H = H
+        c_cap = np.full(n, H)
+        for j in np.flatnonzero(priced_due).tolist():
+            c_cap[j] = min(c_cap[j], due[j] + ((spare + j_lb[j]) / price[j]) ** (1.0 / obj.k))
+        if obj.mean_completion > 0:
+            c_cap = np.minimum(c_cap, (spare + mc_lb) * n / obj.mean_completion - (min_c.sum() - min_c))
+        pen_cap = (spare / con.mu) ** (1.0 / con.a) if con.mu > 0 else math.inf
 
         R = _Rows()
         self.R = R
@@ -248,9 +270,9 @@ class _Model:
         mc = obj.mean_completion / n
         self.c = {}
         for j in range(n):
-            ub = H
+            ub = float(c_cap[j])
             if con.deadlines == "hard" and math.isfinite(ci.due[j]):
-                ub = min(H, float(ci.due[j]))
+                ub = min(ub, float(ci.due[j]))
             self.c[j] = R.var(float(min_c[j]), ub, mc)
         self.w = {j: R.binary() for j in range(n) if rel[j] > lb_arr[j]}  # release binds
         # Arcs that would complete a task after its latest possible completion are fixed to 0.
@@ -277,19 +299,20 @@ class _Model:
         self.tard: dict[int, int] = {}
         if con.deadlines == "soft":
             for j in range(n):
-                price = obj.alpha * float(ci.weight[j])
-                if math.isfinite(ci.due[j]) and price > 0:
-                    self.tard[j] = self._power_cost(price, obj.k, H - float(ci.due[j]))
+                if priced_due[j]:
+                    top = R.upper[self.c[j]] - float(due[j])
+                    self.tard[j] = self._power_cost(float(price[j]), obj.k, top)
         self.g = None
         mu = con.mu
         if con.balance == "soft" and mu > 0:
-            self.g = self._power_cost(mu, con.a, Tcap)
+            self.g = self._power_cost(mu, con.a, min(Tcap, pen_cap))
         self.over: dict[int, int] = {}
         if mu > 0:
             for a in range(m):
                 if math.isfinite(ci.max_distance[a]):
                     most = float(start_len.max() + arc_len.max() * n + loaded.sum() + ret_len.max())
-                    self.over[a] = self._power_cost(mu, con.a, max(0.0, most - float(ci.max_distance[a])))
+                    top = min(max(0.0, most - float(ci.max_distance[a])), pen_cap)
+                    self.over[a] = self._power_cost(mu, con.a, top)
 
         # -- constraints -----------------------------------------------------------
         # Every task has exactly one predecessor (a start or a task) and one successor.
@@ -678,11 +701,8 @@ class MipSolver:
         import highspy
 
         best = run.best
-        cap = math.inf
-        mk_w = ci.instance.objective.makespan
-        if best is not None and mk_w > 0:
-            cap = (best.objective + _tol(best.objective)) / mk_w
-        model = _Model(ci, cap, timing)
+        f_cap = math.inf if best is None else best.objective + _tol(best.objective)
+        model = _Model(ci, f_cap, timing)
         run.exact = model.exact
         R = model.R
         with _stdout_to_stderr():
@@ -756,7 +776,8 @@ class MipSolver:
                 log.warning("mip: tangent refinement stalled at bound %.9g", run.lower)
                 break
         run.phases.append({
-            "timing": timing, "highs": h.version(), "cap": cap if math.isfinite(cap) else None,
+            "timing": timing, "highs": h.version(), "objective_cap": f_cap if math.isfinite(f_cap) else None,
+            "horizon": model.H,
             "columns": len(R.lower), "rows": h.getNumRow(), "binaries": int(sum(R.integer)),
             "interchangeable_agv_pairs": model.twins, "arcs_fixed_to_zero": model.fixed,
             "tangent_cuts": num_cuts, "highs_status": statuses, "seconds": round(h.getRunTime(), 3),
