@@ -121,12 +121,12 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time
 from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from ortools.sat.python import cp_model
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE, evaluate
@@ -161,7 +161,10 @@ QUICK_SHARE, QUICK_S = 0.15, 1.5
 EXTRACT_MARGIN_S = 0.05
 
 MIN_SOLVE_S = 0.05
-"""A circuit-model solve is not even built with less time than this left."""
+"""A circuit-model solve is not even built with less search time than this left."""
+
+BUILD_S_PER_ARC, IMPORT_S = 6e-5, 0.4
+"""Estimated model-building seconds per arc literal, and seconds to import OR-Tools (2-core machine)."""
 """Seconds kept from the budget for reading the solution and building the result."""
 
 _TANGENTS = 24
@@ -417,7 +420,12 @@ class CpSatSolver:
                  stats: dict) -> "_CircuitResult":
         """One solve of the circuit model (warm-started from the best plan); offers its plan to ``best``."""
         t0 = time.perf_counter()
-        if min(limit, budget.remaining() - EXTRACT_MARGIN_S) <= MIN_SOLVE_S:
+        # not worth starting when loading OR-Tools and building the model would use up what is
+        # left (measured: about 6e-5 s per arc literal on the 2-core test machine)
+        overhead = BUILD_S_PER_ARC * ci.num_agvs * (ci.num_tasks + 1) ** 2
+        if "ortools.sat.python.cp_model" not in sys.modules:
+            overhead += IMPORT_S
+        if min(limit, budget.remaining() - EXTRACT_MARGIN_S) <= MIN_SOLVE_S + overhead:
             stats["cp_status"] = "NOT_RUN"  # no time left to build and search: keep the best plan
             return _CircuitResult(False, None, True)
         incumbent = best.objective if best.valid else math.inf
@@ -429,6 +437,8 @@ class CpSatSolver:
         if limit <= 0:
             stats["cp_status"] = "NOT_RUN"
             return _CircuitResult(False, None, not built.approximations)
+        from ortools.sat.python import cp_model  # lazy: a CLI run with no time left never loads OR-Tools
+
         solver = cp_model.CpSolver()
         prm = self._parameters(budget, seed, limit)
         if ci.num_tasks > PRESOLVE_MAX_TASKS and "cp_model_presolve" not in self.parameters:
@@ -561,6 +571,8 @@ class _Model:
         self.sc = sc
         ts, ds = sc.time_scale, sc.distance_scale
         H = sc.horizon
+        from ortools.sat.python import cp_model
+
         md = cp_model.CpModel()
         self.model = md
 

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from ortools.sat.python import cp_model
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE
@@ -309,6 +308,8 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
     integer objective of any plan is at most its real objective: the proven
     bound, divided by the cost scale, is a lower bound of the real optimum.
     """
+    from ortools.sat.python import cp_model
+
     inst = ci.instance
     obj, con = inst.objective, inst.constraints
     n, m = ci.num_tasks, ci.num_agvs
