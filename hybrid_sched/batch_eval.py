@@ -298,8 +298,8 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
         t_sum = t_sum + finish[:, a]
         dist_sum = dist_sum + agv_dist[:, a]
     t_avg = t_sum / m
-    both_zero = (t_max == 0) & (t_avg == 0)
-    balance_ratio = np.divide(t_max, t_avg, out=np.ones(B), where=~both_zero)
+    # T_max / T_avg as T_max * m / sum(T_a): T_avg itself can underflow to 0 for subnormal times.
+    balance_ratio = np.divide(t_max * m, t_sum, out=np.ones(B), where=t_sum > 0)
 
     all_served = bool(served.all())
     if all_served:
@@ -347,7 +347,9 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
         + con.mu * penalty
     )
     hours = t_max * ci.seconds_per_time_unit / 3600.0
-    throughput = np.divide(num_served, hours, out=np.full(B, np.nan), where=t_max > 0)
+    with np.errstate(divide="ignore", over="ignore"):
+        throughput = np.divide(num_served, hours, out=np.full(B, np.nan), where=hours > 0)
+    throughput[~np.isfinite(throughput)] = np.nan  # null, as the evaluator: T_max 0 or rate overflowing
 
     # Hard violations, with the evaluator's tolerances.
     num_violations = unserved.astype(np.int64)

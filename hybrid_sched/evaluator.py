@@ -193,8 +193,10 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     served = ~np.isnan(completion)
     num_served = int(served.sum())
     t_max = max(finish)
-    t_avg = sum(finish) / m
-    balance_ratio = 1.0 if t_max == 0 and t_avg == 0 else t_max / t_avg
+    t_sum = sum(finish)
+    t_avg = t_sum / m
+    # T_max / T_avg, as T_max * m / sum(T_a): T_avg itself can underflow to 0 for subnormal times.
+    balance_ratio = t_max * m / t_sum if t_sum > 0 else 1.0
     mean_completion = float(completion[served].mean()) if num_served else 0.0
 
     due = ci.due
@@ -228,9 +230,11 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
         + tardiness_penalty
         + con.mu * penalty
     )
-    if t_max > 0:
-        throughput = num_served / (t_max * ci.seconds_per_time_unit / 3600.0)
-    else:
+    # Tasks per hour of makespan; null when T_max is 0 (or so close to 0, e.g.
+    # a subnormal available_at, that the rate is not a finite float).
+    hours = t_max * ci.seconds_per_time_unit / 3600.0
+    throughput = num_served / hours if hours > 0 else None
+    if throughput is not None and not math.isfinite(throughput):
         throughput = None
 
     violations: list[Violation] = []
