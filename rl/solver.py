@@ -3,13 +3,19 @@
 Loads a checkpoint (safetensors weights + JSON config; default the shipped
 ``rl/models/default``), builds the greedy schedule, then, while the budget
 allows, ``samples`` sampled schedules in one batch, and keeps the one with the
-lowest objective. The result goes through
+lowest objective. Loading torch and the weights runs in a background thread
+started by the constructor, so it overlaps with reading the instance; when
+it (or the decoding) has not finished within the budget, the solver returns
+the ``rule`` schedule instead, with ``stats["fallback"] = "rule"``, so the
+time limit holds even when importing torch is slow (2-6 s on a loaded
+2-core machine). The result goes through
 :func:`hybrid_sched.solution.build_solution`: ``feasible`` when the evaluator
 finds no broken hard constraint, else ``unknown``; never ``optimal``.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -40,12 +46,37 @@ class RlSolver:
             raise ValueError(f"samples: must be >= 0, got {samples}")
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.samples = int(samples)
-        from rl.train import load_agent  # torch and the weights load here, before any budget starts
+        self._loaded = None
+        self._load_error: BaseException | None = None
+        self._loader = threading.Thread(target=self._load, name="rl-model-load", daemon=True)
+        self._loader.start()
 
-        self._loaded = load_agent(self.checkpoint)
+    def _load(self) -> None:
+        try:
+            from rl.train import load_agent
+
+            self._loaded = load_agent(self.checkpoint)
+        except BaseException as exc:  # re-raised in solve(), on the caller's thread
+            self._load_error = exc
+
+    def _fallback(self, ci: CompiledInstance, t0: float, seed: int, stats: dict, why: str) -> Solution:
+        from hybrid_sched.evaluator import evaluate
+        from solvers.rule import dispatch_shortest_first
+
+        routes = dispatch_shortest_first(ci)
+        status = "feasible" if evaluate(ci, routes).is_valid else "unknown"
+        stats = {**stats, "fallback": "rule", "fallback_reason": why}
+        return build_solution(ci, self.name, routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
+                              stats=stats)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         t0 = time.perf_counter()
+        self._loader.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
+        if self._load_error is not None:
+            raise self._load_error
+        if self._loaded is None:
+            return self._fallback(ci, t0, seed, {"checkpoint": str(self.checkpoint)},
+                                  "the model was still loading when the time limit came")
         import torch
 
         from hybrid_sched.evaluator import evaluate
@@ -67,8 +98,7 @@ class RlSolver:
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
                  "rollouts_finished": finished}
         if best.routes is None:
-            return build_solution(ci, self.name, None, "unknown", runtime_s=time.perf_counter() - t0, seed=seed,
-                                  stats=stats)
+            return self._fallback(ci, t0, seed, stats, "no rollout finished within the time limit")
         status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
         return build_solution(ci, self.name, best.routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)
