@@ -714,6 +714,9 @@ class MipSolver:
         h.setOptionValue("mip_feasibility_tolerance", MIP_FEASIBILITY_TOLERANCE)
         h.setOptionValue("random_seed", int(seed) % 2_147_483_647)
         h.setOptionValue("threads", max(1, int(budget.workers)))
+        # HiGHS keeps one global thread scheduler per process, sized by the first run; a later run
+        # asking for another thread count fails with status 'Not Set'. Reset it so each solve gets its own.
+        highspy.Highs.resetGlobalScheduler(True)
 
         lp = highspy.HighsLp()
         lp.num_col_ = len(R.lower)

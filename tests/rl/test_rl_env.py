@@ -16,7 +16,7 @@ from rl import batched
 from rl.env import ENV_ID, DispatchEnv, DispatchVectorEnv, EnvConfig, InvalidActionError
 from rl.sampling import SamplerSpec, sample_pool
 
-EXAMPLES = Path("/work/shared/spec/examples")
+EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
 if not EXAMPLES.is_dir():
     EXAMPLES = Path(__file__).resolve().parents[2] / "shared" / "spec" / "examples"
 

@@ -16,7 +16,7 @@ from solvers.base import Budget
 from solvers.brute import BruteForceSolver
 from solvers.mip import MAX_ARCS, MipSolver
 
-EXAMPLES = Path("/work/shared/spec/examples")
+EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 
 

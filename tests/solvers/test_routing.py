@@ -16,7 +16,7 @@ from solvers.brute import BruteForceSolver
 from solvers.routing import RoutingSolver
 from solvers.rule import RuleSolver
 
-EXAMPLES = Path("/work/shared/spec/examples")
+EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 
 
