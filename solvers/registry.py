@@ -18,6 +18,7 @@ _REGISTRY: dict[str, str] = {
     "mip": "solvers.mip:MipSolver",
     "routing": "solvers.routing:RoutingSolver",
     "rl": "rl.solver:RlSolver",
+    "hybrid": "rl.hybrid:HybridSolver",
 }
 
 

@@ -1,0 +1,150 @@
+"""The hybrid solver (policy proposals, QP repair, CP-SAT LNS) and its QP repair."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_sched.evaluator import evaluate
+from hybrid_sched.instance import load_instance
+from hybrid_sched.solution import check_solution, solution_to_dict
+from rl.hybrid import HybridSolver, sub_instance
+from rl.repair_qp import repair_allocation, routes_from_allocation
+from rl.sampling import SamplerSpec, sample_pool
+from solvers import Budget, get_solver
+from solvers.brute import BruteForceSolver
+from solvers.rule import dispatch_shortest_first
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = sorted((ROOT / "instances" / "tiny").glob("tiny-*.json"))
+SMALL = ROOT / "instances" / "small" / "small-05-wh12x16-t12a4-return.json"
+
+
+def _checked(ci, sol):
+    assert sol.evaluation is not None and sol.evaluation.num_unserved == 0
+    check = check_solution(ci, solution_to_dict(ci, sol, paths=False))
+    assert not check.problems, check.problems
+    if sol.status == "optimal":
+        assert sol.bound is not None and sol.bound <= sol.objective + 1e-6 * max(1.0, abs(sol.objective))
+    else:
+        assert sol.bound is None
+        assert (sol.status == "feasible") == sol.evaluation.is_valid
+
+
+@pytest.fixture(scope="module")
+def pool():
+    return sample_pool(21, 3, SamplerSpec(task_range=(8, 14), agv_range=(3, 5), source="mix"))
+
+
+# ------------------------------------------------------------------ QP repair
+def test_repair_qp_relaxation_holds(pool):
+    """X rows sum to 1 within [0, 1]; the zeta-balance rows of the relaxation hold; the rounding is X's argmax."""
+    rng = np.random.default_rng(0)
+    for ci in pool:
+        n, m = ci.num_tasks, ci.num_agvs
+        for p in (rng.random((n, m)), np.eye(m)[np.zeros(n, dtype=int)]):  # random, and everything on AGV 0
+            res = repair_allocation(ci, p, due_rows=False)
+            assert res.x.shape == (n, m)
+            assert np.allclose(res.x.sum(axis=1), 1.0, atol=1e-6)
+            assert res.x.min() >= 0.0 and res.x.max() <= 1.0
+            zeta = ci.instance.constraints.zeta
+            workload = np.asarray(ci.available_at) + (res.work * res.x).sum(axis=0)
+            assert np.allclose(workload, res.workload)
+            assert np.all(res.balance_slack <= 1e-4 * res.work.mean())
+            assert workload.max() <= zeta * workload.mean() + 1e-3 * res.work.mean()
+            assert np.array_equal(res.allocation, res.x.argmax(axis=1))
+        # All tasks pushed onto AGV 0: the balance rows must move work elsewhere.
+        res = repair_allocation(ci, np.eye(m)[np.zeros(n, dtype=int)], due_rows=False)
+        assert res.x[:, 1:].sum() > 0.5
+
+
+def test_repair_qp_due_rows_and_inputs(pool):
+    ci = pool[0]
+    n, m = ci.num_tasks, ci.num_agvs
+    res = repair_allocation(ci, np.full((n, m), 1.0 / m))
+    assert np.allclose(res.x.sum(axis=1), 1.0, atol=1e-6)
+    assert res.due_slack.shape[0] == m and np.all(res.due_slack >= 0)
+    with pytest.raises(ValueError, match="p: expected shape"):
+        repair_allocation(ci, np.ones((n + 1, m)))
+    with pytest.raises(ValueError, match="p: entries"):
+        repair_allocation(ci, -np.ones((n, m)))
+
+
+def test_routes_from_allocation_orders_by_key():
+    routes = routes_from_allocation(np.array([1, 0, 1, 0]), np.array([3.0, 2.0, 1.0, 0.5]), 3)
+    assert routes == ((3, 1), (2, 0), ())
+
+
+def test_sub_instance_times_like_the_full_instance(pool):
+    """A sub-instance of some AGVs and their tasks times those routes exactly as the full instance does."""
+    ci = pool[1]
+    routes = dispatch_shortest_first(ci)
+    full = evaluate(ci, routes)
+    agvs = [0, ci.num_agvs - 1]
+    tasks = sorted(j for a in agvs for j in routes[a])
+    sub = sub_instance(ci, agvs, tasks)
+    ev = evaluate(sub, [tuple(tasks.index(j) for j in routes[a]) for a in agvs])
+    assert np.allclose(ev.agv_finish, np.asarray(full.agv_finish)[agvs])
+    assert np.allclose(ev.completion, np.asarray(full.completion)[tasks])
+
+
+# ---------------------------------------------------------------- the solver
+def test_registered():
+    assert type(get_solver("hybrid")).__name__ == "HybridSolver"
+
+
+def test_tiny_never_beats_brute_never_worse_than_rule():
+    solver_cls = HybridSolver
+    for path in TINY[:6]:
+        ci = load_instance(path)
+        sol = solver_cls().solve(ci, Budget(time_limit_s=2.0), seed=1)
+        _checked(ci, sol)
+        rule = evaluate(ci, dispatch_shortest_first(ci))
+        assert (sol.evaluation.is_valid, -sol.objective) >= (rule.is_valid, -rule.objective)
+        brute = BruteForceSolver().solve(ci, Budget(time_limit_s=20.0))
+        if brute.status == "optimal":
+            assert sol.objective >= brute.objective - 1e-6 * max(1.0, abs(brute.objective))
+
+
+def test_small_within_two_seconds_and_not_worse_than_rule():
+    """Returns by the budget's deadline (loose margin: no timing precision is asserted)."""
+    ci = load_instance(SMALL)
+    budget = Budget(time_limit_s=2.0)
+    sol = HybridSolver().solve(ci, budget, seed=0)
+    assert time.monotonic() <= budget.deadline + 1.0
+    _checked(ci, sol)
+    assert sol.objective <= sol.stats["rule_objective"] + 1e-9
+
+
+def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
+    """With the model loaded, the rollouts and the QP candidate are made and recorded."""
+    solver = HybridSolver(samples=4)
+    solver._loader.join()
+    ci = pool[2]
+    sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)
+    _checked(ci, sol)
+    assert sol.stats["rl"]["finished"] >= 1
+    assert sol.objective <= sol.stats["rl"]["best_objective"] + 1e-9
+    assert sol.stats["qp"]["status"].startswith("solved")
+    assert not sol.stats["errors"]
+
+
+def test_bad_checkpoint_falls_back(pool, tmp_path):
+    """A checkpoint that cannot load is recorded in stats; the schedule is still valid and no worse than the rule."""
+    ci = pool[0]
+    sol = HybridSolver(checkpoint=tmp_path / "missing").solve(ci, Budget(time_limit_s=1.5), seed=0)
+    _checked(ci, sol)
+    assert sol.objective <= sol.stats["rule_objective"] + 1e-9
+    assert any("model load" in e for e in sol.stats["errors"])
+
+
+def test_constructor_checks_arguments():
+    with pytest.raises(ValueError, match="samples"):
+        HybridSolver(samples=-1)
+    with pytest.raises(ValueError, match="neighbourhood"):
+        HybridSolver(neighbourhood=0)
+    with pytest.raises(ValueError, match="subsolve_share"):
+        HybridSolver(subsolve_share=0.0)
