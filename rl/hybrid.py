@@ -7,8 +7,13 @@ Anytime, within ``budget.remaining()`` end to end:
    exception is logged and recorded in ``stats["errors"]``; the best valid
    incumbent found before the failure is kept, which is never worse).
 2. **Proposals** (as soon as the policy has loaded; loading torch and the
-   weights runs in a background thread started by the constructor, as in
-   :class:`rl.solver.RlSolver`, and the search of step 4 runs meanwhile).
+   weights runs in a background thread, as in :class:`rl.solver.RlSolver`,
+   and the search of step 4 runs meanwhile; the thread starts at once on
+   instances of more than :data:`FULL_FIRST_MAX_TASKS` tasks, and after the
+   first whole-instance CP-SAT solve on smaller ones, because importing torch
+   beside CP-SAT cost it proofs it finds alone at a 2 s limit; torch runs on
+   one thread, as more made a 50-task rollout 50x slower on the shared
+   2-core machine).
    One greedy rollout and ``samples`` sampled rollouts of the IPPO policy
    (:func:`rl.decode.decode`, the samples in one batch). The per-task AGV
    preferences ``P[j, a]`` are the *frequencies* with which task ``j`` went to
@@ -31,8 +36,11 @@ Anytime, within ``budget.remaining()`` end to end:
    size with random AGVs. A (subset, sub-plan) pair already re-solved is not
    tried again; when every strategy fails in a row the neighbourhood grows by
    one AGV, up to the whole fleet (then it is one CP-SAT solve of the full
-   instance with the time left). ``stats["lns"]`` counts tries, accepted moves
-   and objective gain per strategy.
+   instance with the time left; instances of at most
+   :data:`FULL_FIRST_MAX_TASKS` tasks, or with at most ``neighbourhood``
+   AGVs, start with it); after the full solve, subsets cycle through 1 to
+   ``m - 1`` AGVs. ``stats["lns"]`` counts tries, accepted moves and
+   objective gain per strategy (and ``full``).
 
 Status through :func:`hybrid_sched.solution.build_solution`: ``feasible``
 when the evaluator finds the plan valid, else ``unknown``; ``optimal`` (with
@@ -62,22 +70,42 @@ from solvers.base import Budget
 logger = logging.getLogger(__name__)
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
-RESERVE_S = 0.15
+RESERVE_S = 0.1
 """Seconds kept back from the budget for building the solution (and CP-SAT overrun)."""
 MIN_SUBSOLVE_S = 0.2
 """No sub-solve is started with less time than this left."""
+FULL_FIRST_MAX_TASKS = 14
+"""Instances of at most this many tasks start with one CP-SAT solve of the whole instance
+(``solvers.cpsat.ROUTE_MAX_TASKS``: its route model proves most of them quickly)."""
+FREE_MAX_TASKS = 8
+"""Most tasks one LNS move frees (the last ones of each chosen AGV's route)."""
 MAX_SUBSOLVE_S = 1.5
 """Longest time one LNS sub-solve may take (the full-instance solve takes what is left)."""
 STRATEGIES = ("confidence", "latest", "random")
 
 
-def sub_instance(ci: CompiledInstance, agvs: list[int], tasks: list[int]) -> CompiledInstance:
-    """The instance restricted to ``agvs`` and ``tasks``, sharing ``ci``'s distance matrix."""
+def sub_instance(ci: CompiledInstance, agvs: list[int], tasks: list[int],
+                 starts: list[tuple[int, float, float] | None] | None = None) -> CompiledInstance:
+    """The instance restricted to ``agvs`` and ``tasks``, sharing ``ci``'s distance matrix.
+
+    ``starts[i]``, when given, moves AGV ``agvs[i]`` to ``(key node index, available_at, distance
+    already travelled)``: the state after a fixed prefix of its route (its range shrinks by that
+    distance).
+    """
     inst = ci.instance
-    sub = replace(inst, name=f"{inst.name}[lns]", agvs=tuple(inst.agvs[a] for a in agvs),
-                  tasks=tuple(inst.tasks[j] for j in tasks))
+    sub_agvs, keys = [], []
+    for i, a in enumerate(agvs):
+        agv, key = inst.agvs[a], int(ci.agv_start[a])
+        state = None if starts is None else starts[i]
+        if state is not None:
+            key, t_free, used = state
+            agv = replace(agv, start=ci.key_nodes[key], available_at=float(t_free),
+                          max_distance=None if agv.max_distance is None else max(0.0, agv.max_distance - used))
+        sub_agvs.append(agv)
+        keys.append(key)
+    sub = replace(inst, name=f"{inst.name}[lns]", agvs=tuple(sub_agvs), tasks=tuple(inst.tasks[j] for j in tasks))
     return CompiledInstance(instance=sub, key_nodes=ci.key_nodes, dist=ci.dist,
-                            agv_start=np.asarray(ci.agv_start)[agvs], pickup=np.asarray(ci.pickup)[tasks],
+                            agv_start=np.asarray(keys, dtype=np.int64), pickup=np.asarray(ci.pickup)[tasks],
                             delivery=np.asarray(ci.delivery)[tasks])
 
 
@@ -129,10 +157,29 @@ class HybridSolver:
         self.subsolve_share = float(subsolve_share)
         self._loaded = None
         self._load_error: BaseException | None = None
-        # Not a daemon: an interpreter exiting while torch is half imported in a daemon thread can
-        # abort the process ("terminate called without an active exception"); exit waits instead.
-        self._loader = threading.Thread(target=self._load, name="hybrid-model-load", daemon=False)
-        self._loader.start()
+        self._loader: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def _start_loading(self) -> threading.Thread:
+        with self._lock:
+            if self._loader is None:
+                # Not a daemon: an interpreter exiting while torch is half imported in a daemon thread
+                # can abort the process ("terminate called without an active exception"); exit waits.
+                self._loader = threading.Thread(target=self._load, name="hybrid-model-load", daemon=False)
+                self._loader.start()
+            return self._loader
+
+    def load(self) -> None:
+        """Load the policy now (blocking); ``solve`` then uses it from its first milliseconds.
+
+        Raises
+        ------
+        Exception
+            Whatever loading the checkpoint raised.
+        """
+        self._start_loading().join()
+        if self._load_error is not None:
+            raise self._load_error
 
     def _load(self) -> None:
         try:
@@ -170,13 +217,19 @@ class HybridSolver:
         rng = np.random.default_rng(seed)
         m = ci.num_agvs
         pref: np.ndarray | None = None
-        box: dict = {"stop": threading.Event()}
+        box: dict = {"stop": threading.Event(), "go": threading.Event()}
         worker = threading.Thread(target=self._propose_bg, args=(ci, budget, seed, box, t0), daemon=False,
                                   name="hybrid-proposals")
         worker.start()
         consumed = False
-        size = min(self.neighbourhood, m)
+        n = ci.num_tasks
+        # Small instances: CP-SAT's route model often proves the whole instance within a second or two,
+        # so the first neighbourhood is the whole fleet; else subsets of `neighbourhood` AGVs.
+        size = m if (n <= FULL_FIRST_MAX_TASKS or m <= self.neighbourhood) else self.neighbourhood
+        if size < m or self._loaded is not None or self._load_error is not None:
+            box["go"].set()  # else the model loads after the full solve: importing torch slows CP-SAT
         fails = 0
+        skips = 0
         tried: set = set()
         turn = 0
         proven: tuple[str, float | None] = ("", None)
@@ -190,17 +243,26 @@ class HybridSolver:
                 best.offer(ci, routes, source)
             return box.get("pref")
 
+        def grow(k: int) -> int:
+            # After the full solve, subsets cycle through sizes 1..m-1 (the tabu set skips repeats).
+            if stats["lns"]["full"]["tries"]:
+                return k + 1 if k + 1 < m else 1
+            return k + 1
+
         while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
             if not consumed and not worker.is_alive():
                 consumed = True
                 pref = consume()
+            full_done = stats["lns"]["full"]["tries"] > 0
+            if (full_done and m == 1) or skips > 4 * m * len(STRATEGIES):
+                # Nothing left to search: only the proposals can still help.
+                if consumed:
+                    break
+                worker.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
+                continue
+            if size >= m and full_done:
+                size = grow(size)
             if size >= m:
-                if stats["lns"]["full"]["tries"]:
-                    # The full instance was solved once already: only the proposals can still help.
-                    if consumed:
-                        break
-                    worker.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
-                    continue
                 agvs, strategy = list(range(m)), "full"
                 time_s = budget.remaining() - RESERVE_S
             else:
@@ -212,13 +274,16 @@ class HybridSolver:
                     agvs = self._pick("random", ci, best, pref, size, rng)
                     key = (tuple(agvs), tuple(best.routes[a] for a in agvs))
                 if key in tried:
+                    skips += 1
                     fails += 1
                     if fails >= len(STRATEGIES):
-                        size, fails = size + 1, 0
+                        size, fails = grow(size), 0
                     continue
                 tried.add(key)
+                skips = 0
                 time_s = min(slice_s, budget.remaining() - RESERVE_S)
             gain, sol = self._lns_move(ci, agvs, best, time_s, budget, seed + turn, strategy)
+            box["go"].set()
             rec = stats["lns"][strategy]
             rec["tries"] += 1
             if gain > 0:
@@ -228,12 +293,13 @@ class HybridSolver:
             else:
                 fails += 1
                 if fails >= 2 * len(STRATEGIES):
-                    size, fails = size + 1, 0
+                    size, fails = grow(size), 0
             if (strategy == "full" and sol is not None and sol.status == "optimal" and sol.bound is not None
                     and best.ev.is_valid and best.ev.objective <= sol.objective + 1e-9 * max(1.0, abs(sol.objective))):
                 proven = ("optimal", float(sol.bound))
                 break  # nothing can beat a proven optimum
         box["stop"].set()
+        box["go"].set()
         if not consumed and box.get("busy"):
             # A thread still running torch when the interpreter exits can abort the process: let the
             # rollouts stop at their next check (they are short), within the budget.
@@ -241,14 +307,17 @@ class HybridSolver:
         if not consumed and not worker.is_alive():
             consume()
         elif not consumed:
-            stats["errors"].append("proposals: not finished within the time limit")
+            stats.setdefault("rl", "the policy's proposals were not ready within the time limit")
         stats["lns_final_size"] = size
         return proven
 
     def _propose_bg(self, ci, budget: Budget, seed: int, box: dict, t0: float) -> None:
         """Thread body: wait for the model, then fill ``box`` with candidates, ``pref`` and stats."""
         try:
-            self._loader.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
+            box["go"].wait(timeout=max(0.0, budget.remaining() - RESERVE_S))
+            if box["stop"].is_set():
+                return
+            self._start_loading().join(timeout=max(0.0, budget.remaining() - RESERVE_S))
             if self._load_error is not None:
                 raise RuntimeError(f"model load: {self._load_error!r}")
             if self._loaded is None or box["stop"].is_set():
@@ -288,21 +357,39 @@ class HybridSolver:
                   strategy: str):
         from solvers.cpsat import CpSatSolver
 
-        tasks = sorted(j for a in agvs for j in best.routes[a])
+        full = len(agvs) == ci.num_agvs
+        # Free each chosen AGV's last tasks, at most FREE_MAX_TASKS in all (CP-SAT's route model proves
+        # such sub-instances quickly; its warm start is the rule, not our plan): the rest of each
+        # route is a fixed prefix, and the AGV starts where and when that prefix ends.
+        keep = {a: 0 if full else max(0, len(best.routes[a]) - -(-FREE_MAX_TASKS // len(agvs))) for a in agvs}
+        tasks = sorted(j for a in agvs for j in best.routes[a][keep[a]:])
         if not tasks or time_s <= 0:
             return 0.0, None
-        sub = ci if len(agvs) == ci.num_agvs else sub_instance(ci, agvs, tasks)
+        starts = None
+        if any(keep.values()):
+            prefix_ev = evaluate(ci, [best.routes[a][:keep.get(a, 0)] for a in range(ci.num_agvs)])
+            back = ci.instance.constraints.return_to_start
+            starts = []
+            for a in agvs:
+                if not keep[a]:
+                    starts.append(None)
+                    continue
+                last = best.routes[a][keep[a] - 1]
+                end = int(ci.delivery[last])
+                used = float(prefix_ev.agv_distance[a]) - (float(ci.dist[end, ci.agv_start[a]]) if back else 0.0)
+                starts.append((end, float(prefix_ev.completion[last]), used))
+        sub = ci if full else sub_instance(ci, agvs, tasks, starts)
         sub_budget = Budget(time_limit_s=time_s, deadline=time.monotonic() + time_s, workers=budget.workers,
                             deterministic=budget.deterministic)
         sol = CpSatSolver().solve(sub, sub_budget, seed=seed)
         if sol.routes is None:
             return 0.0, sol
         routes = list(best.routes)
-        if sub is ci:
+        if full:
             routes = [tuple(r) for r in sol.routes]
         else:
             for i, a in enumerate(agvs):
-                routes[a] = tuple(tasks[k] for k in sol.routes[i])
+                routes[a] = tuple(best.routes[a][:keep[a]]) + tuple(tasks[k] for k in sol.routes[i])
         before = best.ev.objective
         if best.offer(ci, routes, f"lns:{strategy}"):
             return before - best.ev.objective, sol

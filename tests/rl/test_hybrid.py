@@ -89,6 +89,15 @@ def test_sub_instance_times_like_the_full_instance(pool):
     ev = evaluate(sub, [tuple(tasks.index(j) for j in routes[a]) for a in agvs])
     assert np.allclose(ev.agv_finish, np.asarray(full.agv_finish)[agvs])
     assert np.allclose(ev.completion, np.asarray(full.completion)[tasks])
+    # A fixed prefix: the AGV starts where and when its prefix ends; the suffix is timed the same.
+    a = max(range(ci.num_agvs), key=lambda b: len(routes[b]))
+    keep = len(routes[a]) // 2
+    assert keep >= 1
+    last = routes[a][keep - 1]
+    suffix = list(routes[a][keep:])
+    sub = sub_instance(ci, [a], suffix, [(int(ci.delivery[last]), float(full.completion[last]), 0.0)])
+    ev = evaluate(sub, [tuple(range(len(suffix)))])
+    assert np.allclose(ev.completion, np.asarray(full.completion)[suffix])
 
 
 # ---------------------------------------------------------------- the solver
@@ -122,7 +131,7 @@ def test_small_within_two_seconds_and_not_worse_than_rule():
 def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
     """With the model loaded, the rollouts and the QP candidate are made and recorded."""
     solver = HybridSolver(samples=4)
-    solver._loader.join()
+    solver.load()
     ci = pool[2]
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)
     _checked(ci, sol)
@@ -135,7 +144,10 @@ def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
 def test_bad_checkpoint_falls_back(pool, tmp_path):
     """A checkpoint that cannot load is recorded in stats; the schedule is still valid and no worse than the rule."""
     ci = pool[0]
-    sol = HybridSolver(checkpoint=tmp_path / "missing").solve(ci, Budget(time_limit_s=1.5), seed=0)
+    solver = HybridSolver(checkpoint=tmp_path / "missing")
+    with pytest.raises(Exception):
+        solver.load()
+    sol = solver.solve(ci, Budget(time_limit_s=1.5), seed=0)
     _checked(ci, sol)
     assert sol.objective <= sol.stats["rule_objective"] + 1e-9
     assert any("model load" in e for e in sol.stats["errors"])
