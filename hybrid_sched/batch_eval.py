@@ -43,22 +43,11 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE
+from hybrid_sched.schema import METRIC_NAMES  # the figures of spec section 4, one array each
 
 logger = logging.getLogger(__name__)
 
-METRIC_NAMES: tuple[str, ...] = (
-    "makespan",
-    "mean_agv_completion",
-    "balance_ratio",
-    "mean_completion",
-    "mean_tardiness",
-    "tardiness_penalty",
-    "distance",
-    "penalty",
-    "objective",
-    "throughput_per_hour",
-)
-"""The figures of spec section 4 that :class:`BatchEvaluation` holds, one array each."""
+
 
 
 @dataclass(frozen=True)
