@@ -10,7 +10,9 @@ Anytime, within ``budget.remaining()`` end to end:
    weights runs in a background thread, as in :class:`rl.solver.RlSolver`,
    and the search of step 4 runs meanwhile; the thread starts at once on
    instances of more than :data:`FULL_FIRST_MAX_TASKS` tasks, and after the
-   first whole-instance CP-SAT solve on smaller ones, because importing torch
+   first whole-instance CP-SAT solve on smaller ones, and only with at least
+   :data:`MIN_LOAD_BUDGET_S` seconds left (or when :meth:`HybridSolver.load`
+   was called before), because importing torch
    beside CP-SAT cost it proofs it finds alone at a 2 s limit; torch runs on
    one thread, as more made a 50-task rollout 50x slower on the shared
    2-core machine).
@@ -77,6 +79,8 @@ MIN_SUBSOLVE_S = 0.2
 FULL_FIRST_MAX_TASKS = 14
 """Instances of at most this many tasks start with one CP-SAT solve of the whole instance
 (``solvers.cpsat.ROUTE_MAX_TASKS``: its route model proves most of them quickly)."""
+MIN_LOAD_BUDGET_S = 4.0
+"""The policy is loaded only when at least this many seconds are left (or it was loaded before)."""
 FREE_MAX_TASKS = 8
 """Most tasks one LNS move frees (the last ones of each chosen AGV's route)."""
 MAX_SUBSOLVE_S = 1.5
@@ -316,6 +320,11 @@ class HybridSolver:
         try:
             box["go"].wait(timeout=max(0.0, budget.remaining() - RESERVE_S))
             if box["stop"].is_set():
+                return
+            if self._loader is None and budget.remaining() < MIN_LOAD_BUDGET_S:
+                # Importing torch takes 2-6 s here: it would not pay, and a thread still importing it
+                # when the process exits keeps the process alive past the time limit.
+                box["stats"] = {"rl": f"not loaded: less than {MIN_LOAD_BUDGET_S:g} s left"}
                 return
             self._start_loading().join(timeout=max(0.0, budget.remaining() - RESERVE_S))
             if self._load_error is not None:
