@@ -232,6 +232,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _exit_now_if_threads_linger(code: int) -> None:
+    """End the process at once when a solver's helper thread is still running.
+
+    The ``rl`` and ``hybrid`` solvers load torch in a background thread; when
+    the time limit comes first, waiting for that import would overrun
+    ``--time-limit`` and interpreter teardown during it can abort the process.
+    Everything the command writes is flushed before this point.
+    """
+    import os
+    import threading
+
+    if threading.active_count() > 1 and threading.current_thread() is threading.main_thread() and _IN_CONSOLE_SCRIPT:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        logging.shutdown()
+        os._exit(code)
+
+
+_IN_CONSOLE_SCRIPT = False
+"""True only when ``main`` runs as the process entry point (never when called in-process, e.g. by tests)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hybrid-sched`` console script."""
     global _T0, _CALLS
@@ -243,7 +265,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        _exit_now_if_threads_linger(code)
+        return code
     except InputError as exc:
         print(f"hybrid-sched: error: {exc}", file=sys.stderr)
         return 2
@@ -258,5 +282,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def console_main() -> int:
+    """The ``hybrid-sched`` console script: :func:`main` as the process entry point."""
+    global _IN_CONSOLE_SCRIPT
+    _IN_CONSOLE_SCRIPT = True
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

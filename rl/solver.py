@@ -82,8 +82,7 @@ class RlSolver:
         from hybrid_sched.evaluator import evaluate
         from rl.decode import decode
 
-        if budget.workers > 0:
-            torch.set_num_threads(min(budget.workers, torch.get_num_threads()))
+        torch.set_num_threads(1)  # one decision is small: more threads only contend (4 s vs 0.08 s per rollout)
         agent, args = self._loaded
         cfg = args.env_config()
         deadline = time.monotonic() + max(0.0, budget.remaining() - RESERVE_S)
