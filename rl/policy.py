@@ -16,35 +16,14 @@ episode features (every other AGV token is masked out).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
 
 import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from rl.config import PolicyConfig  # noqa: F401  (re-exported)
 from rl.env import AGV_FEATURES, GLOBAL_FEATURES, TASK_FEATURES
-
-
-@dataclass(frozen=True)
-class PolicyConfig:
-    """Network shape.
-
-    Attributes
-    ----------
-    d_model, num_heads, num_layers, ff_mult
-        Transformer encoder width, heads, layers and feed-forward multiple.
-    tanh_clip
-        ``C`` of the pointer logits.
-    global_state
-        Let the decider attend to every AGV (False: the ablation).
-    """
-
-    d_model: int = 64
-    num_heads: int = 4
-    num_layers: int = 2
-    ff_mult: int = 2
-    tanh_clip: float = 10.0
-    global_state: bool = True
 
 
 def _layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias: float = 0.0) -> nn.Linear:
