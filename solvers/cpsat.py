@@ -70,7 +70,8 @@ Objective
     ``F`` of spec section 4 with integer coefficients ``round(Q * c)``;
     unserved tasks cannot occur (every task is served).
 Solve
-    Warm start (``add_hint``) from the shortest-distance-first rule; the
+    Warm start (``add_hint``) from the best plan known: the shortest-distance-first
+    rule, or the caller's ``hint_routes`` when it is better (LNS sub-solves); the
     time limit is ``budget.remaining()`` less a margin for extraction;
     ``random_seed = seed``, ``num_workers = budget.workers``. With
     ``budget.deterministic`` one worker runs under a deterministic-time limit
@@ -337,13 +338,32 @@ class CpSatSolver:
         self.log_search = log_search
 
     # ------------------------------------------------------------------ solve
-    def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
+    def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0, *, hint_routes=None) -> Solution:
+        """Solve ``ci`` within ``budget``; see the module docstring.
+
+        Parameters
+        ----------
+        hint_routes
+            Optional warm start: a plan (``routes[a]`` = task indices of AGV ``a``, in order). It
+            is timed by the evaluator and offered as the first incumbent beside the rule (the
+            better one wins; an invalid hint is used only while no valid plan is known), so every
+            model is hinted with it (``add_hint`` on the circuit model's arcs, assignment and
+            times) and its objective caps the power terms' domains and prunes the route
+            enumeration. The result is never worse than a valid hint.
+        """
         t0 = time.perf_counter()
         rule_routes = dispatch_shortest_first(ci)
         rule_ev = evaluate(ci, rule_routes)
         best = _Incumbent()
         best.offer(rule_ev, rule_routes, "rule")
         stats: dict = {"rule_objective": rule_ev.objective if rule_ev.is_valid else None}
+        if hint_routes is not None:
+            hint_routes = tuple(tuple(int(j) for j in r) for r in hint_routes)
+            if len(hint_routes) != ci.num_agvs:
+                raise ValueError(f"hint_routes: expected {ci.num_agvs} routes, got {len(hint_routes)}")
+            hint_ev = evaluate(ci, hint_routes)
+            best.offer(hint_ev, hint_routes, "hint")
+            stats["hint_objective"] = hint_ev.objective if hint_ev.is_valid else None
         lower = -math.inf  # proven lower bound of the real optimum
         lower_exact = True  # False when the bound rests on an approximated model
         infeasible = False
