@@ -229,6 +229,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "--resume continues exactly from the last checkpoint.")
     add_train_arguments(tr)
     tr.set_defaults(func=cmd_train)
+
+    # convert-movingai: MovingAI .map + .scen -> grid instance (hybrid_sched/movingai.py; numpy imported lazily)
+    from hybrid_sched.movingai import add_convert_arguments, cmd_convert
+
+    cm = sub.add_parser("convert-movingai", help="build a grid instance from a MovingAI .map and .scen file",
+                        description="Turn a MovingAI map into the instance's grid, the first N scenario rows into "
+                        "tasks (start = pickup, goal = delivery) and the start cells of the next M rows into AGV "
+                        "starts; releases, services and due times are drawn from --seed. Exit 2 on a bad file, "
+                        "naming it and the line.")
+    add_convert_arguments(cm)
+    cm.set_defaults(func=cmd_convert)
     return p
 
 
