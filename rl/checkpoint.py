@@ -5,8 +5,11 @@ optionally the Adam state under ``optim/...``) and ``STEM.json`` (config,
 step, multipliers, RNG states). Both are written to a temporary file in the
 same folder and moved into place with :func:`os.replace`, so a crash never
 leaves a half-written checkpoint. Loading goes through
-:func:`safetensors.torch.load_file` and :func:`json.loads` only: a pickle
-payload is refused without being run.
+:func:`safetensors.torch.load_file` (or :func:`safetensors.numpy.load_file`,
+:func:`load_checkpoint_arrays`, which never imports torch) and
+:func:`json.loads` only: a pickle payload is refused without being run.
+Torch is imported only by the functions that need it (writing, torch
+tensors, the optimizer state).
 """
 
 from __future__ import annotations
@@ -15,13 +18,15 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Callable
 
-import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
 
 from hybrid_sched.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
+    import torch
 
 FORMAT = "hybrid-sched/rl-checkpoint@1"
 
@@ -48,6 +53,8 @@ def _atomic_write(path: Path, write) -> None:
 
 def _optim_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Adam state as named tensors plus its JSON-able remainder."""
+    import torch
+
     sd = optimizer.state_dict()
     tensors: dict[str, torch.Tensor] = {}
     scalars: dict[str, Any] = {"param_groups": sd["param_groups"], "state": {}}
@@ -64,6 +71,8 @@ def _optim_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Te
 def save_checkpoint(stem: str | os.PathLike, model: torch.nn.Module, meta: dict[str, Any],
                     optimizer: torch.optim.Optimizer | None = None) -> None:
     """Write ``stem.safetensors`` and ``stem.json`` atomically (weights first, then metadata)."""
+    from safetensors.torch import save_file
+
     stem = Path(stem)
     tensors = {f"model/{k}": v.detach().clone().contiguous() for k, v in model.state_dict().items()}
     doc = dict(meta, format=FORMAT)
@@ -81,7 +90,7 @@ def save_checkpoint(stem: str | os.PathLike, model: torch.nn.Module, meta: dict[
 
 
 def load_checkpoint(stem: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """Read a checkpoint without unpickling anything.
+    """Read a checkpoint as torch tensors without unpickling anything.
 
     Returns
     -------
@@ -93,6 +102,19 @@ def load_checkpoint(stem: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
     CheckpointError
         When a file is missing, is not safetensors / JSON, or has another format.
     """
+    from safetensors.torch import load_file
+
+    return _load(stem, load_file)
+
+
+def load_checkpoint_arrays(stem: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """:func:`load_checkpoint` with numpy arrays (:func:`safetensors.numpy.load_file`); never imports torch."""
+    from safetensors.numpy import load_file
+
+    return _load(stem, load_file)
+
+
+def _load(stem: str | os.PathLike, load_file: Callable[[str], dict]) -> tuple[dict, dict[str, Any]]:
     stem = Path(stem)
     if stem.suffix in (".safetensors", ".json"):
         stem = stem.with_suffix("")
@@ -114,7 +136,7 @@ def load_checkpoint(stem: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
     return tensors, meta
 
 
-def model_state(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def model_state(tensors: dict[str, Any]) -> dict[str, Any]:
     """The ``model/`` tensors with their prefix stripped."""
     return {k[len("model/"):]: v for k, v in tensors.items() if k.startswith("model/")}
 

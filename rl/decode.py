@@ -3,6 +3,13 @@
 All rollouts of a call share one :class:`rl.env.DispatchVectorEnv`, so the
 greedy schedule and ``samples`` sampled schedules of every instance are built
 in one batch, one policy forward per decision step.
+
+The policy is either the numpy actor :class:`rl.np_policy.NumpyAgent`
+(inference: this module never imports torch for it; sampling is Gumbel-max
+with ``np.random.default_rng(seed)``) or the torch :class:`rl.policy.Agent`
+(training and evaluation code; torch is imported only on that path, and its
+sampling keeps its ``torch.Generator`` so earlier recorded figures
+reproduce). Greedy decoding takes the same actions with either.
 """
 
 from __future__ import annotations
@@ -10,14 +17,16 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
-import torch
 
 from hybrid_sched.compiled import CompiledInstance
 from rl.env import DispatchVectorEnv, EnvConfig
-from rl.policy import Agent, obs_to_tensors
+from rl.np_policy import NEG, NumpyAgent
+
+if TYPE_CHECKING:
+    from rl.policy import Agent
 
 
 @dataclass(frozen=True)
@@ -35,20 +44,58 @@ class Decoded:
     finished: int
 
 
-def decode(agent: Agent, instances: Sequence[CompiledInstance], env_config: EnvConfig, *, greedy: bool = True,
-           samples: int = 0, seed: int = 0, deadline: float | None = None) -> list[Decoded]:
+def _numpy_chooser(agent: NumpyAgent, is_greedy: np.ndarray, seed: int) -> Callable:
+    rng = np.random.default_rng(seed)
+    any_sampled = not is_greedy.all()
+
+    def choose(obs: dict, mask: np.ndarray) -> np.ndarray:
+        logits = agent.logits(obs, mask)
+        act = logits.argmax(axis=-1)
+        if any_sampled:
+            u = np.maximum(rng.random(logits.shape, dtype=np.float32), np.float32(1e-20))
+            sampled = np.where(mask, logits - np.log(-np.log(u)), NEG).argmax(axis=-1)
+            act = np.where(is_greedy, act, sampled)
+        return act
+
+    return choose
+
+
+def _torch_chooser(agent: Agent, is_greedy: np.ndarray, seed: int) -> Callable:
+    import torch
+
+    from rl.policy import obs_to_tensors
+
+    gen = torch.Generator().manual_seed(seed)
+    greedy_t = torch.as_tensor(is_greedy)
+    agent.eval()
+
+    def choose(obs: dict, mask_np: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            mask = torch.as_tensor(mask_np)
+            logits, _ = agent.logits(obs_to_tensors(obs), mask)
+            gumbel = -torch.log(-torch.log(torch.rand(logits.shape, generator=gen).clamp_min(1e-20)))
+            sampled = torch.where(mask, logits + gumbel, torch.finfo(logits.dtype).min).argmax(dim=-1)
+            return torch.where(greedy_t, logits.argmax(dim=-1), sampled).numpy()
+
+    return choose
+
+
+def decode(agent: NumpyAgent | Agent, instances: Sequence[CompiledInstance], env_config: EnvConfig, *,
+           greedy: bool = True, samples: int = 0, seed: int = 0, deadline: float | None = None) -> list[Decoded]:
     """Greedy and/or ``samples`` sampled schedules per instance; keep the best of each.
 
     Parameters
     ----------
     agent
-        The policy (evaluation mode is set here).
+        The policy: a :class:`rl.np_policy.NumpyAgent` or a torch
+        :class:`rl.policy.Agent` (evaluation mode is set here).
     instances
         Compiled instances; the padding grows to fit the largest one.
     greedy, samples
         One argmax rollout and ``samples`` sampled rollouts per instance.
     seed
-        Seeds the sampling (Gumbel-max with a private generator).
+        Seeds the sampling (Gumbel-max with a private generator: numpy's
+        ``default_rng(seed)`` for a ``NumpyAgent``, a ``torch.Generator`` for a torch ``Agent``).
     deadline
         ``time.monotonic()`` after which no further step is taken; rollouts not
         finished by then are dropped.
@@ -63,23 +110,19 @@ def decode(agent: Agent, instances: Sequence[CompiledInstance], env_config: EnvC
     is_greedy = np.tile(np.array([True] * int(greedy) + [False] * samples), len(instances))
     env = DispatchVectorEnv(instances, len(inst_idx), config=cfg)
     obs, info = env.reset(seed=seed, options={"instances": inst_idx})
-    gen = torch.Generator().manual_seed(seed)
-    greedy_t = torch.as_tensor(is_greedy)
+    if isinstance(agent, NumpyAgent):
+        choose = _numpy_chooser(agent, is_greedy, seed)
+    else:
+        choose = _torch_chooser(agent, is_greedy, seed)
     results: list[tuple | None] = [None] * len(inst_idx)
-    agent.eval()
-    with torch.no_grad():
-        while any(r is None for r in results):
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            mask = torch.as_tensor(info["action_mask"])
-            logits, _ = agent.logits(obs_to_tensors(obs), mask)
-            gumbel = -torch.log(-torch.log(torch.rand(logits.shape, generator=gen).clamp_min(1e-20)))
-            sampled = torch.where(mask, logits + gumbel, torch.finfo(logits.dtype).min).argmax(dim=-1)
-            act = torch.where(greedy_t, logits.argmax(dim=-1), sampled).numpy()
-            obs, _, term, _, info = env.step(act)
-            for r in np.flatnonzero(term).tolist():
-                if results[r] is None:
-                    results[r] = (info["final_routes"][r], float(info["final_info"]["objective"][r]))
+    while any(r is None for r in results):
+        if deadline is not None and time.monotonic() > deadline:
+            break
+        act = choose(obs, info["action_mask"])
+        obs, _, term, _, info = env.step(act)
+        for r in np.flatnonzero(term).tolist():
+            if results[r] is None:
+                results[r] = (info["final_routes"][r], float(info["final_info"]["objective"][r]))
     out = []
     for i in range(len(instances)):
         rows = range(i * per, (i + 1) * per)

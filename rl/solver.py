@@ -1,14 +1,14 @@
 """The ``rl`` solver: a trained dispatch policy, greedy and sampled, within the budget.
 
 Loads a checkpoint (safetensors weights + JSON config; default the shipped
-``rl/models/default``), builds the greedy schedule, then, while the budget
+``rl/models/default``) into the numpy actor :class:`rl.np_policy.NumpyAgent`
+(no torch import), builds the greedy schedule, then, while the budget
 allows, ``samples`` sampled schedules in one batch, and keeps the one with the
-lowest objective. Loading torch and the weights runs in a background thread
-started by the constructor, so it overlaps with reading the instance; when
-it (or the decoding) has not finished within the budget, the solver returns
-the ``rule`` schedule instead, with ``stats["fallback"] = "rule"``, so the
-time limit holds even when importing torch is slow (2-6 s on a loaded
-2-core machine). The result goes through
+lowest objective. Loading the weights runs in a background thread started by
+the constructor, so it overlaps with reading the instance; when it (or the
+decoding) has not finished within the budget, the solver returns the
+``rule`` schedule instead, with ``stats["fallback"] = "rule"``, so the time
+limit holds. The result goes through
 :func:`hybrid_sched.solution.build_solution`: ``feasible`` when the evaluator
 finds no broken hard constraint, else ``unknown``; never ``optimal``.
 """
@@ -53,9 +53,9 @@ class RlSolver:
 
     def _load(self) -> None:
         try:
-            from rl.train import load_agent
+            from rl.np_policy import load_policy
 
-            self._loaded = load_agent(self.checkpoint)
+            self._loaded = load_policy(self.checkpoint)
         except BaseException as exc:  # re-raised in solve(), on the caller's thread
             self._load_error = exc
 
@@ -77,14 +77,10 @@ class RlSolver:
         if self._loaded is None:
             return self._fallback(ci, t0, seed, {"checkpoint": str(self.checkpoint)},
                                   "the model was still loading when the time limit came")
-        import torch
-
         from hybrid_sched.evaluator import evaluate
         from rl.decode import decode
 
-        torch.set_num_threads(1)  # one decision is small: more threads only contend (4 s vs 0.08 s per rollout)
-        agent, args = self._loaded
-        cfg = args.env_config()
+        agent, cfg = self._loaded
         deadline = time.monotonic() + max(0.0, budget.remaining() - RESERVE_S)
         best = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)[0]
         greedy_obj = best.greedy_objective
