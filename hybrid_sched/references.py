@@ -1,0 +1,252 @@
+"""Reference tables of a suite: best known objective and best proven lower bound per instance.
+
+``python -m hybrid_sched.references RESULTS_DIR --suite SUITE_DIR --out FILE.csv``
+reads every ``results.jsonl`` under ``RESULTS_DIR`` (recursively; the record
+format of :mod:`hybrid_sched.bench`) and writes one row per instance file of
+``SUITE_DIR``:
+
+- ``best_known``: the smallest objective of a record with a valid schedule
+  (status ``optimal`` or ``feasible``), with the solver, the time limit and
+  the results file of the record that found it (``best_found_by``:
+  ``solver@T``; when several reach it within a relative ``1e-9``, the
+  smallest time limit, then the solver name, then the file path comes first
+  and ``best_ties`` counts the others);
+- ``lower_bound``: the largest ``bound`` of a record that did not fail
+  (status ``error`` or ``timeout`` records are ignored), or the objective of
+  a record with status ``optimal``, with ``bound_found_by`` and
+  ``bound_source`` likewise (first the largest bound, then the smallest time
+  limit, then the solver, then the file); when no record proves a bound, the
+  cells are empty and ``bound_found_by`` says ``none proven``;
+- ``gap_pct = 100 * (best_known - lower_bound) / |best_known|`` (``|.|``
+  replaced by 1 when it is 0), empty without a bound;
+- ``optimal``: ``yes`` when the bound reaches the best known value (within
+  the same relative ``1e-9``), else ``no``; so the table also works as a
+  ``hybrid-sched bench --reference`` file (columns ``instance``,
+  ``best_known``, ``optimal``);
+- ``records``: how many records of the instance were read; ``note``: a bound
+  above the best known value (a solver bug) is named here.
+
+A record belongs to an instance when its ``instance_file`` is the instance's
+file name without ``.json`` and its ``suite`` is the suite folder's name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from hybrid_sched.errors import InputError
+
+log = logging.getLogger(__name__)
+
+RESULTS_FILE = "results.jsonl"
+VALID_STATUSES = ("optimal", "feasible")
+FAILED_STATUSES = ("error", "timeout")
+TOLERANCE = 1e-9
+COLUMNS = ("instance", "num_tasks", "num_agvs", "best_known", "best_found_by", "best_ties", "best_source",
+           "lower_bound", "bound_found_by", "bound_source", "gap_pct", "optimal", "records", "note")
+NONE_PROVEN = "none proven"
+
+
+@dataclass(frozen=True)
+class Found:
+    """A value and where it came from."""
+
+    value: float
+    solver: str
+    time_limit_s: float
+    source: str
+
+    @property
+    def by(self) -> str:
+        """``solver@T`` (T in seconds, as in the results key)."""
+        return f"{self.solver}@{self.time_limit_s:g}s"
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= TOLERANCE * max(1.0, abs(a), abs(b))
+
+
+def read_records(results_dir: str | os.PathLike) -> list[tuple[str, dict[str, Any]]]:
+    """Every record of every ``results.jsonl`` under ``results_dir``, as ``(file, record)`` pairs.
+
+    Raises
+    ------
+    InputError
+        When the folder holds no results file, or a line is not a JSON object
+        (naming the file and the line).
+    """
+    root = Path(results_dir)
+    if not root.is_dir():
+        raise InputError("RESULTS_DIR: not a folder", str(root))
+    files = sorted(root.rglob(RESULTS_FILE))
+    if not files:
+        raise InputError(f"RESULTS_DIR: no {RESULTS_FILE} under it", str(root))
+    out: list[tuple[str, dict[str, Any]]] = []
+    for path in files:
+        with open(path, encoding="utf-8") as fh:
+            for n, line in enumerate(fh, 1):
+                if not line.strip():
+                    continue
+                try:
+                    rec = json.loads(line)
+                except ValueError:
+                    raise InputError(f"line {n}: not a JSON record", str(path)) from None
+                if not isinstance(rec, dict):
+                    raise InputError(f"line {n}: not a JSON object", str(path))
+                out.append((str(path), rec))
+    return out
+
+
+def suite_instances(suite_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """``{"file", "name", "num_tasks", "num_agvs"}`` of every instance file of a suite folder."""
+    from hybrid_sched.schema import INSTANCE_FORMAT
+
+    folder = Path(suite_dir)
+    if not folder.is_dir():
+        raise InputError("--suite: not a folder", str(folder))
+    out = []
+    for path in sorted(folder.glob("*.json")):
+        try:
+            with open(path, encoding="utf-8") as fh:
+                doc = json.load(fh)
+        except (OSError, ValueError):
+            continue
+        if isinstance(doc, dict) and doc.get("format") == INSTANCE_FORMAT:
+            out.append({"file": path.name.removesuffix(".json"), "name": doc.get("name"),
+                        "num_tasks": len(doc.get("tasks", [])), "num_agvs": len(doc.get("agvs", []))})
+    if not out:
+        raise InputError("--suite: folder holds no instance file (*.json)", str(folder))
+    return out
+
+
+def _number(rec: dict[str, Any], key: str) -> float | None:
+    v = rec.get(key)
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+        return float(v)
+    return None
+
+
+def reference_rows(records: Iterable[tuple[str, dict[str, Any]]], suite_dir: str | os.PathLike,
+                   relative_to: str | os.PathLike | None = None) -> list[dict[str, Any]]:
+    """The reference table of a suite (one dict per instance, keys :data:`COLUMNS`).
+
+    Parameters
+    ----------
+    records
+        ``(results file, record)`` pairs, e.g. from :func:`read_records`.
+    suite_dir
+        The suite folder; its name is the records' ``suite``.
+    relative_to
+        Results files are written relative to this folder (default: as given).
+    """
+    suite = Path(suite_dir).name
+    by_file: dict[str, list[tuple[str, dict]]] = {}
+    for src, rec in records:
+        if rec.get("suite") == suite:
+            by_file.setdefault(str(rec.get("instance_file")), []).append((src, rec))
+
+    def rel(src: str) -> str:
+        if relative_to is None:
+            return src
+        try:
+            return os.path.relpath(src, relative_to)
+        except ValueError:
+            return src
+
+    rows = []
+    for inst in suite_instances(suite_dir):
+        recs = by_file.get(inst["file"], [])
+        best: list[Found] = []
+        bounds: list[Found] = []
+        for src, r in recs:
+            status = r.get("status")
+            solver, limit = str(r.get("solver")), float(r.get("time_limit_s") or 0.0)
+            obj, bound = _number(r, "objective"), _number(r, "bound")
+            if status in VALID_STATUSES and obj is not None:
+                best.append(Found(obj, solver, limit, rel(src)))
+            if status in FAILED_STATUSES:
+                continue
+            if bound is not None:
+                bounds.append(Found(bound, solver, limit, rel(src)))
+            if status == "optimal" and obj is not None:
+                bounds.append(Found(obj, solver, limit, rel(src)))
+        row: dict[str, Any] = {c: "" for c in COLUMNS}
+        row.update(instance=inst["file"], num_tasks=inst["num_tasks"], num_agvs=inst["num_agvs"], records=len(recs))
+        notes = []
+        b = None
+        if best:
+            low = min(f.value for f in best)
+            ties = sorted((f for f in best if _close(f.value, low)), key=lambda f: (f.time_limit_s, f.solver, f.source))
+            b = ties[0]
+            row.update(best_known=repr(b.value), best_found_by=b.by, best_ties=len(ties) - 1, best_source=b.source)
+        else:
+            row.update(best_found_by="no schedule found")
+        if bounds:
+            high = max(f.value for f in bounds)
+            lb = sorted((f for f in bounds if _close(f.value, high)), key=lambda f: (f.time_limit_s, f.solver, f.source))[0]
+            row.update(lower_bound=repr(lb.value), bound_found_by=lb.by, bound_source=lb.source)
+            if b is not None:
+                row["gap_pct"] = f"{100.0 * (b.value - lb.value) / (abs(b.value) if b.value != 0 else 1.0):.4f}"
+                if lb.value > b.value and not _close(lb.value, b.value):
+                    notes.append(f"bound {lb.value:g} ({lb.by}) is above the best known value {b.value:g}")
+                    log.warning("%s/%s: bound %g above best known %g", suite, inst["file"], lb.value, b.value)
+            row["optimal"] = "yes" if b is not None and (lb.value >= b.value or _close(lb.value, b.value)) else "no"
+        else:
+            row.update(bound_found_by=NONE_PROVEN, optimal="no")
+        row["note"] = "; ".join(notes)
+        rows.append(row)
+    return rows
+
+
+def write_rows(path: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> None:
+    """Write the table as CSV (columns :data:`COLUMNS`)."""
+    target = Path(path)
+    tmp = target.with_name(target.name + ".tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=COLUMNS, lineterminator="\n")
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise InputError(f"--out: cannot write: {exc.strerror}", str(path)) from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m hybrid_sched.references RESULTS_DIR --suite SUITE --out FILE.csv``."""
+    p = argparse.ArgumentParser(prog="python -m hybrid_sched.references",
+                                description="Best known objective and best proven lower bound of every instance "
+                                "of a suite, from every results.jsonl under RESULTS_DIR.")
+    p.add_argument("results_dir", help="folder searched recursively for results.jsonl files")
+    p.add_argument("--suite", required=True, help="the suite folder (its name is the records' suite)")
+    p.add_argument("--out", "-o", help="CSV file to write (default stdout)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        rows = reference_rows(read_records(args.results_dir), args.suite, relative_to=Path.cwd())
+        if args.out:
+            write_rows(args.out, rows)
+        else:
+            w = csv.DictWriter(sys.stdout, fieldnames=COLUMNS, lineterminator="\n")
+            w.writeheader()
+            w.writerows(rows)
+    except InputError as exc:
+        print(f"python -m hybrid_sched.references: error: {exc}", file=sys.stderr)
+        return 2
+    bounded = sum(1 for r in rows if r["lower_bound"] != "")
+    print(f"{args.out or 'stdout'}: {len(rows)} instances, {bounded} with a proven lower bound, "
+          f"{sum(1 for r in rows if r['optimal'] == 'yes')} proven optimal", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
