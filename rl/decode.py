@@ -108,7 +108,7 @@ def decode(agent: NumpyAgent | Agent, instances: Sequence[CompiledInstance], env
     per = int(greedy) + samples
     inst_idx = np.repeat(np.arange(len(instances)), per)
     is_greedy = np.tile(np.array([True] * int(greedy) + [False] * samples), len(instances))
-    env = DispatchVectorEnv(instances, len(inst_idx), config=cfg)
+    env = DispatchVectorEnv(instances, len(inst_idx), config=cfg, rewards=False)
     obs, info = env.reset(seed=seed, options={"instances": inst_idx})
     if isinstance(agent, NumpyAgent):
         choose = _numpy_chooser(agent, is_greedy, seed)

@@ -128,11 +128,12 @@ def observation_space(cfg: EnvConfig) -> spaces.Dict:
 
 
 # -- packing one instance into padded arrays -----------------------------------
-def pack(ci: CompiledInstance, cfg: EnvConfig) -> dict[str, np.ndarray]:
+def pack(ci: CompiledInstance, cfg: EnvConfig, rule: bool = True) -> dict[str, np.ndarray]:
     """Padded per-instance arrays (the static part of a slot of the vector env).
 
     Locations: ``loc < max_agvs`` is AGV ``loc``'s start; ``max_agvs + j`` is
-    task ``j``'s delivery node.
+    task ``j``'s delivery node. ``rule=False`` skips the rule schedule
+    (``rule_obj`` NaN; only for rollouts without rewards).
     """
     m, n = ci.num_agvs, ci.num_tasks
     M, N = cfg.max_agvs, cfg.max_tasks
@@ -171,10 +172,13 @@ def pack(ci: CompiledInstance, cfg: EnvConfig) -> dict[str, np.ndarray]:
     empty_mean = dp[loc_real][:, :n].mean(axis=0)
     scale = float(np.mean(empty_mean / mean_speed + ci.loaded_dist / mean_speed + services))
     scale = scale if scale > 1e-9 else 1.0
-    from solvers.rule import dispatch_shortest_first
+    if rule:
+        from solvers.rule import dispatch_shortest_first
 
-    rule_obj = evaluate(ci, dispatch_shortest_first(ci)).objective
-    rule_obj = rule_obj if rule_obj > 1e-9 else 1.0
+        rule_obj = evaluate(ci, dispatch_shortest_first(ci)).objective
+        rule_obj = rule_obj if rule_obj > 1e-9 else 1.0
+    else:
+        rule_obj = math.nan
     if cfg.reward_scale == "rule":
         rscale = TASK_REWARD if cfg.reward_mode == "structured" else rule_obj
     else:
@@ -512,6 +516,13 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         False the batched twin's objective is used and ``final_info`` holds
         only ``return``, ``objective`` and ``rel_objective`` (others NaN);
         for throughput measurements.
+    rewards
+        Compute rewards and violations (default). When False (decoding a
+        policy: :mod:`rl.decode`) the partial-plan objective and the rule
+        schedule of each instance are skipped: rewards are 0,
+        ``info["violations"]``, ``return`` and ``rel_objective`` NaN; the
+        observations, masks, routes and the final ``evaluate`` objective are
+        those of the default mode (tested). Needs ``final_evaluate``.
 
     ``step`` returns ``info["action_mask"]`` (B, max_tasks + 1) for the new
     observations, ``info["violations"]`` (B, 3) for the step just taken and,
@@ -522,15 +533,19 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, instances: Sequence[CompiledInstance], num_envs: int,
-                 config: EnvConfig | None = None, final_evaluate: bool = True, **config_kwargs) -> None:
+                 config: EnvConfig | None = None, final_evaluate: bool = True, rewards: bool = True,
+                 **config_kwargs) -> None:
         _Multipliers.__init__(self)
         self.final_evaluate = bool(final_evaluate)
+        self.rewards = bool(rewards)
+        if not (self.rewards or self.final_evaluate):
+            raise ValueError("rewards=False needs final_evaluate=True (the objective comes from evaluate)")
         if not instances:
             raise ValueError("instances: the pool is empty")
         self.cfg = config if config is not None else EnvConfig(**config_kwargs)
         self.num_envs = int(num_envs)
         self.instances = list(instances)
-        self.pool = stack([pack(ci, self.cfg) for ci in self.instances])
+        self.pool = stack([pack(ci, self.cfg, rule=self.rewards) for ci in self.instances])
         self.single_observation_space = observation_space(self.cfg)
         self.single_action_space = spaces.Discrete(self.cfg.max_tasks + 1)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -634,7 +649,10 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         for r, ag, jj in zip(tr.tolist(), ta.tolist(), tj.tolist()):
             self.routes[r][ag].append(jj)
 
-        f_new, gplus, over, tard = batched.partial_objective(st, d)
+        if self.rewards:
+            f_new, gplus, over, tard = batched.partial_objective(st, d)
+        else:
+            f_new = np.full(B, np.nan)
         task_real = np.arange(cfg.max_tasks)[None, :] < st["n"][:, None]
         done = (d["served"] | ~task_real).all(axis=1)
         final_routes: list[Any] = [None] * B
@@ -646,6 +664,9 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
             f_new[r] = evs[r].objective
             final_routes[r] = routes
 
+        if not self.rewards:
+            no_c = np.full((B, len(CONSTRAINTS)), np.nan)
+            return self._finish_step(done, f_new, evs, final_routes, np.zeros(B), no_c)
         S = st["scale"]
         c = np.zeros((B, len(CONSTRAINTS)))
         c[:, 0] = np.maximum(0.0, gplus - self.prev_gplus) / S
@@ -664,7 +685,12 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
             reward = reward - _penalty(c, self.lam, self.mu)
         self.prev_f, self.prev_gplus, self.prev_over = f_new, gplus, over
         self.ep_return += reward
+        return self._finish_step(done, f_new, evs, final_routes, reward, c)
 
+    def _finish_step(self, done, f_new, evs, final_routes, reward, c):
+        """Episode figures of the finished slots, their autoreset, the next deciders and observations."""
+        cfg, st, d = self.cfg, self.st, self.dyn
+        B = self.num_envs
         final = {k: np.full(B, np.nan) for k in EPISODE_KEYS}
         final["return"][done] = self.ep_return[done]
         final["objective"][done] = f_new[done]
@@ -672,6 +698,8 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         for r, ev in evs.items():
             for k, v in _episode_figures(ev, float(self.ep_return[r]), float(st["rule_obj"][r])).items():
                 final[k][r] = v
+        if not self.rewards:
+            final["return"][:] = np.nan
         done_rows = np.flatnonzero(done)
         if len(done_rows):
             self._load(done_rows, self._draw(len(done_rows)))

@@ -105,6 +105,35 @@ def test_vector_env_equals_single_env(pool, mode):
     assert episodes >= 20
 
 
+def test_vector_env_without_rewards_has_the_same_dynamics(pool):
+    """rewards=False (decoding): same observations, masks, terminations, routes and objectives, across autoresets."""
+    cfg = EnvConfig()
+    full = DispatchVectorEnv(pool, 4, config=cfg)
+    lean = DispatchVectorEnv(pool, 4, config=cfg, rewards=False)
+    fobs, finfo = full.reset(seed=3)
+    lobs, linfo = lean.reset(seed=3)
+    rng = np.random.default_rng(1)
+    episodes = 0
+    for _ in range(100):
+        for k in fobs:
+            np.testing.assert_array_equal(fobs[k], lobs[k], err_msg=k)
+        np.testing.assert_array_equal(finfo["action_mask"], linfo["action_mask"])
+        acts = np.array([_random_valid(rng, m) for m in finfo["action_mask"]])
+        fobs, _, fterm, _, finfo = full.step(acts)
+        lobs, lrew, lterm, _, linfo = lean.step(acts)
+        np.testing.assert_array_equal(fterm, lterm)
+        assert not lrew.any() and np.isnan(linfo["violations"]).all()
+        for r in np.flatnonzero(fterm):
+            episodes += 1
+            assert linfo["final_routes"][r] == finfo["final_routes"][r]
+            assert linfo["final_info"]["objective"][r] == finfo["final_info"]["objective"][r]
+            assert linfo["final_info"]["makespan"][r] == finfo["final_info"]["makespan"][r]
+            assert np.isnan(linfo["final_info"]["return"][r])
+    assert episodes >= 15
+    with pytest.raises(ValueError, match="final_evaluate"):
+        DispatchVectorEnv(pool, 2, config=cfg, rewards=False, final_evaluate=False)
+
+
 @pytest.mark.parametrize("mode", ["objective", "terminal"])
 def test_objective_return_is_minus_objective(pool, mode):
     """Objective and terminal modes, scale 1: the episode return equals -evaluate(final routes).objective."""
