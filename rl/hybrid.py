@@ -1,62 +1,86 @@
-"""The ``hybrid`` solver: policy proposals, QP repair and CP-SAT large-neighbourhood search.
+"""The ``hybrid`` solver: policy proposals, QP repair, local search and CP-SAT neighbourhood search.
 
-Anytime, within ``budget.remaining()`` end to end:
+An anytime pipeline, all of it within ``budget.remaining()`` (a valid schedule
+exists from the first milliseconds; every later stage only replaces the
+incumbent by a plan the evaluator scores better, valid before invalid):
 
-1. **Rule.** The shortest-distance-first schedule is the first incumbent
-   (milliseconds), and what is returned if anything later fails (the
-   exception is logged and recorded in ``stats["errors"]``; the best valid
-   incumbent found before the failure is kept, which is never worse).
-2. **Proposals** (as soon as the policy has loaded; loading torch and the
-   weights runs in a background thread, as in :class:`rl.solver.RlSolver`,
-   and the search of step 4 runs meanwhile; the thread starts at once on
-   instances of more than :data:`FULL_FIRST_MAX_TASKS` tasks, and after the
-   first whole-instance CP-SAT solve on smaller ones, and only with at least
-   :data:`MIN_LOAD_BUDGET_S` seconds left (or when :meth:`HybridSolver.load`
-   was called before), because importing torch
-   beside CP-SAT cost it proofs it finds alone at a 2 s limit; torch runs on
-   one thread, as more made a 50-task rollout 50x slower on the shared
-   2-core machine).
-   One greedy rollout and ``samples`` sampled rollouts of the IPPO policy
-   (:func:`rl.decode.decode`, the samples in one batch). The per-task AGV
-   preferences ``P[j, a]`` are the *frequencies* with which task ``j`` went to
-   AGV ``a`` across the finished rollouts (greedy included), not the policy's
-   action probabilities (those are conditional on a partial plan). Every
-   rollout is a candidate.
-3. **QP repair** (:mod:`rl.repair_qp`): ``P`` projected onto the continuous
-   relaxation with work prices, zeta-balance and due-capacity rows, rounded by
-   argmax; the rounded allocation is sequenced in the order of the best
-   rollout (each task at its completion time there) and is a candidate.
-4. **LNS.** Repeatedly free the tasks of a few AGVs and re-solve that
-   sub-instance (the freed AGVs and their tasks, on the same distance matrix)
-   with :class:`solvers.cpsat.CpSatSolver`; a move is accepted only when the
-   *full* plan improves under :func:`hybrid_sched.evaluator.evaluate`
-   (makespan and balance are global, the sub-instance's objective is not).
-   AGV subsets come from three strategies taken in turn: ``confidence`` (the
-   AGV of the task whose assignment the policy was least sure of, plus that
-   task's next most frequent AGV), ``latest`` (the AGV finishing last plus the
-   one finishing first) and ``random``; each is filled up to the neighbourhood
-   size with random AGVs. A (subset, sub-plan) pair already re-solved is not
-   tried again; when every strategy fails in a row the neighbourhood grows by
-   one AGV, up to the whole fleet (then it is one CP-SAT solve of the full
-   instance with the time left; instances of at most
-   :data:`FULL_FIRST_MAX_TASKS` tasks, or with at most ``neighbourhood``
-   AGVs, start with it); after the full solve, subsets cycle through 1 to
-   ``m - 1`` AGVs. ``stats["lns"]`` counts tries, accepted moves and
-   objective gain per strategy (and ``full``).
+1. **Rule.** The shortest-distance-first schedule is the first incumbent, and
+   what is returned if anything later fails (the exception is logged and
+   recorded in ``stats["errors"]``; the best incumbent so far is kept).
+2. **Proposals** (switch ``policy``). The IPPO policy, in numpy
+   (:func:`rl.np_policy.load_policy`, no torch import) when that module is
+   there, else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds
+   left: importing torch costs 2-6 s), decodes one greedy and ``samples``
+   sampled rollouts in one batch (:func:`rl.decode.decode`), within
+   :data:`POLICY_SHARE` of the time left. The per-task AGV preferences
+   ``P[j, a]`` are the frequencies with which task ``j`` went to AGV ``a``
+   across the finished rollouts (the policy's action probabilities are
+   conditional on a partial plan, so these are the marginals of its
+   samples). Every rollout is a candidate.
+3. **QP repair** (switch ``qp``, :mod:`rl.repair_qp`, OSQP). ``P`` projected
+   onto the continuous relaxation with work prices, zeta-balance and
+   due-capacity rows, rounded by argmax, sequenced in the order of the best
+   rollout; a candidate. The slack prices of the balance and due rows are
+   weighted by the checkpoint's augmented-Lagrangian multipliers when its
+   JSON has them (:func:`multiplier_weights`; see there for the shipped
+   model).
+4. **Local search** (switch ``ls``, :func:`solvers.local_search.improve`:
+   relocate / swap / 2-opt* / or-opt with a batched evaluator, never worse)
+   on the best rollout and on the QP plan (a short slice each), then on the
+   incumbent between CP-SAT moves. Local search is a switch of its own, not
+   part of "MIP repair", so that the ablation separates what CP-SAT adds
+   from what cheap moves add.
+5. **CP-SAT** (switch ``mip``, :class:`solvers.cpsat.CpSatSolver`, always
+   hinted with the current plan through ``hint_routes``).
+
+   * Instances of at most :data:`FULL_MAX_TASKS` tasks: one solve of the
+     *whole* instance, hinted with the incumbent, with the time left; its
+     route model proves optimality on most of them, and ``optimal`` with its
+     bound is reported only from that proof on the full instance when the
+     returned plan is no worse than CP-SAT's.
+   * Larger ones: large-neighbourhood search. A neighbourhood is a set of
+     tasks to free: the route *suffixes* of a few AGVs (each AGV then starts
+     where and when its fixed prefix ends, :func:`sub_instance`), at most
+     ``free_tasks`` tasks in all, chosen around a seed task picked by one of
+     three strategies taken in turn: ``confidence`` (the task whose AGV the
+     policy was least sure of; its AGV and the AGVs the policy preferred
+     next), ``latest`` (the AGV finishing last and the one finishing first)
+     and ``random``. On the other AGVs of the set, the tasks starting after
+     the seed task's start are freed (the same stretch of time). The
+     sub-instance is solved by CP-SAT hinted with the current suffixes; a
+     move is accepted only when the *full* plan improves under
+     :func:`hybrid_sched.evaluator.evaluate` (makespan and balance are
+     global). A (neighbourhood, sub-plan) pair already tried is not tried
+     again; after ``2 x len(strategies)`` failures in a row the neighbourhood
+     grows (one AGV more, two tasks more, up to :data:`MAX_FREE_TASKS`), and
+     after each accepted move local search runs a short slice from the new
+     plan. ``stats["lns"]`` counts tries, accepted moves and gain per
+     strategy, so which strategy works can be read off a benchmark.
+   * CP-SAT is not started with less than :data:`MIN_MIP_S` seconds left
+     before OR-Tools is imported (its import alone costs ~0.5 s): then local
+     search takes the time.
 
 Status through :func:`hybrid_sched.solution.build_solution`: ``feasible``
 when the evaluator finds the plan valid, else ``unknown``; ``optimal`` (with
-CP-SAT's bound) only when a CP-SAT solve of the *full* instance proved
-optimality and the returned plan is no worse than its solution. The
-checkpoint's learned Lagrange multipliers are not used: the shipped model was
-trained without the dynamic penalty, and the search scores with the
-evaluator's objective only.
+CP-SAT's bound) only as said above; ``infeasible`` only when CP-SAT proved
+the *full* instance infeasible. ``stats["stop_reason"]`` is ``optimal``,
+``infeasible``, ``iterations`` (``budget.iterations`` LNS moves),
+``exhausted`` or ``time_limit``. The search scores plans with the
+evaluator's objective only (what the benchmark measures).
+
+Ablation variants (registry names): ``hybrid`` (all four switches),
+``hybrid-rl`` (policy only: best of greedy + K samples), ``hybrid-rl-qp``,
+``hybrid-rl-mip`` (policy + CP-SAT, no QP, no local search),
+``hybrid-nols`` (policy + QP + CP-SAT) and ``hybrid-nomip`` (policy + QP +
+local search).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import logging
-import threading
+import sys
 import time
 import traceback
 from dataclasses import replace
@@ -72,19 +96,39 @@ from solvers.base import Budget
 logger = logging.getLogger(__name__)
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
-RESERVE_S = 0.1
-"""Seconds kept back from the budget for building the solution (and CP-SAT overrun)."""
-MIN_SUBSOLVE_S = 0.2
-"""No sub-solve is started with less time than this left."""
-FULL_FIRST_MAX_TASKS = 14
-"""Instances of at most this many tasks start with one CP-SAT solve of the whole instance
-(``solvers.cpsat.ROUTE_MAX_TASKS``: its route model proves most of them quickly)."""
-MIN_LOAD_BUDGET_S = 4.0
-"""The policy is loaded only when at least this many seconds are left (or it was loaded before)."""
-FREE_MAX_TASKS = 8
-"""Most tasks one LNS move frees (the last ones of each chosen AGV's route)."""
-MAX_SUBSOLVE_S = 1.5
-"""Longest time one LNS sub-solve may take (the full-instance solve takes what is left)."""
+RESERVE_S = 0.05
+"""Seconds kept back from the budget for building the solution."""
+MIN_SUBSOLVE_S = 0.1
+"""No CP-SAT sub-solve is started with less time than this left."""
+FULL_MAX_TASKS = 14
+"""Instances of at most this many tasks get one hinted CP-SAT solve of the whole instance
+(``solvers.cpsat.ROUTE_MAX_TASKS``: its route model proves most of them within a second or two)."""
+MIN_MIP_S = 1.0
+"""CP-SAT is not started with less than this many seconds left while OR-Tools is not yet imported."""
+MIN_TORCH_BUDGET_S = 6.0
+"""Without the numpy policy, the torch policy is loaded only with at least this many seconds left."""
+POLICY_SHARE = 0.35
+"""Largest share of the time left that decoding the policy's rollouts may take."""
+GREEDY_S_BASE, GREEDY_S_PER_TASK2 = 0.05, 3e-5
+"""Estimated seconds of one greedy rollout of the numpy policy: ``base + c n^2`` (measured on the
+2-core machine: 0.1 s at 12 tasks, 0.2 s at 50, 1.2 s at 200, over 20 s at 1000)."""
+SAMPLES_PER_GREEDY = 4.0
+"""Sampled rollouts (one batch) that cost about one greedy rollout's time (measured: 32 samples of a
+50-task instance in 1.8 s, greedy 0.2 s)."""
+QP_SHARE = 0.1
+"""Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
+QP_MAX_VARS = 20000
+"""The QP is not built above this many allocation variables ``n x m`` (setup alone takes seconds)."""
+LS_SLICE_SHARE = 0.15
+"""Share of the time left for one local-search slice (candidates, and after each accepted move)."""
+SMALL_LS_SHARE = 0.25
+"""On instances solved whole by CP-SAT, share of the time left for local search before it."""
+CPSAT_MARGIN_S = 0.05
+"""Kept back from a CP-SAT solve's time (it can overrun its limit by its extraction)."""
+MAX_FREE_TASKS = 12
+"""Most tasks one LNS move frees (below ``solvers.cpsat.ROUTE_MAX_TASKS``, so the route model runs)."""
+MAX_SUBSOLVE_S = 1.0
+"""Longest time one LNS sub-solve may take."""
 STRATEGIES = ("confidence", "latest", "random")
 
 
@@ -113,6 +157,30 @@ def sub_instance(ci: CompiledInstance, agvs: list[int], tasks: list[int],
                             delivery=np.asarray(ci.delivery)[tasks])
 
 
+def multiplier_weights(meta: dict | None) -> tuple[float, float]:
+    """Weights of the QP's balance and due-capacity slack prices from a checkpoint's multipliers.
+
+    ``meta["multipliers"] = {"lambda": [...], "constraints": ["balance", "tardiness", ...]}`` as
+    written by :mod:`rl.train`. The weight of constraint ``c`` is ``(1 + lambda_c) / (1 +
+    mean(lambda_balance, lambda_tardiness))``: all-zero multipliers (or none) give ``(1, 1)``, the
+    unweighted QP; a constraint the training found harder to keep (a larger multiplier) is priced
+    higher relative to the other. The shipped ``rl/models/default`` was trained with
+    ``dynamic_penalty`` off: its multipliers were updated by the augmented-Lagrangian rule from the
+    rollouts' violations (lambda 37.7 balance, 471 tardiness) but never entered its reward, so they
+    measure how often that policy broke each constraint, not prices it learned to respect.
+    """
+    lam = {}
+    mult = (meta or {}).get("multipliers") or {}
+    for name, value in zip(mult.get("constraints", ()), mult.get("lambda", ())):
+        try:
+            lam[str(name)] = max(0.0, float(value))
+        except (TypeError, ValueError):
+            continue
+    bal, due = lam.get("balance", 0.0), lam.get("tardiness", 0.0)
+    mean = (bal + due) / 2.0
+    return (1.0 + bal) / (1.0 + mean), (1.0 + due) / (1.0 + mean)
+
+
 class _Best:
     """The incumbent: valid beats invalid, then the lower objective."""
 
@@ -130,68 +198,141 @@ class _Best:
         return True
 
 
+def _local_search():
+    """``solvers.local_search.improve`` or None when that module is not there."""
+    if importlib.util.find_spec("solvers.local_search") is None:
+        return None
+    from solvers.local_search import improve
+
+    return improve
+
+
 class HybridSolver:
-    """Rule, then policy proposals + QP repair, then CP-SAT LNS; see the module docstring.
+    """Rule, policy proposals, QP repair, local search and CP-SAT; see the module docstring.
 
     Parameters
     ----------
     checkpoint
         Path stem of the policy checkpoint (default the shipped ``rl/models/default``).
     samples
-        Sampled rollouts besides the greedy one.
+        Sampled rollouts besides the greedy one (``K``).
     neighbourhood
-        Initial number of AGVs freed per LNS move.
-    subsolve_share
-        Share of the time limit one sub-solve may use (at least :data:`MIN_SUBSOLVE_S`).
+        Initial number of AGVs in an LNS neighbourhood.
+    free_tasks
+        Initial number of tasks an LNS move frees (grows up to :data:`MAX_FREE_TASKS`).
+    strategies
+        LNS neighbourhood strategies taken in turn (a subset of :data:`STRATEGIES`).
+    policy, qp, ls, mip
+        The switches of the pipeline (default: the class attributes, all on for ``hybrid``).
     """
 
     name = "hybrid"
+    use_policy = True
+    use_qp = True
+    use_ls = True
+    use_mip = True
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = 32, neighbourhood: int = 2,
-                 subsolve_share: float = 0.1) -> None:
+                 free_tasks: int = 8, strategies: tuple[str, ...] = STRATEGIES, *, policy: bool | None = None,
+                 qp: bool | None = None, ls: bool | None = None, mip: bool | None = None) -> None:
         if samples < 0:
             raise ValueError(f"samples: must be >= 0, got {samples}")
         if neighbourhood < 1:
             raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
-        if not 0.0 < subsolve_share <= 1.0:
-            raise ValueError(f"subsolve_share: must be in (0, 1], got {subsolve_share}")
+        if not 1 <= free_tasks <= MAX_FREE_TASKS:
+            raise ValueError(f"free_tasks: must be in [1, {MAX_FREE_TASKS}], got {free_tasks}")
+        strategies = tuple(strategies)
+        if not strategies or any(s not in STRATEGIES for s in strategies):
+            raise ValueError(f"strategies: must be a non-empty subset of {STRATEGIES}, got {strategies}")
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.samples = int(samples)
         self.neighbourhood = int(neighbourhood)
-        self.subsolve_share = float(subsolve_share)
-        self._loaded = None
-        self._load_error: BaseException | None = None
-        self._loader: threading.Thread | None = None
-        self._lock = threading.Lock()
+        self.free_tasks = int(free_tasks)
+        self.strategies = strategies
+        for flag, value in (("use_policy", policy), ("use_qp", qp), ("use_ls", ls), ("use_mip", mip)):
+            if value is not None:
+                setattr(self, flag, bool(value))
+        self._policy = None  # (kind, agent, env_config, meta) once loaded
+        self._load_error: str | None = None
 
-    def _start_loading(self) -> threading.Thread:
-        with self._lock:
-            if self._loader is None:
-                # Not a daemon: an interpreter exiting while torch is half imported in a daemon thread
-                # can abort the process ("terminate called without an active exception"); exit waits.
-                self._loader = threading.Thread(target=self._load, name="hybrid-model-load", daemon=False)
-                self._loader.start()
-            return self._loader
-
-    def load(self) -> None:
-        """Load the policy now (blocking); ``solve`` then uses it from its first milliseconds.
+    # ------------------------------------------------------------ the policy
+    def load(self, allow_torch: bool = True) -> None:
+        """Load the policy now (numpy when :mod:`rl.np_policy` is there, else torch).
 
         Raises
         ------
         Exception
             Whatever loading the checkpoint raised.
         """
-        self._start_loading().join()
-        if self._load_error is not None:
-            raise self._load_error
+        if self._policy is not None:
+            return
+        meta = None
+        meta_path = self.checkpoint.with_suffix(".json")
+        if meta_path.is_file():
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        if importlib.util.find_spec("rl.np_policy") is not None:
+            from rl.np_policy import load_policy
 
-    def _load(self) -> None:
+            agent, cfg = load_policy(self.checkpoint)
+            self._policy = ("numpy", agent, cfg, meta)
+            return
+        if not allow_torch:
+            raise RuntimeError("no numpy policy and no time to import torch")
+        import torch
+
+        from rl.train import load_agent
+
+        torch.set_num_threads(1)  # CP-SAT and local search share the 2-core machine
+        agent, args = load_agent(self.checkpoint)
+        self._policy = ("torch", agent, args.env_config(), meta)
+
+    def _proposals(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, t0: float):
+        """Rollouts of the policy offered to ``best``; returns ``(pref, order key, meta)`` or Nones."""
         try:
-            from rl.train import load_agent
+            torch_ok = budget.remaining() >= MIN_TORCH_BUDGET_S or "torch" in sys.modules
+            self.load(allow_torch=torch_ok)
+        except Exception as exc:  # the pipeline goes on without the policy
+            msg = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+            stats["errors"].append(f"model load: {msg}")
+            stats["rl"] = {"loaded": False}
+            return None, None, None
+        kind, agent, cfg, meta = self._policy
+        from rl.decode import decode
 
-            self._loaded = load_agent(self.checkpoint)
-        except BaseException as exc:  # reported in solve()
-            self._load_error = exc
+        stats["rl"] = rl = {"policy": kind, "model_ready_s": round(time.perf_counter() - t0, 4)}
+        share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
+        start = time.monotonic()
+        deadline = start + share * max(0.0, budget.remaining() - RESERVE_S)
+        n = ci.num_tasks
+        estimate = GREEDY_S_BASE + GREEDY_S_PER_TASK2 * n * n
+        rl["greedy_estimate_s"] = round(estimate, 4)
+        if start + estimate > deadline:
+            rl["skipped"] = "the greedy rollout would not finish within the policy's share of the time"
+            return None, None, meta
+        runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)
+        greedy_s = time.monotonic() - start
+        # The K samples run as one batch; measured: about greedy time x K / 4 (the batch amortises
+        # the per-step overhead), so K shrinks to what the time left affords.
+        k = min(self.samples, int(SAMPLES_PER_GREEDY * (deadline - time.monotonic()) / max(greedy_s, 1e-3)))
+        rl["samples"] = max(0, k)
+        if k >= 2:
+            # One instance copy per sample, so each Decoded holds one sampled rollout (one batch).
+            runs += decode(agent, [ci] * k, cfg, greedy=False, samples=1, seed=seed, deadline=deadline)
+        done = [d for d in runs if d.routes is not None]
+        rl.update(rollouts=len(runs), finished=len(done), greedy_objective=runs[0].greedy_objective,
+                  greedy_s=round(greedy_s, 4), decode_end_s=round(time.perf_counter() - t0, 4))
+        if not done:
+            return None, None, meta
+        n, m = ci.num_tasks, ci.num_agvs
+        freq = np.zeros((n, m))
+        for d in done:
+            for a, r in enumerate(d.routes):
+                freq[list(r), a] += 1.0
+            best.offer(ci, d.routes, "rl")
+        top = min(done, key=lambda d: d.objective)
+        rl["best_objective"] = top.objective
+        key = np.asarray(evaluate(ci, top.routes).completion, dtype=float)
+        return freq / len(done), (top.routes, key), meta
 
     # ---------------------------------------------------------------- solve
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
@@ -201,179 +342,253 @@ class HybridSolver:
         best = _Best()
         best.offer(ci, dispatch_shortest_first(ci), "rule")
         stats: dict = {"rule_objective": best.ev.objective, "checkpoint": str(self.checkpoint), "errors": [],
-                       "lns": {s: {"tries": 0, "accepted": 0, "gain": 0.0} for s in STRATEGIES + ("full",)}}
-        status_bound: tuple[str, float | None] = ("", None)
+                       "switches": {"policy": self.use_policy, "qp": self.use_qp, "ls": self.use_ls,
+                                    "mip": self.use_mip},
+                       "lns": {s: {"tries": 0, "accepted": 0, "gain": 0.0} for s in self.strategies},
+                       "stop_reason": "time_limit", "timeline": []}
+        proof: tuple[str, float | None] = ("", None)
         try:
-            status_bound = self._search(ci, budget, seed, best, stats, t0)
+            proof = self._search(ci, budget, seed, best, stats, t0)
         except Exception as exc:  # anytime: keep the incumbent, say what failed
-            logger.exception("hybrid on %s failed; returning the best schedule so far (%s)", ci.instance.name,
-                             best.source)
+            logger.exception("%s on %s failed; returning the best schedule so far (%s)", self.name,
+                             ci.instance.name, best.source)
             stats["errors"].append("".join(traceback.format_exception_only(type(exc), exc)).strip())
         stats["best_source"] = best.source
-        ev = best.ev
-        status, bound = status_bound
+        status, bound = proof
+        if status == "infeasible" and not best.ev.is_valid:
+            return build_solution(ci, self.name, None, "infeasible", runtime_s=time.perf_counter() - t0,
+                                  seed=seed, stats=stats)
         if status != "optimal" or bound is None:
-            status, bound = ("feasible" if ev.is_valid else "unknown"), None
+            status, bound = ("feasible" if best.ev.is_valid else "unknown"), None
         return build_solution(ci, self.name, best.routes, status, bound=bound, runtime_s=time.perf_counter() - t0,
                               seed=seed, stats=stats)
 
     def _search(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, t0: float):
         rng = np.random.default_rng(seed)
-        m = ci.num_agvs
-        pref: np.ndarray | None = None
-        box: dict = {"stop": threading.Event(), "go": threading.Event()}
-        worker = threading.Thread(target=self._propose_bg, args=(ci, budget, seed, box, t0), daemon=False,
-                                  name="hybrid-proposals")
-        worker.start()
-        consumed = False
         n = ci.num_tasks
-        # Small instances: CP-SAT's route model often proves the whole instance within a second or two,
-        # so the first neighbourhood is the whole fleet; else subsets of `neighbourhood` AGVs.
-        size = m if (n <= FULL_FIRST_MAX_TASKS or m <= self.neighbourhood) else self.neighbourhood
-        if size < m or self._loaded is not None or self._load_error is not None:
-            box["go"].set()  # else the model loads after the full solve: importing torch slows CP-SAT
-        fails = 0
-        skips = 0
-        tried: set = set()
-        turn = 0
-        proven: tuple[str, float | None] = ("", None)
-        slice_s = max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, self.subsolve_share * budget.time_limit_s))
+        timeline = stats["timeline"]
 
-        def consume() -> np.ndarray | None:
-            stats.update(box.get("stats", {}))
-            if "error" in box:
-                stats["errors"].append(box["error"])
-            for routes, source in box.get("candidates", ()):
-                best.offer(ci, routes, source)
-            return box.get("pref")
+        def mark(stage: str) -> None:
+            timeline.append((stage, round(time.perf_counter() - t0, 4), best.ev.objective))
 
-        def grow(k: int) -> int:
-            # After the full solve, subsets cycle through sizes 1..m-1 (the tabu set skips repeats).
-            if stats["lns"]["full"]["tries"]:
-                return k + 1 if k + 1 < m else 1
-            return k + 1
-
-        while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
-            if not consumed and not worker.is_alive():
-                consumed = True
-                pref = consume()
-            full_done = stats["lns"]["full"]["tries"] > 0
-            if (full_done and m == 1) or skips > 4 * m * len(STRATEGIES):
-                # Nothing left to search: only the proposals can still help.
-                if consumed:
-                    break
-                worker.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
-                continue
-            if size >= m and full_done:
-                size = grow(size)
-            if size >= m:
-                agvs, strategy = list(range(m)), "full"
-                time_s = budget.remaining() - RESERVE_S
-            else:
-                strategy = STRATEGIES[turn % len(STRATEGIES)]
-                turn += 1
-                agvs = self._pick(strategy, ci, best, pref, size, rng)
-                key = (tuple(agvs), tuple(best.routes[a] for a in agvs))
-                if key in tried:
-                    agvs = self._pick("random", ci, best, pref, size, rng)
-                    key = (tuple(agvs), tuple(best.routes[a] for a in agvs))
-                if key in tried:
-                    skips += 1
-                    fails += 1
-                    if fails >= len(STRATEGIES):
-                        size, fails = grow(size), 0
+        mark("rule")
+        pref = order = meta = None
+        if self.use_policy and n:
+            pref, order, meta = self._proposals(ci, budget, seed, best, stats, t0)
+            mark("policy")
+        candidates = [best.routes]
+        if self.use_qp and pref is not None and budget.remaining() > RESERVE_S:
+            qp_routes = self._qp(ci, pref, order, meta, stats, QP_SHARE * (budget.remaining() - RESERVE_S))
+        else:
+            qp_routes = None
+        if qp_routes is not None:
+            best.offer(ci, qp_routes, "qp")
+            candidates.append(qp_routes)
+            mark("qp")
+        improve = _local_search() if self.use_ls else None
+        if self.use_ls and improve is None:
+            stats["errors"].append("local search: solvers.local_search is not available")
+        if improve is not None:
+            # a short slice on each distinct candidate (the best rollout and the QP plan)
+            seen = set()
+            for routes in candidates:
+                if routes in seen or budget.remaining() <= RESERVE_S:
                     continue
-                tried.add(key)
-                skips = 0
-                time_s = min(slice_s, budget.remaining() - RESERVE_S)
-            gain, sol = self._lns_move(ci, agvs, best, time_s, budget, seed + turn, strategy)
-            box["go"].set()
+                seen.add(routes)
+                self._ls(ci, improve, routes, budget, rng, best, stats, LS_SLICE_SHARE)
+            mark("ls")
+        if not self.use_mip:
+            if improve is not None:
+                self._ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                mark("ls")
+            return ("", None)
+        whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
+        if whole and improve is not None:
+            self._ls(ci, improve, best.routes, budget, rng, best, stats, SMALL_LS_SHARE)
+            mark("ls")
+        if not self._ortools_ready(budget, stats):
+            if improve is not None:
+                self._ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                mark("ls")
+            return ("", None)
+        if whole:
+            proof = self._full(ci, budget, seed, best, stats, mark)
+            if not proof[0] and improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+                self._ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                mark("ls")
+            return proof
+        return self._lns(ci, budget, seed, best, stats, pref, rng, improve, mark)
+
+    @staticmethod
+    def _ortools_ready(budget: Budget, stats: dict) -> bool:
+        """Import OR-Tools' CP-SAT when there is time for it and a solve after it (timed in stats)."""
+        if "ortools.sat.python.cp_model" not in sys.modules:
+            if budget.remaining() < MIN_MIP_S + RESERVE_S:
+                stats["mip"] = f"not started: less than {MIN_MIP_S:g} s left before importing OR-Tools"
+                return False
+            start = time.monotonic()
+            import ortools.sat.python.cp_model  # noqa: F401  (0.5 s, more on a loaded machine)
+
+            stats["ortools_import_s"] = round(time.monotonic() - start, 4)
+        if budget.remaining() < RESERVE_S + 2 * MIN_SUBSOLVE_S:
+            stats["mip"] = "not started: no time left after importing OR-Tools"
+            return False
+        return True
+
+    def _qp(self, ci, pref, order, meta, stats: dict, time_s: float):
+        from rl.repair_qp import SLACK_PRICE, repair_allocation, routes_from_allocation
+
+        if ci.num_tasks * ci.num_agvs > QP_MAX_VARS:
+            stats["qp"] = {"status": f"not run: more than {QP_MAX_VARS} allocation variables"}
+            return None
+        w_bal, w_due = multiplier_weights(meta)
+        qp = repair_allocation(ci, pref, slack_prices=(SLACK_PRICE * w_bal, SLACK_PRICE * w_due),
+                               time_limit_s=max(0.01, time_s))
+        qp_routes = routes_from_allocation(qp.allocation, order[1], ci.num_agvs)
+        stats["qp"] = {"status": qp.status, "objective": evaluate(ci, qp_routes).objective,
+                       "slack_weights": [w_bal, w_due],
+                       "balance_slack": float(qp.balance_slack.sum()), "due_slack": float(qp.due_slack.sum()),
+                       "changed_tasks": int(np.sum(qp.allocation != pref.argmax(axis=1)))}
+        return qp_routes
+
+    def _ls(self, ci, improve, routes, budget: Budget, rng, best: _Best, stats: dict, share: float) -> None:
+        """One local-search slice from ``routes`` (``share`` of the time left), offered to ``best``."""
+        left = budget.remaining() - RESERVE_S
+        if left <= 0:
+            return
+        rec = stats.setdefault("ls", {"slices": 0, "accepted": 0, "seconds": 0.0})
+        start = time.monotonic()
+        out = improve(ci, routes, start + share * left, rng)
+        rec["slices"] += 1
+        rec["seconds"] = round(rec["seconds"] + time.monotonic() - start, 4)
+        if best.offer(ci, out, "ls"):
+            rec["accepted"] += 1
+
+    def _cpsat(self, sub, budget: Budget, time_s: float, seed: int, hint):
+        from solvers.cpsat import CpSatSolver
+
+        sub_budget = Budget(time_limit_s=time_s, deadline=time.monotonic() + time_s, workers=budget.workers,
+                            deterministic=budget.deterministic)
+        return CpSatSolver().solve(sub, sub_budget, seed=seed, hint_routes=hint)
+
+    def _full(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, mark):
+        """One CP-SAT solve of the whole instance, hinted with the incumbent; its proof if any."""
+        time_s = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
+        if time_s < MIN_SUBSOLVE_S:
+            return ("", None)
+        sol = self._cpsat(ci, budget, time_s, seed, best.routes)
+        stats["full"] = {"status": sol.status, "objective": sol.objective, "bound": sol.bound,
+                         "schedule_from": sol.stats.get("schedule_from")}
+        if sol.routes is not None:
+            best.offer(ci, sol.routes, "cpsat")
+        mark("cpsat")
+        if sol.status == "infeasible":
+            stats["stop_reason"] = "infeasible"
+            return ("infeasible", None)
+        if (sol.status == "optimal" and sol.bound is not None and best.ev.is_valid
+                and best.ev.objective <= sol.objective + 1e-9 * max(1.0, abs(sol.objective))):
+            stats["stop_reason"] = "optimal"
+            return ("optimal", float(sol.bound))
+        return ("", None)
+
+    # ------------------------------------------------------------------ LNS
+    def _lns(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, pref, rng, improve, mark):
+        m = ci.num_agvs
+        size, free = min(self.neighbourhood, m), self.free_tasks
+        tried: set = set()
+        fails = skips = turn = tries = 0
+        slice_s = max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, 0.1 * budget.time_limit_s))
+        while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+            if budget.iterations is not None and tries >= budget.iterations:
+                stats["stop_reason"] = "iterations"
+                break
+            if skips > 8 * len(self.strategies):
+                if size >= m and free >= MAX_FREE_TASKS:
+                    stats["stop_reason"] = "exhausted"
+                    break
+                size, free, skips = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
+            strategy = self.strategies[turn % len(self.strategies)]
+            turn += 1
+            agvs, keep = self._pick(strategy, ci, best, pref, size, free, rng)
+            key = (tuple(agvs), tuple(keep[a] for a in agvs), tuple(best.routes[a] for a in agvs))
+            if key in tried or not any(len(best.routes[a]) > keep[a] for a in agvs):
+                skips += 1
+                continue
+            tried.add(key)
+            skips = 0
+            tries += 1
+            gain = self._lns_move(ci, agvs, keep, best, min(slice_s, budget.remaining() - RESERVE_S), budget,
+                                  seed + turn, strategy)
             rec = stats["lns"][strategy]
             rec["tries"] += 1
             if gain > 0:
                 rec["accepted"] += 1
                 rec["gain"] += gain
                 fails = 0
+                mark(f"lns:{strategy}")
+                if improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+                    self._ls(ci, improve, best.routes, budget, rng, best, stats, LS_SLICE_SHARE)
             else:
                 fails += 1
-                if fails >= 2 * len(STRATEGIES):
-                    size, fails = grow(size), 0
-            if (strategy == "full" and sol is not None and sol.status == "optimal" and sol.bound is not None
-                    and best.ev.is_valid and best.ev.objective <= sol.objective + 1e-9 * max(1.0, abs(sol.objective))):
-                proven = ("optimal", float(sol.bound))
-                break  # nothing can beat a proven optimum
-        box["stop"].set()
-        box["go"].set()
-        if not consumed and box.get("busy"):
-            # A thread still running torch when the interpreter exits can abort the process: let the
-            # rollouts stop at their next check (they are short), within the budget.
-            worker.join(timeout=max(0.0, budget.remaining() - RESERVE_S / 2))
-        if not consumed and not worker.is_alive():
-            consume()
-        elif not consumed:
-            stats.setdefault("rl", "the policy's proposals were not ready within the time limit")
-        stats["lns_final_size"] = size
-        return proven
+                if fails >= 2 * len(self.strategies):
+                    size, free, fails = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
+                    if improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+                        self._ls(ci, improve, best.routes, budget, rng, best, stats, LS_SLICE_SHARE)
+        stats["lns_final"] = {"agvs": size, "free_tasks": free, "tries": tries}
+        mark("lns")
+        return ("", None)
 
-    def _propose_bg(self, ci, budget: Budget, seed: int, box: dict, t0: float) -> None:
-        """Thread body: wait for the model, then fill ``box`` with candidates, ``pref`` and stats."""
-        try:
-            box["go"].wait(timeout=max(0.0, budget.remaining() - RESERVE_S))
-            if box["stop"].is_set():
-                return
-            if self._loader is None and budget.remaining() < MIN_LOAD_BUDGET_S:
-                # Importing torch takes 2-6 s here: it would not pay, and a thread still importing it
-                # when the process exits keeps the process alive past the time limit.
-                box["stats"] = {"rl": f"not loaded: less than {MIN_LOAD_BUDGET_S:g} s left"}
-                return
-            self._start_loading().join(timeout=max(0.0, budget.remaining() - RESERVE_S))
-            if self._load_error is not None:
-                raise RuntimeError(f"model load: {self._load_error!r}")
-            if self._loaded is None or box["stop"].is_set():
-                box["stats"] = {"rl": "the model was still loading when the search ended"}
-                return
-            box["busy"] = True
-            box["stats"] = {"model_ready_s": time.perf_counter() - t0}
-            self._propose(ci, budget, seed, box)
-        except Exception as exc:
-            logger.exception("hybrid: proposals failed on %s", ci.instance.name)
-            box["error"] = f"proposals: {exc!r}"
-
-    def _pick(self, strategy: str, ci, best: _Best, pref, size: int, rng) -> list[int]:
-        m = ci.num_agvs
-        chosen: list[int] = []
-        agv_of = np.full(ci.num_tasks, -1)
-        for a, r in enumerate(best.routes):
+    def _pick(self, strategy: str, ci, best: _Best, pref, size: int, free: int, rng):
+        """AGVs of a neighbourhood and, per AGV, how many of its first tasks stay fixed."""
+        m, n = ci.num_agvs, ci.num_tasks
+        routes = best.routes
+        agv_of = np.full(n, -1)
+        pos = np.zeros(n, dtype=int)
+        for a, r in enumerate(routes):
             agv_of[list(r)] = a
-        if strategy == "confidence" and pref is not None and ci.num_tasks:
-            conf = pref[np.arange(ci.num_tasks), agv_of]
-            j = int(np.argmin(conf + 1e-9 * rng.random(ci.num_tasks)))
-            chosen.append(int(agv_of[j]))
-            other = np.argsort(-pref[j], kind="stable")
-            chosen.extend(int(b) for b in other if int(b) != chosen[0])
-            chosen = chosen[:min(size, 2)]
+            pos[list(r)] = np.arange(len(r))
+        served = np.flatnonzero(agv_of >= 0)
+        chosen: list[int] = []
+        seed_task = None
+        if strategy == "confidence" and pref is not None and served.size:
+            conf = pref[served, agv_of[served]] + 1e-6 * rng.random(served.size)
+            seed_task = int(served[np.argmin(conf)]) if rng.random() < 0.5 else \
+                int(served[rng.choice(np.argsort(conf)[:max(1, served.size // 5)])])
+            chosen.append(int(agv_of[seed_task]))
+            chosen.extend(int(b) for b in np.argsort(-pref[seed_task], kind="stable") if int(b) != chosen[0])
+            chosen = chosen[:size]
         elif strategy == "latest":
             finish = np.asarray(best.ev.agv_finish, dtype=float)
             chosen = [int(np.argmax(finish))]
             low = int(np.argmin(finish))
             if low != chosen[0] and size > 1:
                 chosen.append(low)
+        elif served.size:
+            seed_task = int(rng.choice(served))
+            chosen.append(int(agv_of[seed_task]))
         rest = [a for a in rng.permutation(m).tolist() if a not in chosen]
-        chosen.extend(rest[:size - len(chosen)])
-        return sorted(chosen)
+        chosen = sorted(chosen + rest[:size - len(chosen)])
+        per = max(1, free // len(chosen))
+        keep = {}
+        t_cut = None if seed_task is None else float(best.ev.pickup_start[seed_task])
+        for a in chosen:
+            r = routes[a]
+            if seed_task is not None and a == agv_of[seed_task]:
+                k = int(pos[seed_task])
+            elif t_cut is not None:
+                starts = np.asarray([best.ev.pickup_start[j] for j in r], dtype=float)
+                k = int(np.searchsorted(starts, t_cut))
+            else:
+                k = 0
+            keep[a] = max(k, len(r) - per)
+        return chosen, keep
 
-    def _lns_move(self, ci, agvs: list[int], best: _Best, time_s: float, budget: Budget, seed: int,
-                  strategy: str):
-        from solvers.cpsat import CpSatSolver
-
-        full = len(agvs) == ci.num_agvs
-        # Free each chosen AGV's last tasks, at most FREE_MAX_TASKS in all (CP-SAT's route model proves
-        # such sub-instances quickly; its warm start is the rule, not our plan): the rest of each
-        # route is a fixed prefix, and the AGV starts where and when that prefix ends.
-        keep = {a: 0 if full else max(0, len(best.routes[a]) - -(-FREE_MAX_TASKS // len(agvs))) for a in agvs}
+    def _lns_move(self, ci, agvs: list[int], keep: dict, best: _Best, time_s: float, budget: Budget, seed: int,
+                  strategy: str) -> float:
+        """Re-solve the freed suffixes of ``agvs`` (hinted with the current ones); the gain if accepted."""
         tasks = sorted(j for a in agvs for j in best.routes[a][keep[a]:])
         if not tasks or time_s <= 0:
-            return 0.0, None
+            return 0.0
         starts = None
         if any(keep.values()):
             prefix_ev = evaluate(ci, [best.routes[a][:keep.get(a, 0)] for a in range(ci.num_agvs)])
@@ -387,60 +602,51 @@ class HybridSolver:
                 end = int(ci.delivery[last])
                 used = float(prefix_ev.agv_distance[a]) - (float(ci.dist[end, ci.agv_start[a]]) if back else 0.0)
                 starts.append((end, float(prefix_ev.completion[last]), used))
-        sub = ci if full else sub_instance(ci, agvs, tasks, starts)
-        sub_budget = Budget(time_limit_s=time_s, deadline=time.monotonic() + time_s, workers=budget.workers,
-                            deterministic=budget.deterministic)
-        sol = CpSatSolver().solve(sub, sub_budget, seed=seed)
+        sub = sub_instance(ci, agvs, tasks, starts)
+        index = {j: k for k, j in enumerate(tasks)}
+        hint = [tuple(index[j] for j in best.routes[a][keep[a]:]) for a in agvs]
+        sol = self._cpsat(sub, budget, time_s, seed, hint)
         if sol.routes is None:
-            return 0.0, sol
+            return 0.0
         routes = list(best.routes)
-        if full:
-            routes = [tuple(r) for r in sol.routes]
-        else:
-            for i, a in enumerate(agvs):
-                routes[a] = tuple(best.routes[a][:keep[a]]) + tuple(tasks[k] for k in sol.routes[i])
+        for i, a in enumerate(agvs):
+            routes[a] = tuple(best.routes[a][:keep[a]]) + tuple(tasks[k] for k in sol.routes[i])
         before = best.ev.objective
         if best.offer(ci, routes, f"lns:{strategy}"):
-            return before - best.ev.objective, sol
-        return 0.0, sol
+            return max(before - best.ev.objective, 1e-12)  # an invalid plan made valid may cost objective
+        return 0.0
 
-    def _propose(self, ci, budget: Budget, seed: int, box: dict) -> None:
-        import torch
 
-        from rl.decode import decode
-        from rl.repair_qp import repair_allocation, routes_from_allocation
+class HybridRlSolver(HybridSolver):
+    """Ablation: the policy's proposals only (best of greedy + K samples)."""
 
-        # One thread: CP-SAT runs beside it, and more threads on a loaded 2-core machine made a
-        # 50-task greedy rollout 50x slower (4 s instead of 0.08 s).
-        torch.set_num_threads(1)
-        agent, args = self._loaded
-        cfg = args.env_config()
-        deadline = time.monotonic() + max(0.0, budget.remaining() - RESERVE_S)
-        runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)
-        if self.samples and time.monotonic() < deadline and not box["stop"].is_set():
-            # One instance copy per sample, so each Decoded holds one sampled rollout (one batch).
-            runs += decode(agent, [ci] * self.samples, cfg, greedy=False, samples=1, seed=seed, deadline=deadline)
-        done = [d for d in runs if d.routes is not None]
-        rl_stats = {"rollouts": len(runs), "finished": len(done), "greedy_objective": runs[0].greedy_objective}
-        box["stats"]["rl"] = rl_stats
-        if not done:
-            return
-        n, m = ci.num_tasks, ci.num_agvs
-        freq = np.zeros((n, m))
-        for d in done:
-            for a, r in enumerate(d.routes):
-                freq[list(r), a] += 1.0
-        pref = freq / len(done)
-        top = min(done, key=lambda d: d.objective)
-        rl_stats["best_objective"] = top.objective
-        candidates = [(d.routes, "rl") for d in done]
-        box["pref"], box["candidates"] = pref, candidates
-        if budget.remaining() <= RESERVE_S or box["stop"].is_set():
-            return
-        qp = repair_allocation(ci, pref)
-        key = np.asarray(evaluate(ci, top.routes).completion, dtype=float)
-        qp_routes = routes_from_allocation(qp.allocation, key, m)
-        candidates.append((qp_routes, "qp"))
-        box["stats"]["qp"] = {"status": qp.status, "objective": evaluate(ci, qp_routes).objective,
-                              "balance_slack": float(qp.balance_slack.sum()), "due_slack": float(qp.due_slack.sum()),
-                              "changed_tasks": int(np.sum(qp.allocation != pref.argmax(axis=1)))}
+    name = "hybrid-rl"
+    use_qp = use_ls = use_mip = False
+
+
+class HybridRlQpSolver(HybridSolver):
+    """Ablation: the policy's proposals and the QP repair."""
+
+    name = "hybrid-rl-qp"
+    use_ls = use_mip = False
+
+
+class HybridRlMipSolver(HybridSolver):
+    """Ablation: the policy's proposals and CP-SAT (no QP, no local search)."""
+
+    name = "hybrid-rl-mip"
+    use_qp = use_ls = False
+
+
+class HybridNoLsSolver(HybridSolver):
+    """Ablation: policy, QP and CP-SAT, without local search."""
+
+    name = "hybrid-nols"
+    use_ls = False
+
+
+class HybridNoMipSolver(HybridSolver):
+    """Ablation: policy, QP and local search, without CP-SAT."""
+
+    name = "hybrid-nomip"
+    use_mip = False

@@ -6,7 +6,7 @@ e.g. how often each task went to each AGV across the policy's rollouts),
 
 .. math::
 
-    \\min_X \\; \\|X - P\\|_F^2 + \\lambda\\, c \\cdot X + \\rho\\,(\\textstyle\\sum s^{bal} + \\sum s^{due})
+    \\min_X \\; \\|X - P\\|_F^2 + \\lambda\\, c \\cdot X + \\rho_{bal} \\textstyle\\sum s^{bal} + \\rho_{due} \\sum s^{due}
 
     \\text{s.t.}\\; \\sum_a X_{ja} = 1,\\quad 0 \\le X \\le 1,\\quad
     W_a \\le \\zeta \\bar W + s^{bal}_a,\\quad
@@ -35,13 +35,15 @@ What it approximates
     release times and idling (ignored), the return leg, range limits and the
     objective itself (only the evaluator computes it): the QP is a heuristic
     projection, not a relaxation with a bound. Balance and due rows are soft
-    (slacks priced at ``rho``), so the QP is always feasible; the returned
+    (slacks priced at ``rho_bal`` and ``rho_due``, :data:`SLACK_PRICE` unless
+    the caller weights them), so the QP is always feasible; the returned
     slacks say how far the relaxation had to bend them (0 when it did not).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +52,8 @@ from hybrid_sched.compiled import CompiledInstance
 
 logger = logging.getLogger(__name__)
 
+MAX_DUE_ROWS = 8
+"""Default most due-capacity thresholds per AGV (rows ``m x MAX_DUE_ROWS``)."""
 SLACK_PRICE = 1e3
 """``rho``: price of one unit of (relative) balance or due-capacity slack."""
 
@@ -101,7 +105,10 @@ def estimated_work(ci: CompiledInstance) -> tuple[np.ndarray, np.ndarray]:
 
 
 def repair_allocation(ci: CompiledInstance, p: np.ndarray, *, price_weight: float = 0.1,
-                      zeta: float | None = None, due_rows: bool = True) -> QpRepair:
+                      zeta: float | None = None, due_rows: bool = True,
+                      slack_prices: tuple[float, float] = (SLACK_PRICE, SLACK_PRICE),
+                      max_due_rows: int = MAX_DUE_ROWS, max_iter: int = 4000,
+                      time_limit_s: float | None = None) -> QpRepair:
     """Project the soft allocation ``p`` onto the relaxation and round it; see the module docstring.
 
     Parameters
@@ -114,6 +121,15 @@ def repair_allocation(ci: CompiledInstance, p: np.ndarray, *, price_weight: floa
         Balance ratio (default: the instance's ``constraints.zeta``).
     due_rows
         Add the due-time capacity rows (only tasks with a finite due time count).
+    slack_prices
+        ``(rho_balance, rho_due)``: the prices of one unit of balance and of due-capacity slack
+        (default :data:`SLACK_PRICE` each; the hybrid solver weights them by the checkpoint's
+        learned multipliers, :func:`rl.hybrid.multiplier_weights`).
+    max_due_rows
+        Most due thresholds ``d`` per AGV (the distinct due times, thinned evenly in rank).
+    max_iter, time_limit_s
+        OSQP's iteration and time limits; an unconverged iterate is still rounded (its status
+        says so).
     """
     import osqp
     from scipy import sparse
@@ -131,58 +147,86 @@ def repair_allocation(ci: CompiledInstance, p: np.ndarray, *, price_weight: floa
     scale = float(w.mean()) if w.size and w.mean() > 0 else 1.0
     avail = np.asarray(ci.available_at, dtype=float)
     due = np.asarray(ci.due, dtype=float)
-    thresholds = np.unique(due[np.isfinite(due)]) if due_rows else np.empty(0)
-    nx, nd = n * m, m * len(thresholds)
-    nz = nx + m + nd
+    rho_bal, rho_due = (float(v) for v in slack_prices)
+    if not (rho_bal >= 0 and rho_due >= 0 and math.isfinite(rho_bal) and math.isfinite(rho_due)):
+        raise ValueError(f"slack_prices: must be finite and non-negative, got {slack_prices}")
+    thresholds = _due_thresholds(due, max_due_rows) if due_rows else np.empty(0)
+    nt = len(thresholds)
+    # variables z = [X (n*m, row-major: task j, AGV a), W (m), Wbar (1), s_bal (m), s_due (m*nt)]
+    nx, nd = n * m, m * nt
+    iw, iwbar, isb, isd = nx, nx + m, nx + m + 1, nx + 2 * m + 1
+    nz = isd + nd
     # Everything in units of `scale` so that OSQP's tolerances mean the same on every instance.
     ws = w / scale
     price = price_weight * (w + start_leg) / scale
+    P = sparse.diags(np.concatenate([np.full(nx, 2.0), np.full(nz - nx, 1e-6)]), format="csc")
+    q = np.concatenate([(-2.0 * p + price).ravel(), np.zeros(m + 1), np.full(m, rho_bal), np.full(nd, rho_due)])
+    xj, xa = np.divmod(np.arange(nx), m)  # task and AGV of each X column
+    blocks = []  # (rows, cols, vals, lo, hi) per block of constraints
+    r0 = 0
 
-    def xi(j, a):
-        return j * m + a
+    def block(rows, cols, vals, lo, hi):
+        nonlocal r0
+        blocks.append((np.asarray(rows) + r0, np.asarray(cols), np.asarray(vals, dtype=float),
+                       np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)))
+        r0 += len(lo)
 
-    P = sparse.diags(np.concatenate([np.full(nx, 2.0), np.full(m + nd, 1e-6)]), format="csc")
-    q = np.concatenate([(-2.0 * p + price).ravel(), np.full(m + nd, SLACK_PRICE)])
-    A_rows, A_cols, A_vals, lo, hi = [], [], [], [], []
-    r = 0
-    for j in range(n):  # assignment rows
-        for a in range(m):
-            A_rows.append(r); A_cols.append(xi(j, a)); A_vals.append(1.0)
-        lo.append(1.0); hi.append(1.0); r += 1
-    for k in range(nz):  # bounds: 0 <= X <= 1, s >= 0
-        A_rows.append(r); A_cols.append(k); A_vals.append(1.0)
-        lo.append(0.0); hi.append(1.0 if k < nx else np.inf); r += 1
-    for a in range(m):  # W_a - zeta/m sum_b W_b - s_a <= 0
-        for j in range(n):
-            for b in range(m):
-                v = (ws[j, b] if b == a else 0.0) - zeta / m * ws[j, b]
-                if v != 0.0:
-                    A_rows.append(r); A_cols.append(xi(j, b)); A_vals.append(v)
-        A_rows.append(r); A_cols.append(nx + a); A_vals.append(-1.0)
-        lo.append(-np.inf); hi.append(-(avail[a] - zeta * avail.mean()) / scale); r += 1
-    for a in range(m):  # sum_{due_j <= d} w X - s <= d - avail_a
+    # every task on one AGV (in total)
+    block(xj, np.arange(nx), np.ones(nx), np.ones(n), np.ones(n))
+    # 0 <= X <= 1, slacks >= 0 (W and Wbar are free)
+    bounded = np.concatenate([np.arange(nx), np.arange(isb, nz)])
+    block(np.arange(bounded.size), bounded, np.ones(bounded.size), np.zeros(bounded.size),
+          np.concatenate([np.ones(nx), np.full(nz - isb, np.inf)]))
+    # workload: W_a - sum_j ws[j, a] X[j, a] = avail_a
+    block(np.concatenate([np.arange(m), xa]), np.concatenate([iw + np.arange(m), np.arange(nx)]),
+          np.concatenate([np.ones(m), -ws.ravel()]), avail / scale, avail / scale)
+    # mean workload: Wbar - (1/m) sum_a W_a = 0
+    block(np.zeros(m + 1, dtype=int), np.concatenate([[iwbar], iw + np.arange(m)]),
+          np.concatenate([[1.0], np.full(m, -1.0 / m)]), [0.0], [0.0])
+    # zeta-balance: W_a - zeta Wbar - s_a <= 0
+    block(np.repeat(np.arange(m), 3), np.column_stack([iw + np.arange(m), np.full(m, iwbar), isb + np.arange(m)]).ravel(),
+          np.tile([1.0, -zeta, -1.0], m), np.full(m, -np.inf), np.zeros(m))
+    if nt:
+        # due capacity: sum_{j: due_j <= d_t} ws[j, a] X[j, a] - s_{a,t} <= (d_t - avail_a)
+        rows, cols, vals = [], [], []
         for t, d in enumerate(thresholds):
-            for j in np.flatnonzero(due <= d):
-                A_rows.append(r); A_cols.append(xi(int(j), a)); A_vals.append(ws[j, a])
-            A_rows.append(r); A_cols.append(nx + m + a * len(thresholds) + t); A_vals.append(-1.0)
-            lo.append(-np.inf); hi.append((d - avail[a]) / scale); r += 1
-    A = sparse.csc_matrix((A_vals, (A_rows, A_cols)), shape=(r, nz))
+            sel = np.flatnonzero(due[xj] <= d)  # X columns of the tasks due by d
+            rows.append(xa[sel] * nt + t); cols.append(sel); vals.append(ws[xj[sel], xa[sel]])
+        rows.append(np.arange(nd)); cols.append(isd + np.arange(nd)); vals.append(-np.ones(nd))
+        hi = ((thresholds[None, :] - avail[:, None]) / scale).ravel()
+        block(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.full(nd, -np.inf), hi)
+    A = sparse.csc_matrix((np.concatenate([b[2] for b in blocks]),
+                           (np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks]))),
+                          shape=(r0, nz))
     solver = osqp.OSQP()
-    solver.setup(P=P, q=q, A=A, l=np.array(lo), u=np.array(hi), verbose=False, eps_abs=1e-6, eps_rel=1e-6,
-                 polishing=True, max_iter=20000)
+    settings = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, polishing=True, max_iter=max_iter)
+    if time_limit_s is not None:
+        settings["time_limit"] = max(1e-3, float(time_limit_s))
+    solver.setup(P=P, q=q, A=A, l=np.concatenate([b[3] for b in blocks]), u=np.concatenate([b[4] for b in blocks]),
+                 **settings)
     res = solver.solve(raise_error=False)  # a non-solved status is checked below
     status = str(res.info.status)
     z = res.x
-    if status not in ("solved", "solved inaccurate") or z is None or not np.all(np.isfinite(z)):
+    usable = ("solved", "solved inaccurate", "maximum iterations reached", "run time limit reached")
+    if status not in usable or z is None or not np.all(np.isfinite(z)):
         raise RuntimeError(f"repair_allocation: OSQP returned no solution (status {status!r})")
     x = np.clip(z[:nx].reshape(n, m), 0.0, 1.0)
-    x = x / x.sum(axis=1, keepdims=True)
+    sums = x.sum(axis=1, keepdims=True)
+    x = np.where(sums > 0, x / np.where(sums > 0, sums, 1.0), 1.0 / m)
     alloc = x.argmax(axis=1)
     logger.debug("QP repair on %s: %s, balance slack %.3g, due slack %.3g", ci.instance.name, status,
-                 z[nx:nx + m].sum(), z[nx + m:].sum())
+                 z[isb:isd].sum(), z[isd:].sum())
     return QpRepair(x=x, allocation=alloc, work=w, workload=avail + (w * x).sum(axis=0),
-                    balance_slack=np.maximum(0.0, z[nx:nx + m]) * scale,
-                    due_slack=np.maximum(0.0, z[nx + m:]).reshape(m, len(thresholds)) * scale, status=status)
+                    balance_slack=np.maximum(0.0, z[isb:isd]) * scale,
+                    due_slack=np.maximum(0.0, z[isd:]).reshape(m, nt) * scale, status=status)
+
+
+def _due_thresholds(due: np.ndarray, most: int) -> np.ndarray:
+    """The distinct finite due times, thinned to at most ``most`` (evenly spaced in rank, the last kept)."""
+    values = np.unique(due[np.isfinite(due)])
+    if values.size > most:
+        values = values[np.unique(np.linspace(0, values.size - 1, most).round().astype(int))]
+    return values
 
 
 def routes_from_allocation(allocation: np.ndarray, order_key: np.ndarray, m: int) -> tuple[tuple[int, ...], ...]:

@@ -19,6 +19,11 @@ _REGISTRY: dict[str, str] = {
     "routing": "solvers.routing:RoutingSolver",
     "rl": "rl.solver:RlSolver",
     "hybrid": "rl.hybrid:HybridSolver",
+    "hybrid-rl": "rl.hybrid:HybridRlSolver",
+    "hybrid-rl-qp": "rl.hybrid:HybridRlQpSolver",
+    "hybrid-rl-mip": "rl.hybrid:HybridRlMipSolver",
+    "hybrid-nols": "rl.hybrid:HybridNoLsSolver",
+    "hybrid-nomip": "rl.hybrid:HybridNoMipSolver",
     "ls": "solvers.local_search:LocalSearchSolver",
 }
 

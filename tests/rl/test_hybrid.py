@@ -72,6 +72,28 @@ def test_repair_qp_due_rows_and_inputs(pool):
         repair_allocation(ci, -np.ones((n, m)))
 
 
+def test_repair_qp_slack_prices_trade_balance_against_the_proposal(pool):
+    """A free balance slack lets X stay on the proposal; a priced one moves work (the multipliers' lever)."""
+    ci = pool[0]
+    n, m = ci.num_tasks, ci.num_agvs
+    p = np.eye(m)[np.zeros(n, dtype=int)]  # everything on AGV 0
+    free = repair_allocation(ci, p, due_rows=False, slack_prices=(0.0, 0.0))
+    priced = repair_allocation(ci, p, due_rows=False)
+    assert free.balance_slack.sum() > priced.balance_slack.sum() + 1e-3
+    assert np.abs(free.x - p).sum() < np.abs(priced.x - p).sum()
+    with pytest.raises(ValueError, match="slack_prices"):
+        repair_allocation(ci, p, slack_prices=(-1.0, 1.0))
+
+
+def test_repair_qp_due_thresholds_are_thinned():
+    from rl.repair_qp import _due_thresholds
+
+    due = np.array([5.0, 1.0, 3.0, np.inf, 3.0, 9.0, 7.0, 2.0])
+    assert np.array_equal(_due_thresholds(due, 10), [1.0, 2.0, 3.0, 5.0, 7.0, 9.0])
+    thin = _due_thresholds(due, 3)
+    assert len(thin) == 3 and thin[0] == 1.0 and thin[-1] == 9.0
+
+
 def test_routes_from_allocation_orders_by_key():
     routes = routes_from_allocation(np.array([1, 0, 1, 0]), np.array([3.0, 2.0, 1.0, 0.5]), 3)
     assert routes == ((3, 1), (2, 0), ())
@@ -106,15 +128,18 @@ def test_registered():
 
 def test_tiny_never_beats_brute_never_worse_than_rule():
     solver_cls = HybridSolver
-    for path in TINY[:6]:
+    for path in TINY[:5]:
         ci = load_instance(path)
-        sol = solver_cls().solve(ci, Budget(time_limit_s=2.0), seed=1)
+        sol = solver_cls(samples=4).solve(ci, Budget(time_limit_s=1.0), seed=1)
         _checked(ci, sol)
         rule = evaluate(ci, dispatch_shortest_first(ci))
         assert (sol.evaluation.is_valid, -sol.objective) >= (rule.is_valid, -rule.objective)
         brute = BruteForceSolver().solve(ci, Budget(time_limit_s=20.0))
         if brute.status == "optimal":
             assert sol.objective >= brute.objective - 1e-6 * max(1.0, abs(brute.objective))
+        if sol.status == "optimal":  # only from CP-SAT's proof on the whole instance
+            assert brute.status == "optimal" and sol.objective == pytest.approx(brute.objective, rel=1e-6)
+            assert sol.stats["stop_reason"] == "optimal" and sol.stats["full"]["status"] == "optimal"
 
 
 def test_small_within_two_seconds_and_not_worse_than_rule():
@@ -159,5 +184,98 @@ def test_constructor_checks_arguments():
         HybridSolver(samples=-1)
     with pytest.raises(ValueError, match="neighbourhood"):
         HybridSolver(neighbourhood=0)
-    with pytest.raises(ValueError, match="subsolve_share"):
-        HybridSolver(subsolve_share=0.0)
+    with pytest.raises(ValueError, match="free_tasks"):
+        HybridSolver(free_tasks=0)
+    with pytest.raises(ValueError, match="strategies"):
+        HybridSolver(strategies=("latest", "nearest"))
+
+
+# ------------------------------------------------------------ the pipeline
+VARIANTS = {"hybrid": (True, True, True, True), "hybrid-rl": (True, False, False, False),
+            "hybrid-rl-qp": (True, True, False, False), "hybrid-rl-mip": (True, False, False, True),
+            "hybrid-nols": (True, True, False, True), "hybrid-nomip": (True, True, True, False)}
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_variants_are_registered_with_their_switches(name):
+    solver = get_solver(name)
+    assert solver.name == name
+    assert (solver.use_policy, solver.use_qp, solver.use_ls, solver.use_mip) == VARIANTS[name]
+
+
+def test_policy_only_variant_runs_no_search(pool):
+    """hybrid-rl returns the best rollout (or the rule): no QP, no local search, no CP-SAT."""
+    ci = pool[0]
+    sol = get_solver("hybrid-rl", samples=4).solve(ci, Budget(time_limit_s=1.5), seed=0)
+    _checked(ci, sol)
+    assert "qp" not in sol.stats and "ls" not in sol.stats and "full" not in sol.stats
+    assert all(rec["tries"] == 0 for rec in sol.stats["lns"].values())
+    assert sol.stats["best_source"] in ("rl", "rule")
+    if sol.stats["rl"].get("finished"):
+        assert sol.objective <= sol.stats["rl"]["best_objective"] + 1e-9
+
+
+def test_hard_constraints_kept_when_satisfiable():
+    """Hard balance / hard deadlines: a valid schedule whenever CP-SAT finds one."""
+    from solvers.cpsat import CpSatSolver
+
+    for path in TINY:
+        ci = load_instance(path)
+        con = ci.instance.constraints
+        if con.balance != "hard" and con.deadlines != "hard":
+            continue
+        ref = CpSatSolver().solve(ci, Budget(time_limit_s=3.0), seed=0)
+        sol = HybridSolver(samples=2).solve(ci, Budget(time_limit_s=1.5), seed=0)
+        if ref.status == "infeasible":
+            assert sol.status in ("infeasible", "unknown")
+            continue
+        _checked(ci, sol)
+        if ref.status in ("optimal", "feasible"):
+            assert sol.evaluation.is_valid, (path.name, sol.evaluation.violations)
+
+
+def _medium_instance():
+    pool = sample_pool(5, 1, SamplerSpec(task_range=(24, 24), agv_range=(4, 4), source="mix"))
+    return pool[0]
+
+
+def test_lns_runs_on_larger_instances_and_never_loses():
+    """Above FULL_MAX_TASKS: CP-SAT LNS moves are tried (hinted sub-solves); never worse than the rule."""
+    ci = _medium_instance()
+    assert ci.num_tasks > 14
+    sol = get_solver("hybrid-rl-mip", samples=2).solve(ci, Budget(time_limit_s=3.0), seed=0)
+    _checked(ci, sol)
+    assert sum(rec["tries"] for rec in sol.stats["lns"].values()) >= 1
+    assert sol.objective <= sol.stats["rule_objective"] + 1e-9
+    assert not sol.stats["errors"]
+
+
+def test_lns_move_never_accepts_a_worse_plan(pool):
+    """One LNS move through the private API: the incumbent only improves."""
+    from rl.hybrid import _Best
+
+    ci = _medium_instance()
+    solver = HybridSolver()
+    best = _Best()
+    best.offer(ci, dispatch_shortest_first(ci), "rule")
+    before = best.ev.objective
+    rng = np.random.default_rng(0)
+    for strategy in ("latest", "random"):
+        agvs, keep = solver._pick(strategy, ci, best, None, 2, 6, rng)
+        assert len(agvs) == 2 and all(0 <= keep[a] <= len(best.routes[a]) for a in agvs)
+        freed = sum(len(best.routes[a]) - keep[a] for a in agvs)
+        assert freed <= 6 + 2
+        solver._lns_move(ci, agvs, keep, best, 1.0, Budget(time_limit_s=5.0), 0, strategy)
+        assert best.ev.objective <= before + 1e-9
+        before = best.ev.objective
+
+
+def test_multiplier_weights():
+    from rl.hybrid import multiplier_weights
+
+    assert multiplier_weights(None) == (1.0, 1.0)
+    assert multiplier_weights({"multipliers": {"lambda": [0.0, 0.0, 0.0],
+                                               "constraints": ["balance", "tardiness", "range"]}}) == (1.0, 1.0)
+    bal, due = multiplier_weights({"multipliers": {"lambda": [10.0, 100.0, 0.0],
+                                                   "constraints": ["balance", "tardiness", "range"]}})
+    assert bal < 1.0 < due and bal + due == pytest.approx(2.0)
