@@ -67,27 +67,32 @@ def expected_shapes(cfg: PolicyConfig) -> dict[str, tuple[int, ...]]:
     return shapes
 
 
-def _layer_norm(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
-    mu = x.mean(axis=-1, keepdims=True)
-    xc = x - mu
-    var = np.mean(xc * xc, axis=-1, keepdims=True)
-    return xc / np.sqrt(var + np.float32(LAYER_NORM_EPS)) * w + b
+SAFE_EXP = 60.0
+"""Attention scores bounded by this in magnitude are exponentiated without subtracting the row
+maximum (no float32 overflow or underflow of a row sum: ``exp(60) * tokens`` stays far below
+float32 max and ``exp(-60)`` above its smallest normal); larger bounds subtract the maximum."""
 
 
 @dataclass(frozen=True)
 class _Layer:
-    w_in: np.ndarray  # (d, 3d), transposed in_proj_weight
-    b_in: np.ndarray
+    """One encoder layer with each LayerNorm's affine folded into the linear map after it."""
+
+    w_q: np.ndarray  # (d, d): gamma1 * W_q^T / sqrt(head dim)
+    b_q: np.ndarray
+    w_kt: np.ndarray  # (d, d): (gamma1 * W_k^T)^T, so keys come out transposed (d, T)
+    b_kt: np.ndarray  # (d, 1)
+    w_v: np.ndarray  # (d, H * (hd + 1)): per head the values and a zero column whose bias is 1
+    b_v: np.ndarray
     w_out: np.ndarray  # (d, d)
     b_out: np.ndarray
-    w1: np.ndarray  # (d, f)
+    w1: np.ndarray  # (d, f): gamma2 * W_1^T
     b1: np.ndarray
     w2: np.ndarray  # (f, d)
     b2: np.ndarray
-    n1w: np.ndarray
-    n1b: np.ndarray
-    n2w: np.ndarray
-    n2b: np.ndarray
+
+
+def _f32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float32)
 
 
 class NumpyAgent:
@@ -129,54 +134,98 @@ class NumpyAgent:
                 raise CheckpointError(f"checkpoint: {name}: expected finite floats", source)
             p[name] = np.ascontiguousarray(arr, dtype=np.float32)
         self.cfg = cfg
-        d = cfg.d_model
-        self._d, self._h, self._hd = d, cfg.num_heads, d // cfg.num_heads
-        self._agv_w, self._agv_b = p["agv_embed.weight"].T.copy(), p["agv_embed.bias"]
-        self._task_w, self._task_b = p["task_embed.weight"].T.copy(), p["task_embed.bias"]
-        self._glob_w, self._glob_b = p["glob_embed.weight"].T.copy(), p["glob_embed.bias"]
-        self._retire = p["retire"]
-        self._layers = []
+        d, H = cfg.d_model, cfg.num_heads
+        hd = d // H
+        self._d, self._h, self._hd = d, H, hd
+        w = {k: v.astype(np.float64) for k, v in p.items()}  # folded in float64, stored as float32
+        self._agv_w, self._agv_b = _f32(w["agv_embed.weight"].T), _f32(w["agv_embed.bias"])
+        self._task_w, self._task_b = _f32(w["task_embed.weight"].T), _f32(w["task_embed.bias"])
+        self._glob_w, self._glob_b = _f32(w["glob_embed.weight"].T), _f32(w["glob_embed.bias"])
+        self._retire = _f32(w["retire"])
+        self._avg = np.full((d, 1), 1.0 / d, dtype=np.float32)
+        self._layers: list[_Layer] = []
         for i in range(cfg.num_layers):
             q = f"encoder.layers.{i}."
+            w_in, b_in = w[q + "self_attn.in_proj_weight"], w[q + "self_attn.in_proj_bias"]
+            g1, be1 = w[q + "norm1.weight"], w[q + "norm1.bias"]
+            g2, be2 = w[q + "norm2.weight"], w[q + "norm2.bias"]
+            wq, wk, wv = w_in[:d].T, w_in[d:2 * d].T, w_in[2 * d:].T  # (d_in, d_out)
+            bq, bk, bv = b_in[:d], b_in[d:2 * d], b_in[2 * d:]
+            scale = 1.0 / math.sqrt(hd)
+            w_v = np.zeros((d, H, hd + 1))
+            b_v = np.zeros((H, hd + 1))
+            w_v[:, :, :hd] = (g1[:, None] * wv).reshape(d, H, hd)
+            b_v[:, :hd] = (be1 @ wv + bv).reshape(H, hd)
+            b_v[:, hd] = 1.0
+            w1, l1b = w[q + "linear1.weight"].T, w[q + "linear1.bias"]
             self._layers.append(_Layer(
-                p[q + "self_attn.in_proj_weight"].T.copy(), p[q + "self_attn.in_proj_bias"],
-                p[q + "self_attn.out_proj.weight"].T.copy(), p[q + "self_attn.out_proj.bias"],
-                p[q + "linear1.weight"].T.copy(), p[q + "linear1.bias"],
-                p[q + "linear2.weight"].T.copy(), p[q + "linear2.bias"],
-                p[q + "norm1.weight"], p[q + "norm1.bias"], p[q + "norm2.weight"], p[q + "norm2.bias"]))
-        self._norm_w, self._norm_b = p["norm.weight"], p["norm.bias"]
-        self._q_w, self._q_b = p["query.weight"].T.copy(), p["query.bias"]
-        self._k_w, self._k_b = p["key.weight"].T.copy(), p["key.bias"]
-        self._scale = np.float32(1.0 / math.sqrt(self._hd))
+                _f32(g1[:, None] * wq * scale), _f32((be1 @ wq + bq) * scale),
+                _f32((g1[:, None] * wk).T), _f32((be1 @ wk + bk)[:, None]),
+                _f32(w_v.reshape(d, H * (hd + 1))), _f32(b_v.reshape(-1)),
+                _f32(w[q + "self_attn.out_proj.weight"].T), _f32(w[q + "self_attn.out_proj.bias"]),
+                _f32(g2[:, None] * w1), _f32(be2 @ w1 + l1b),
+                _f32(w[q + "linear2.weight"].T), _f32(w[q + "linear2.bias"])))
+        # The final LayerNorm folded into the pointer head; 1 / sqrt(d) into the query.
+        g, be = w["norm.weight"], w["norm.bias"]
+        wq, bq = w["query.weight"].T, w["query.bias"]  # (2d, d): decider rows, then global rows
+        wk, bk = w["key.weight"].T, w["key.bias"]
+        scale = 1.0 / math.sqrt(d)
+        self._pq_dec = _f32(g[:, None] * wq[:d] * scale)
+        self._pq_glob = _f32(g[:, None] * wq[d:] * scale)
+        self._pq_b = _f32((be @ wq[:d] + be @ wq[d:] + bq) * scale)
+        self._pk_w, self._pk_b = _f32(g[:, None] * wk), _f32(be @ wk + bk)
 
     # -- encoder ---------------------------------------------------------------------
-    def _attend(self, lay: _Layer, x: np.ndarray, key_bias: np.ndarray, rows: np.ndarray | None) -> np.ndarray:
-        """``x + SelfAttention(LayerNorm(x))`` for query tokens ``rows`` (all when None)."""
+    def _normalize(self, x: np.ndarray) -> np.ndarray:
+        """LayerNorm without its affine (folded into the next linear map), eps 1e-5."""
+        xc = x - x @ self._avg
+        var = (xc * xc) @ self._avg
+        var += np.float32(LAYER_NORM_EPS)
+        return xc / np.sqrt(var)
+
+    def _attend(self, lay: _Layer, x: np.ndarray, key_bias: np.ndarray | None,
+                rows: np.ndarray | None) -> np.ndarray:
+        """``x + SelfAttention(LayerNorm(x))`` for query tokens ``rows`` (all when None).
+
+        ``key_bias`` (B, 1, 1, T) is 0 for real keys and -inf for padded ones
+        (None: every key is real). The softmax is normalised after the value
+        product (a column of ones among the values yields the row sums).
+        """
         B, T, d = x.shape
         H, hd = self._h, self._hd
-        y = _layer_norm(x, lay.n1w, lay.n1b)
-        kv = y @ lay.w_in[:, d:] + lay.b_in[d:]  # (B, T, 2d)
-        k = kv[..., :d].reshape(B, T, H, hd).transpose(0, 2, 3, 1)  # (B, H, hd, T)
-        v = kv[..., d:].reshape(B, T, H, hd).transpose(0, 2, 1, 3)  # (B, H, T, hd)
+        y = self._normalize(x)
+        kt = np.matmul(lay.w_kt, y.transpose(0, 2, 1))  # (B, d, T)
+        kt += lay.b_kt
+        kt = kt.reshape(B, H, hd, T)
+        v1 = (y @ lay.w_v + lay.b_v).reshape(B, T, H, hd + 1).transpose(0, 2, 1, 3)  # (B, H, T, hd + 1)
         if rows is not None:
             x = x[:, rows]
             y = y[:, rows]
         Q = x.shape[1]
-        q = (y @ lay.w_in[:, :d] + lay.b_in[:d]) * self._scale
-        q = q.reshape(B, Q, H, hd).transpose(0, 2, 1, 3)  # (B, H, Q, hd)
-        s = q @ k + key_bias  # (B, H, Q, T)
-        s -= s.max(axis=-1, keepdims=True)
+        q = (y @ lay.w_q + lay.b_q).reshape(B, Q, H, hd).transpose(0, 2, 1, 3)  # (B, H, Q, hd), pre-scaled
+        s = q @ kt  # (B, H, Q, T)
+        bound = math.sqrt(float(np.einsum("bhqe,bhqe->bhq", q, q).max()) *
+                          float(np.einsum("bhet,bhet->bht", kt, kt).max()))  # |q . k| <= |q| |k|
+        if key_bias is not None:
+            s += key_bias
+        if not bound <= SAFE_EXP:
+            s -= s.max(axis=-1, keepdims=True)
         np.exp(s, out=s)
-        s /= s.sum(axis=-1, keepdims=True)
-        o = (s @ v).transpose(0, 2, 1, 3).reshape(B, Q, d)
-        return x + (o @ lay.w_out + lay.b_out)
+        o = s @ v1  # (B, H, Q, hd + 1): weighted values and the row sums
+        o = (o[..., :hd] / o[..., hd:]).transpose(0, 2, 1, 3).reshape(B, Q, d)
+        out = o @ lay.w_out
+        out += lay.b_out
+        out += x
+        return out
 
-    @staticmethod
-    def _feed_forward(lay: _Layer, x: np.ndarray) -> np.ndarray:
-        y = _layer_norm(x, lay.n2w, lay.n2b)
-        hdn = y @ lay.w1 + lay.b1
+    def _feed_forward(self, lay: _Layer, x: np.ndarray) -> np.ndarray:
+        hdn = self._normalize(x) @ lay.w1
+        hdn += lay.b1
         np.maximum(hdn, 0.0, out=hdn)
-        return x + (hdn @ lay.w2 + lay.b2)
+        out = hdn @ lay.w2
+        out += lay.b2
+        out += x
+        return out
 
     def logits(self, obs: dict[str, np.ndarray], mask: np.ndarray) -> np.ndarray:
         """Masked pointer logits (B, N + 1), retire last, as :meth:`rl.policy.Agent.logits` (float32).
@@ -202,37 +251,46 @@ class NumpyAgent:
             agv_real = np.zeros((B, M), dtype=bool)
             agv_real[brow, dec] = True
         task_real = np.asarray(obs["task_mask"], dtype=bool)
-        d = self._d
-        x = np.empty((B, 2 + M + N, d), dtype=np.float32)
-        x[:, 0] = glob @ self._glob_w + self._glob_b
+        x = np.empty((B, 2 + M + N, self._d), dtype=np.float32)
+        np.matmul(glob, self._glob_w, out=x[:, 0])
+        x[:, 0] += self._glob_b
         x[:, 1] = self._retire
-        x[:, 2:2 + M] = agv @ self._agv_w + self._agv_b
-        x[:, 2 + M:] = task @ self._task_w + self._task_b
+        np.matmul(agv, self._agv_w, out=x[:, 2:2 + M])
+        x[:, 2:2 + M] += self._agv_b
+        np.matmul(task, self._task_w, out=x[:, 2 + M:])
+        x[:, 2 + M:] += self._task_b
         real = np.concatenate([np.ones((B, 2), dtype=bool), agv_real, task_real], axis=1)
-        key_bias = np.where(real, np.float32(0.0), np.float32(-np.inf)).astype(np.float32)[:, None, None, :]
+        if B == 1 or (real == real[0]).all():  # one padding pattern: drop the padded tokens
+            if not real[0].all():
+                x = x[:, real[0]]
+            pos = np.cumsum(real[0]) - 1  # token -> row of x
+            key_bias = None
+        else:
+            pos = np.arange(real.shape[1])
+            key_bias = np.where(real, np.float32(0.0), np.float32(-np.inf)).astype(np.float32)[:, None, None, :]
 
         # The last layer only for the tokens the pointer head reads: global, retire, the
         # decider (per row: a gather after the layer) and every task some row may pick.
-        cols = np.flatnonzero(mask[:, :N].any(axis=0))
-        udec = np.unique(dec)
-        rows = np.concatenate([[0, 1], 2 + udec, 2 + M + cols])
+        cols = np.flatnonzero(mask[:, :N].any(axis=0)) if B > 1 else np.flatnonzero(mask[0, :N])
+        udec = np.unique(dec) if B > 1 else dec
+        rows = pos[np.concatenate([[0, 1], 2 + udec, 2 + M + cols])]
         for lay in self._layers[:-1]:
             x = self._feed_forward(lay, self._attend(lay, x, key_bias, None))
         lay = self._layers[-1]
-        h = self._feed_forward(lay, self._attend(lay, x, key_bias, rows))
-        h = _layer_norm(h, self._norm_w, self._norm_b)  # (B, 2 + U + C, d)
+        h = self._normalize(self._feed_forward(lay, self._attend(lay, x, key_bias, rows)))  # (B, 2 + U + C, d)
         U = len(udec)
-        h_glob, h_ret = h[:, 0], h[:, 1]
-        h_dec = h[brow, 2 + np.searchsorted(udec, dec)]
-        h_task = h[:, 2 + U:]
-
-        q = np.concatenate([h_dec, h_glob], axis=-1) @ self._q_w + self._q_b  # (B, d)
-        k = np.concatenate([h_task, h_ret[:, None]], axis=1) @ self._k_w + self._k_b  # (B, C + 1, d)
-        score = np.einsum("bd,bnd->bn", q, k) / np.float32(math.sqrt(d))
-        picked = np.float32(self.cfg.tanh_clip) * np.tanh(score)
+        h_dec = h[brow, 2 + np.searchsorted(udec, dec)] if B > 1 else h[:, 2]
+        q = h_dec @ self._pq_dec + h[:, 0] @ self._pq_glob + self._pq_b  # (B, d), pre-scaled
+        k = h[:, 2 + U:] @ self._pk_w + self._pk_b  # (B, C, d)
+        k_ret = h[:, 1] @ self._pk_w + self._pk_b  # (B, d)
+        score = np.empty((B, len(cols) + 1), dtype=np.float32)
+        np.matmul(k, q[:, :, None], out=score[:, :-1, None])
+        score[:, -1] = np.einsum("bd,bd->b", k_ret, q)
+        np.tanh(score, out=score)
+        score *= np.float32(self.cfg.tanh_clip)
         out = np.full((B, N + 1), NEG, dtype=np.float32)
-        out[:, cols] = picked[:, :-1]
-        out[:, N] = picked[:, -1]
+        out[:, cols] = score[:, :-1]
+        out[:, N] = score[:, -1]
         return np.where(mask, out, NEG)
 
 
