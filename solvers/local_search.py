@@ -111,12 +111,31 @@ class LocalSearch:
     stall_factor
         Sampled moves without improvement, in units of the granular
         neighbourhood size, that count as a local optimum.
+    ruin_share, ruin_max
+        A ruin removes between 2 and ``min(ruin_share * n, ruin_max)`` tasks (at least 3).
+    kick_every
+        Every ``kick_every`` local optima without a new best, the ruin removes
+        ``min(0.8 n, 2 ruin_max)`` tasks.
+    string_share
+        Share of the ruins that remove strings of consecutive tasks (the
+        others remove a task and its nearest neighbours).
+    time_weight
+        Weight of the difference of due times (release times without one)
+        in the granular distance, in units of the mean AGV speed.
+    move_mix
+        Shares of relocate, swap, 2-opt*, or-opt and reverse among sampled moves.
+    adaptive_batch, batch_size
+        Sampled batches sized by :meth:`_sample_size` (else always the
+        largest); the largest batch (default by instance size: 512 up to 30
+        tasks, 256 up to 100, 128 up to 300, else 64).
     """
 
     def __init__(self, ci: CompiledInstance, routes: Sequence[Sequence[int]], deadline: float,
                  rng: np.random.Generator, *, stats: dict[str, Any] | None = None,
                  max_iters: int | None = None, neighbours: int = 12, accept_eps: float = 0.01,
-                 stall_factor: float = 3.0) -> None:
+                 stall_factor: float = 1.0, ruin_share: float = 0.5, ruin_max: int = 12, string_share: float = 0.5, kick_every: int = 25,
+                 adaptive_batch: bool = True, time_weight: float = 0.0,
+                 move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None) -> None:
         self.ci = ci
         self.n, self.m = ci.num_tasks, ci.num_agvs
         self.deadline = deadline
@@ -125,6 +144,13 @@ class LocalSearch:
         self.max_iters = max_iters
         self.accept_eps = accept_eps
         self.stall_factor = stall_factor
+        self.ruin_share = ruin_share
+        self.ruin_max = ruin_max
+        self.string_share = string_share
+        self.kick_every = kick_every
+        self.adaptive_batch = adaptive_batch
+        self.time_weight = time_weight
+        self.mix = np.cumsum(np.asarray(move_mix, dtype=float) / float(np.sum(move_mix))).tolist()
         n, m = self.n, self.m
         if len(routes) != m:
             raise ValueError(f"routes: {len(routes)} routes, expected one per AGV ({m})")
@@ -145,9 +171,12 @@ class LocalSearch:
         self.k = max(1, min(neighbours, n - 1))
         self._granular()
         self.iters = 0
+        self.since_best = 0  # local optima since the best last improved
+        self.focus: list[int] = []  # tasks that sampled moves favour (those of the last ruin)
+        self.p_imp = 0.05  # running share of improving moves among those scored
         self.c0: float | None = None  # seconds of a batch of one plan
         self.c1: float | None = None  # seconds per extra plan
-        self.batch_size = 512 if n <= 30 else 256 if n <= 100 else 128 if n <= 300 else 64
+        self.batch_size = batch_size or (512 if n <= 30 else 256 if n <= 100 else 128 if n <= 300 else 64)
         for name in MOVES:
             self.stats.setdefault(f"tried_{name}", 0)
             self.stats.setdefault(f"improved_{name}", 0)
@@ -167,6 +196,12 @@ class LocalSearch:
             self.succ_nn = self.pred_nn = np.zeros((n, 0), dtype=np.int64)
             return
         link = ci.dist[ci.delivery[:, None], ci.pickup[None, :]].astype(float)  # link[t, u]: t then u
+        if self.time_weight > 0:
+            # Tasks due (else released) close in time are closer neighbours; one
+            # time unit counts as the distance the mean AGV covers in it.
+            due = np.asarray(ci.due, dtype=float)
+            when = np.where(np.isfinite(due), due, np.asarray(ci.release, dtype=float))
+            link = link + self.time_weight * float(np.mean(ci.speed)) * np.abs(when[None, :] - when[:, None])
         np.fill_diagonal(link, np.inf)
         k = self.k
         self.succ_nn = np.argpartition(link, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(link, axis=1)[:, :k]
@@ -361,14 +396,18 @@ class LocalSearch:
         """Random granular moves around tasks drawn with :attr:`draw_p`."""
         rng, R, m = self.rng, self.cur, self.m
         route_of, idx_of = self.route_of, self.idx_of
-        src = rng.choice(self.n, size=count, p=self.draw_p).tolist()
+        src = rng.choice(self.n, size=count, p=self.draw_p)
+        if self.focus:  # after a ruin: half of the moves start at a reinserted task or a neighbour of one
+            near = rng.random(count) < 0.5
+            src[near] = np.asarray(self.focus)[rng.integers(0, len(self.focus), size=int(near.sum()))]
+        src = src.tolist()
         kinds = rng.random(count).tolist()
         picks = rng.integers(0, self.k, size=count).tolist()
         coins = rng.random(count).tolist()
         out: list[tuple] = []
         for t, r, q, c in zip(src, kinds, picks, coins):
             a, i = route_of[t], idx_of[t]
-            if a == m or r < 0.35:  # relocate
+            if a == m or r < self.mix[0]:  # relocate
                 if c < 0.1:  # to the front of a random AGV (empty ones included)
                     b = int(rng.integers(m))
                     out.append((_REL, a, i, b, 0 if a != b or i != 0 else min(1, len(R[b]) - 1)))
@@ -390,15 +429,15 @@ class LocalSearch:
             b, j = route_of[u], idx_of[u]
             if b == m:
                 continue
-            if r < 0.55:  # swap
+            if r < self.mix[1]:  # swap
                 out.append((_SWP, a, i, b, j))
-            elif r < 0.72:  # 2-opt*: t's tail follows... t then u
+            elif r < self.mix[2]:  # 2-opt*: t's tail follows... t then u
                 if a != b:
                     if c < 0.5:
                         out.append((_TWO, a, idx_of[t] + 1, b, j))  # ... t | u ...
                     else:
                         out.append((_TWO, a, i, b, j + 1))  # ... u | t ...
-            elif r < 0.92:  # or-opt of the block starting (or ending) at t
+            elif r < self.mix[3]:  # or-opt of the block starting (or ending) at t
                 L = 2 if c < 0.6 else 3
                 A = R[a]
                 start = i if (c * 10) % 1 < 0.5 else i - L + 1
@@ -434,6 +473,7 @@ class LocalSearch:
             self.stats[f"tried_{MOVES[kd]}"] += 1
         keys = list(zip(nv.tolist(), obj.tolist()))
         good = [b for b in range(len(cands)) if self._better(keys[b], self.cur_key)]
+        self.p_imp = 0.7 * self.p_imp + 0.3 * len(good) / len(cands)
         if not good:
             return False
         good.sort(key=lambda b: keys[b])
@@ -464,6 +504,22 @@ class LocalSearch:
         self._set_current(self._apply(cands[first]), keys[first], ev, first)
         return True
 
+    def _sample_size(self) -> int:
+        """Batch size of sampled moves that maximises improvements per second.
+
+        With a share ``p`` of improving moves (a running mean) and a batch cost
+        ``r + B`` (``r``: the fixed cost of a batch in units of one plan, a
+        fixed model of :func:`batch_evaluate` measured at n = 50 and 1000, not
+        the clock, so that capped runs are reproducible), the rate is
+        ``(1 - (1 - p)^B) / (r + B)``.
+        """
+        if not self.adaptive_batch:
+            return self.batch_size
+        n, p = self.n, min(max(self.p_imp, 1e-4), 0.9)
+        r = 13.0 * n / (0.26 * n + 15.0)
+        sizes = [s for s in (8, 16, 32, 64, 128, 256, 512) if s <= self.batch_size] or [self.batch_size]
+        return max(sizes, key=lambda b: (1.0 - (1.0 - p) ** b) / (r + b))
+
     def _descend(self) -> None:
         """Local search from the current plan until a local optimum, the deadline or the cap."""
         enumerate_all = self._neighbourhood_size() <= ENUMERATE_MAX
@@ -486,7 +542,7 @@ class LocalSearch:
                 if not improved:
                     return
             else:
-                cap = self._capacity(self.batch_size)
+                cap = self._capacity(self._sample_size())
                 if cap == 0:
                     return
                 moves = self._sample(cap)
@@ -500,25 +556,39 @@ class LocalSearch:
 
     def _note_best(self) -> None:
         if self._better(self.cur_key, self.best_key):
+            self.since_best = 0
             self.best = [list(r) for r in self.cur]
             self.best_key = self.cur_key
             self.stats["improvements"] += 1
 
     def _perturb(self) -> bool:
-        """Ruin and recreate a few related tasks, or a few random relocations."""
+        """Ruin and recreate (related tasks or strings around a seed task), or a few random relocations."""
         rng, n, m = self.rng, self.n, self.m
         self.stats["perturbations"] += 1
         served = [t for t in range(n) if self.route_of[t] < m]
         if not served:
             return False
-        if rng.random() < 0.7:
-            size = int(rng.integers(2, max(3, min(n // 4, 12)) + 1))
-            seed = served[int(rng.integers(len(served)))]
-            ring = [seed] + [u for u in self.succ_nn[seed] + self.pred_nn[seed] if self.route_of[u] < m]
-            removed = list(dict.fromkeys(ring))[:size]
+        u = rng.random()
+        if u < 0.8:
+            size = int(rng.integers(2, max(3, min(int(n * self.ruin_share), self.ruin_max)) + 1))
+            if self.since_best and self.since_best % self.kick_every == 0:
+                size = max(size, min(n, 2 * self.ruin_max, max(3, int(0.8 * n))))  # a kick out of a deep basin
+            if rng.random() < 0.5:  # late tasks and the last AGV's tasks are drawn more often
+                seed = int(rng.choice(n, p=self.draw_p))
+                if self.route_of[seed] == m:
+                    seed = served[int(rng.integers(len(served)))]
+            else:
+                seed = served[int(rng.integers(len(served)))]
+            near = self.succ_nn[seed] + self.pred_nn[seed]
+            if u >= 0.8 * self.string_share:  # the seed and its nearest neighbours
+                ring = [seed] + [v for v in near if self.route_of[v] < m]
+                removed = list(dict.fromkeys(ring))[:size]
+            else:  # strings (consecutive tasks) of the routes around the seed
+                removed = self._strings(seed, near, size)
             gone = set(removed)
             plan = [[t for t in r if t not in gone] for r in self.cur[:m]] + [self.cur[m] + removed]
             rng.shuffle(removed)
+            self.focus = list(dict.fromkeys(removed + [v for t in removed for v in self.succ_nn[t][:3] + self.pred_nn[t][:3]]))
             return self._recreate(plan, removed)
         for _ in range(int(rng.integers(2, 5))):
             served = [a for a in range(m) if self.cur[a]]
@@ -538,6 +608,26 @@ class LocalSearch:
         nv, obj, ev = self._score([{}])
         self._set_current(self.cur, (int(nv[0]), float(obj[0])), ev, 0)
         return True
+
+    def _strings(self, seed: int, near: list[int], size: int) -> list[int]:
+        """About ``size`` tasks: a string of consecutive tasks around the seed and each near task, one per route."""
+        rng, m = self.rng, self.m
+        removed: list[int] = []
+        hit: set[int] = set()
+        order = [near[x] for x in rng.permutation(len(near)).tolist()]
+        for v in [seed] + order:
+            a = self.route_of[v]
+            if a == m or a in hit:
+                continue
+            hit.add(a)
+            route = self.cur[a]
+            length = int(rng.integers(1, min(len(route), max(1, size - len(removed))) + 1))
+            i = self.idx_of[v]
+            start = min(max(0, i - int(rng.integers(length))), len(route) - length)
+            removed += route[start:start + length]
+            if len(removed) >= size:
+                break
+        return removed
 
     def _recreate(self, plan: list[list[int]], removed: list[int]) -> bool:
         """Cheapest insertion of ``removed`` (in order, now in the unserved pseudo-route) into ``plan``.
@@ -595,6 +685,7 @@ class LocalSearch:
             if self._capacity(1) == 0:
                 break
             self.stats["local_optima"] += 1
+            self.since_best += 1
             if self.cur_key[0] > self.best_key[0] or self.cur_key[1] > self.best_key[1] * (1 + self.accept_eps) + 1e-9:
                 self._set_current_plan(self.best)
                 if self._capacity(1) == 0:
