@@ -16,6 +16,12 @@ of each constraint: ``lambda <- max(0, lambda + mu (c_bar - tol))``,
 ``mu <- min(mu_max, mu * scale)``. The multipliers reach the policy through
 the dynamic-penalty reward only (never a second time in the loss).
 
+The minibatch forwards (PPO and the warm start) go through
+:func:`evaluate_grouped`: the samples are grouped by task count and each group
+runs with its padding cut to its largest instance, which gives the same
+log-probabilities, entropies, values and gradients as the full padding (up to
+floating-point summation order; tested) with less work.
+
 Every rollout starts from ``env.reset(seed=f(seed, update))`` and the
 checkpoint holds weights, Adam state, multipliers and every RNG state, so
 ``--resume`` continues exactly where the last checkpoint left off.
@@ -38,6 +44,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+from torch.distributions import Categorical
 
 from hybrid_sched.errors import HybridSchedError, InputError
 from rl.checkpoint import load_checkpoint, model_state, restore_optimizer, save_checkpoint
@@ -99,6 +106,58 @@ def validate(agent: Agent, args: Args, val) -> dict[str, float]:
     return out
 
 
+# -- padding-trimmed forwards ---------------------------------------------------------------
+def _trimmed(obs: dict[str, torch.Tensor], mask: torch.Tensor, n_agv: int, n_task: int):
+    """The observation and action mask cut to the first ``n_agv`` AGV and ``n_task`` task tokens.
+
+    Real tokens are a prefix (``agv_mask`` / ``task_mask``), padded tokens are masked
+    out of attention and of the pointer, so a sample's logits over its real tasks
+    and retire, its log-probabilities, entropy and value are the same as with the
+    full padding (up to floating-point summation order). Retire moves from index
+    ``max_tasks`` to ``n_task``.
+    """
+    out = dict(obs)
+    out["agv"], out["agv_mask"] = obs["agv"][:, :n_agv], obs["agv_mask"][:, :n_agv]
+    out["task"], out["task_mask"] = obs["task"][:, :n_task], obs["task_mask"][:, :n_task]
+    return out, torch.cat([mask[:, :n_task], mask[:, -1:]], dim=1)
+
+
+def evaluate_grouped(agent: Agent, obs: dict[str, torch.Tensor], action: torch.Tensor, mask: torch.Tensor,
+                     bucket: int = 3):
+    """``(log_prob, entropy, value, greedy_hit)`` of given actions, the samples grouped by task count.
+
+    Samples whose real task count rounds up to the same multiple of ``bucket``
+    share one forward with the padding cut to that group's largest instance;
+    the outputs are put back in the input order (``greedy_hit``: the action is
+    the argmax of the logits). Equal to one full-padding
+    ``agent.get_action_and_value(obs, action, mask)`` up to floating-point
+    summation order (a test holds them together), with a fraction of the
+    attention and feed-forward work when the instances differ in size (the
+    training pool has 3-20 tasks): on a 2,000-sample minibatch of the ``mix``
+    pool, forward + backward took 0.78 s instead of 1.22 s (rl/results/training.md).
+    """
+    n_task = obs["task_mask"].sum(1)
+    n_agv = obs["agv_mask"].sum(1)
+    retire = mask.shape[1] - 1
+    key = torch.clamp((n_task + bucket - 1) // bucket, min=1)
+    parts_idx, lp, ent, val, hit = [], [], [], [], []
+    for g in torch.unique(key).tolist():
+        idx = torch.nonzero(key == g)[:, 0]
+        nt = max(1, int(n_task[idx].max()))
+        na = max(1, int(n_agv[idx].max()))
+        o, m = _trimmed({k: v[idx] for k, v in obs.items()}, mask[idx], na, nt)
+        a = torch.where(action[idx] == retire, nt, action[idx])
+        logits, value = agent.logits(o, m)  # as in Agent.get_action_and_value
+        dist = Categorical(logits=logits)
+        parts_idx.append(idx)
+        lp.append(dist.log_prob(a))
+        ent.append(dist.entropy())
+        val.append(value)
+        hit.append(logits.detach().argmax(-1) == a)
+    order = torch.argsort(torch.cat(parts_idx))
+    return torch.cat(lp)[order], torch.cat(ent)[order], torch.cat(val)[order], torch.cat(hit)[order]
+
+
 # -- the run ----------------------------------------------------------------------------
 def _rng_state(np_rng: np.random.Generator) -> dict[str, Any]:
     return {"numpy": np_rng.bit_generator.state, "torch": torch.get_rng_state().tolist(),
@@ -116,7 +175,8 @@ def _rollout_seed(seed: int, update: int) -> int:
     return int(np.random.SeedSequence([seed, update]).generate_state(1)[0])
 
 
-CSV_FIELDS = (["update", "global_step", "sps"] + [f"episode/{k}" for k in EPISODE_KEYS] + ["episode/count"]
+CSV_FIELDS = (["update", "global_step", "sps", "time/rollout_s", "time/update_s", "time/validation_s"]
+              + [f"episode/{k}" for k in EPISODE_KEYS] + ["episode/count"]
               + [f"lambda/{c}" for c in CONSTRAINTS] + ["mu"] + [f"violation/{c}" for c in CONSTRAINTS]
               + ["losses/pg", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clipfrac",
                  "losses/explained_variance", "losses/epochs_run"]
@@ -221,6 +281,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
                 for k in EPISODE_KEYS:
                     episodes[k].extend(info["final_info"][k][fin].tolist())
         global_step += T * B
+        t_rollout = time.perf_counter()
 
         # GAE (obs[t] with dones[t] = 1 starts a new episode)
         with torch.no_grad():
@@ -252,8 +313,8 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
             perm = np_rng.permutation(args.batch_size)
             for start in range(0, args.batch_size, args.minibatch_size):
                 mb = torch.as_tensor(perm[start:start + args.minibatch_size])
-                _, newlogprob, entropy, newvalue = agent.get_action_and_value(
-                    {k: v[mb] for k, v in b_obs.items()}, b_actions[mb], mask=b_mask[mb])
+                newlogprob, entropy, newvalue, _ = evaluate_grouped(
+                    agent, {k: v[mb] for k, v in b_obs.items()}, b_actions[mb], b_mask[mb])
                 logratio = newlogprob - b_logprobs[mb]
                 ratio = logratio.exp()
                 with torch.no_grad():
@@ -289,6 +350,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
         lam = np.maximum(0.0, lam + mu * (c_bar - args.tolerance))
         mu = min(args.mu_max, mu * args.mu_scale)
 
+        t_update = time.perf_counter()
         var_y = np.var(returns)
         explained = float("nan") if var_y == 0 else 1 - np.var(returns.reshape(-1) - b_values) / var_y
         row: dict[str, Any] = {"update": update, "global_step": global_step,
@@ -304,8 +366,10 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
                     "losses/entropy": entropy_loss.item(), "losses/approx_kl": approx_kl.item(),
                     "losses/clipfrac": float(np.mean(clipfracs)), "losses/explained_variance": explained,
                     "losses/epochs_run": epochs_run})
+        row["time/rollout_s"], row["time/update_s"] = round(t_rollout - t0, 2), round(t_update - t_rollout, 2)
         if val is not None and (update % args.eval_every == 0 or update == args.num_updates):
             row.update(validate(agent, args, val))
+            row["time/validation_s"] = round(time.perf_counter() - t_update, 2)
         with open(csv_path, "a", newline="", encoding="utf-8") as fh:
             csv.DictWriter(fh, fieldnames=CSV_FIELDS).writerow(row)
         if update % args.checkpoint_every == 0 or update == args.num_updates:
@@ -374,14 +438,15 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
         perm = np_rng.permutation(n)
         for start in range(0, n, mb_size):
             mb = torch.as_tensor(perm[start:start + mb_size])
-            logits, value = agent.logits({k: v[mb] for k, v in b_obs.items()}, b_mask[mb])
-            ce = nn.functional.cross_entropy(logits, b_act[mb])
+            logprob, _, value, hit = evaluate_grouped(agent, {k: v[mb] for k, v in b_obs.items()}, b_act[mb],
+                                                      b_mask[mb])
+            ce = -logprob.mean()  # cross-entropy on the rule's actions
             loss = ce + args.vf_coef * 0.5 * ((value[:, 0] - b_ret[mb]) ** 2).mean()
             optimizer.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
             optimizer.step()
-            acc = (logits.argmax(-1) == b_act[mb]).float().mean()
+            acc = hit.float().mean()
     return {"bc/decisions": n, "bc/cross_entropy": float(ce.item()), "bc/accuracy": float(acc.item())}
 
 

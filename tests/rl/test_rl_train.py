@@ -110,3 +110,51 @@ def test_bad_config_names_the_key(doc, message):
     """Config errors are InputErrors naming the offending key."""
     with pytest.raises(InputError, match=message):
         args_from_dict(doc, "cfg.json")
+
+
+@pytest.mark.parametrize("global_state", [True, False])
+def test_grouped_forward_equals_full_padding(global_state):
+    """evaluate_grouped (padding cut per task-count group) gives the full-padding log-probs, entropy, value, grads."""
+    import numpy as np
+
+    from rl.env import DispatchVectorEnv
+    from rl.policy import Agent, obs_to_tensors
+    from rl.sampling import SamplerSpec, sample_pool
+    from rl.train import evaluate_grouped
+
+    args = tiny(global_state=global_state)
+    pool = sample_pool(3, 12, SamplerSpec((2, 8), (2, 3), "builtin"))
+    envs = DispatchVectorEnv(pool, 12, config=args.env_config())
+    obs, info = envs.reset(seed=5)
+    rng = np.random.default_rng(0)
+    rows, masks, acts = [], [], []
+    for _ in range(6):
+        mask = info["action_mask"]
+        act = np.array([rng.choice(np.flatnonzero(m)) for m in mask])
+        rows.append({k: v.copy() for k, v in obs.items()})
+        masks.append(mask.copy())
+        acts.append(act)
+        obs, _, _, _, info = envs.step(act)
+    b = obs_to_tensors({k: np.concatenate([r[k] for r in rows]) for k in rows[0]})
+    mask, act = torch.as_tensor(np.concatenate(masks)), torch.as_tensor(np.concatenate(acts))
+    sizes = b["task_mask"].sum(1)
+    assert len(torch.unique(sizes)) >= 3 and int(sizes.max()) < args.max_tasks  # several groups, all trimmed
+    assert bool((act == args.max_tasks).any())  # retire is among the actions
+    torch.manual_seed(0)
+    agent = Agent(args.policy_config())
+
+    def grads(lp, ent, val):
+        agent.zero_grad()
+        (-(lp * torch.linspace(0, 1, len(lp))).mean() + (val[:, 0] ** 2).mean() - ent.mean()).backward()
+        return torch.cat([p.grad.flatten() for p in agent.parameters() if p.grad is not None])
+
+    _, lp, ent, val = agent.get_action_and_value(b, act, mask=mask)
+    logits, _ = agent.logits(b, mask)
+    g_full = grads(lp, ent, val)
+    lp2, ent2, val2, hit = evaluate_grouped(agent, b, act, mask, bucket=2)
+    g_grouped = grads(lp2, ent2, val2)
+    torch.testing.assert_close(lp2, lp, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(ent2, ent, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(val2, val, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(g_grouped, g_full, atol=1e-5, rtol=1e-4)
+    assert torch.equal(hit, logits.argmax(-1) == act)
