@@ -20,6 +20,10 @@ from pathlib import Path
 import numpy as np
 
 
+PAPER_FIGURES = ("mean_completion", "penalty", "mean_tardiness")
+"""The paper's curves (ippo.md section 5): task completion time, penalty P, time deviation (tardiness)."""
+
+
 def read_optima(folder: Path) -> dict[str, float]:
     """Proven optima by instance name from ``optima.csv`` (else ``cpsat_proofs.csv``) of a suite.
 
@@ -51,14 +55,19 @@ def compare_suite(agent, args, folder: Path, samples: int, seed: int) -> dict:
     from solvers.rule import dispatch_shortest_first
 
     instances = [load_instance(p) for p in sorted(folder.glob("*.json"))]
-    rule = np.array([evaluate(ci, dispatch_shortest_first(ci)).objective for ci in instances])
+    rule_ev = [evaluate(ci, dispatch_shortest_first(ci)) for ci in instances]
+    rule = np.array([ev.objective for ev in rule_ev])
     greedy = decode(agent, instances, args.env_config(), greedy=True, samples=0, seed=seed)
+    greedy_ev = [evaluate(ci, d.routes) for ci, d in zip(instances, greedy)]
     g = np.array([d.objective for d in greedy])
     out = {"suite": str(folder), "instances": len(instances), "rule_mean": float(rule.mean()),
            "greedy_mean": float(g.mean()), "greedy_vs_rule": float(g.mean() / rule.mean() - 1.0),
            "greedy_wins": int((g < rule - 1e-9).sum()), "greedy_ties": int((abs(g - rule) <= 1e-9).sum()),
            "greedy_losses": int((g > rule + 1e-9).sum()),
-           "greedy_valid": int(sum(evaluate(ci, d.routes).is_valid for ci, d in zip(instances, greedy)))}
+           "greedy_valid": int(sum(ev.is_valid for ev in greedy_ev))}
+    for key in PAPER_FIGURES:  # the paper's three quantities, means over the suite
+        out[f"rule_{key}"] = float(np.mean([ev.metrics[key] for ev in rule_ev]))
+        out[f"greedy_{key}"] = float(np.mean([ev.metrics[key] for ev in greedy_ev]))
     best = g
     if samples:
         sampled = decode(agent, instances, args.env_config(), greedy=True, samples=samples, seed=seed)

@@ -158,3 +158,35 @@ def test_grouped_forward_equals_full_padding(global_state):
     torch.testing.assert_close(val2, val, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(g_grouped, g_full, atol=1e-5, rtol=1e-4)
     assert torch.equal(hit, logits.argmax(-1) == act)
+
+
+def test_compare_suite_reports_paper_figures(tmp_path):
+    """rl.compare: objectives and the paper's three figures of rule and greedy agree with the evaluator."""
+    import shutil
+    from pathlib import Path
+
+    import numpy as np
+
+    from hybrid_sched.evaluator import evaluate
+    from hybrid_sched.instance import load_instance
+    from rl.compare import PAPER_FIGURES, compare_suite
+    from rl.decode import decode
+    from rl.policy import Agent
+    from solvers.rule import dispatch_shortest_first
+
+    src = sorted(Path("instances/tiny").glob("*.json"))[:3]
+    for p in src:
+        shutil.copy(p, tmp_path / p.name)
+    args = tiny()
+    torch.manual_seed(0)
+    agent = Agent(args.policy_config())
+    agent.eval()
+    out = compare_suite(agent, args, tmp_path, samples=2, seed=0)
+    cis = [load_instance(p) for p in sorted(tmp_path.glob("*.json"))]
+    rule = [evaluate(ci, dispatch_shortest_first(ci)) for ci in cis]
+    greedy = [evaluate(ci, d.routes) for ci, d in zip(cis, decode(agent, cis, args.env_config(), greedy=True))]
+    assert out["instances"] == 3 and out["best_of_2_mean"] <= out["greedy_mean"] + 1e-9
+    assert out["greedy_mean"] == pytest.approx(np.mean([ev.objective for ev in greedy]))
+    for key in PAPER_FIGURES:
+        assert out[f"rule_{key}"] == pytest.approx(np.mean([ev.metrics[key] for ev in rule]))
+        assert out[f"greedy_{key}"] == pytest.approx(np.mean([ev.metrics[key] for ev in greedy]))
