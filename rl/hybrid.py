@@ -25,9 +25,12 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    JSON has them (:func:`multiplier_weights`; see there for the shipped
    model).
 4. **Local search** (switch ``ls``, :func:`solvers.local_search.improve`:
-   relocate / swap / 2-opt* / or-opt with a batched evaluator, never worse)
-   on the best rollout and on the QP plan (a short slice each), then on the
-   incumbent between CP-SAT moves. Local search is a switch of its own, not
+   relocate / swap / 2-opt* / or-opt with a batched evaluator, never worse):
+   a portfolio of short slices (:data:`PORTFOLIO_SHARE` of the time left in
+   all) from each distinct start (the best rollout, the greedy rollout, the
+   QP plan, the rule), as its outcome varies with the start and its random
+   moves more than the starts' objectives say; then from the incumbent,
+   taking turns with CP-SAT. Local search is a switch of its own, not
    part of "MIP repair", so that the ablation separates what CP-SAT adds
    from what cheap moves add.
 5. **CP-SAT** (switch ``mip``, :class:`solvers.cpsat.CpSatSolver`, always
@@ -52,9 +55,10 @@ incumbent by a plan the evaluator scores better, valid before invalid):
      :func:`hybrid_sched.evaluator.evaluate` (makespan and balance are
      global). A (neighbourhood, sub-plan) pair already tried is not tried
      again; after ``2 x len(strategies)`` failures in a row the neighbourhood
-     grows (one AGV more, two tasks more, up to :data:`MAX_FREE_TASKS`), and
-     after each accepted move local search runs a short slice from the new
-     plan. ``stats["lns"]`` counts tries, accepted moves and gain per
+     grows (one AGV more, two tasks more, up to :data:`MAX_FREE_TASKS`).
+     LNS and local search take turns: a burst of LNS moves
+     (:data:`LNS_BURST_SHARE` of the time limit), then a local-search slice
+     :data:`LS_LNS_RATIO` times as long from the incumbent. ``stats["lns"]`` counts tries, accepted moves and gain per
      strategy, so which strategy works can be read off a benchmark.
    * CP-SAT is not started with less than :data:`MIN_MIP_S` seconds left
      before OR-Tools is imported (its import alone costs ~0.5 s): then local
@@ -111,22 +115,32 @@ POLICY_SHARE = 0.35
 """Largest share of the time left that decoding the policy's rollouts may take."""
 GREEDY_S_BASE, GREEDY_S_PER_TASK2 = 0.05, 3e-5
 """Estimated seconds of one greedy rollout of the numpy policy: ``base + c n^2`` (measured on the
-2-core machine: 0.1 s at 12 tasks, 0.2 s at 50, 1.2 s at 200, over 20 s at 1000)."""
-SAMPLES_PER_GREEDY = 4.0
-"""Sampled rollouts (one batch) that cost about one greedy rollout's time (measured: 32 samples of a
-50-task instance in 1.8 s, greedy 0.2 s)."""
+loaded 2-core machine: 0.04 s at 12 tasks, 0.12 s at 50, 1.0 s at 200, over 15 s at 1000)."""
+def samples_per_greedy(n: int) -> float:
+    """Sampled rollouts (one batch) costing about one greedy rollout's time on ``n`` tasks.
+
+    Measured with the numpy policy on the loaded 2-core machine: 8 samples in 1.4x the greedy time
+    at 12 tasks, 2.9x at 50, 5x at 200 (the batch amortises the per-step overhead less as the
+    attention grows); ``max(1, 6 / (1 + n / 25))`` stays below those ratios, so the batch fits.
+    """
+    return max(1.0, 6.0 / (1.0 + n / 25.0))
 QP_SHARE = 0.1
 """Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
 QP_MAX_VARS = 20000
 """The QP is not built above this many allocation variables ``n x m`` (setup alone takes seconds)."""
-LS_SLICE_SHARE = 0.15
-"""Share of the time left for one local-search slice (candidates, and after each accepted move)."""
-SMALL_LS_SHARE = 0.25
-"""On instances solved whole by CP-SAT, share of the time left for local search before it."""
+PORTFOLIO_SHARE = 0.3
+"""Share of the time left for the local-search slices from the distinct starts (rollouts, QP, rule)."""
+FULL_SHARE = 0.6
+"""With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
+to local search when it does not prove optimality)."""
 CPSAT_MARGIN_S = 0.05
 """Kept back from a CP-SAT solve's time (it can overrun its limit by its extraction)."""
 MAX_FREE_TASKS = 12
 """Most tasks one LNS move frees (below ``solvers.cpsat.ROUTE_MAX_TASKS``, so the route model runs)."""
+LNS_BURST_SHARE = 0.06
+"""Share of the time limit one burst of LNS moves takes before local search has its turn."""
+LS_LNS_RATIO = 1.5
+"""A local-search turn lasts this many times an LNS burst."""
 MAX_SUBSOLVE_S = 1.0
 """Longest time one LNS sub-solve may take."""
 STRATEGIES = ("confidence", "latest", "random")
@@ -311,9 +325,9 @@ class HybridSolver:
             return None, None, meta
         runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)
         greedy_s = time.monotonic() - start
-        # The K samples run as one batch; measured: about greedy time x K / 4 (the batch amortises
-        # the per-step overhead), so K shrinks to what the time left affords.
-        k = min(self.samples, int(SAMPLES_PER_GREEDY * (deadline - time.monotonic()) / max(greedy_s, 1e-3)))
+        # The K samples run as one batch (rollouts unfinished at the deadline are lost), so K shrinks
+        # to what the time left affords.
+        k = min(self.samples, int(samples_per_greedy(n) * (deadline - time.monotonic()) / max(greedy_s, 1e-3)))
         rl["samples"] = max(0, k)
         if k >= 2:
             # One instance copy per sample, so each Decoded holds one sampled rollout (one batch).
@@ -332,7 +346,8 @@ class HybridSolver:
         top = min(done, key=lambda d: d.objective)
         rl["best_objective"] = top.objective
         key = np.asarray(evaluate(ci, top.routes).completion, dtype=float)
-        return freq / len(done), (top.routes, key), meta
+        greedy = next((d.routes for d in runs[:1] if d.routes is not None), None)
+        return freq / len(done), (top.routes, key, greedy), meta
 
     # ---------------------------------------------------------------- solve
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
@@ -372,11 +387,12 @@ class HybridSolver:
             timeline.append((stage, round(time.perf_counter() - t0, 4), best.ev.objective))
 
         mark("rule")
+        rule_routes = best.routes
         pref = order = meta = None
         if self.use_policy and n:
             pref, order, meta = self._proposals(ci, budget, seed, best, stats, t0)
             mark("policy")
-        candidates = [best.routes]
+        candidates = [best.routes] + ([order[2]] if order is not None and order[2] is not None else [])
         if self.use_qp and pref is not None and budget.remaining() > RESERVE_S:
             qp_routes = self._qp(ci, pref, order, meta, stats, QP_SHARE * (budget.remaining() - RESERVE_S))
         else:
@@ -389,13 +405,16 @@ class HybridSolver:
         if self.use_ls and improve is None:
             stats["errors"].append("local search: solvers.local_search is not available")
         if improve is not None:
-            # a short slice on each distinct candidate (the best rollout and the QP plan)
-            seen = set()
-            for routes in candidates:
-                if routes in seen or budget.remaining() <= RESERVE_S:
-                    continue
-                seen.add(routes)
-                self._ls(ci, improve, routes, budget, rng, best, stats, LS_SLICE_SHARE)
+            # a portfolio: a short slice from each distinct start (the best rollout, the greedy one,
+            # the QP plan, the rule), as local search's outcome varies more with its start and its
+            # random moves than the starts' objectives do; the best result goes on
+            starts = list(dict.fromkeys(tuple(tuple(int(j) for j in r) for r in c) for c in candidates + [rule_routes]))
+            per = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S) / len(starts)
+            for routes in starts:
+                left = budget.remaining() - RESERVE_S
+                if left <= 0:
+                    break
+                self._ls(ci, improve, routes, budget, rng, best, stats, min(1.0, per / left))
             mark("ls")
         if not self.use_mip:
             if improve is not None:
@@ -403,9 +422,6 @@ class HybridSolver:
                 mark("ls")
             return ("", None)
         whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
-        if whole and improve is not None:
-            self._ls(ci, improve, best.routes, budget, rng, best, stats, SMALL_LS_SHARE)
-            mark("ls")
         if not self._ortools_ready(budget, stats):
             if improve is not None:
                 self._ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
@@ -473,7 +489,9 @@ class HybridSolver:
 
     def _full(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, mark):
         """One CP-SAT solve of the whole instance, hinted with the incumbent; its proof if any."""
-        time_s = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
+        left = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
+        # local search goes on after an unproven solve (when CP-SAT proves, it proves fast)
+        time_s = left if not self.use_ls else max(min(left, 3 * MIN_SUBSOLVE_S), FULL_SHARE * left)
         if time_s < MIN_SUBSOLVE_S:
             return ("", None)
         sol = self._cpsat(ci, budget, time_s, seed, best.routes)
@@ -498,7 +516,17 @@ class HybridSolver:
         tried: set = set()
         fails = skips = turn = tries = 0
         slice_s = max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, 0.1 * budget.time_limit_s))
+        # local search and CP-SAT take turns: a burst of LNS moves, then a local-search slice
+        # LS_LNS_RATIO times as long (measured: local search gains more per second on 50-1000 tasks)
+        lns_burst = max(2 * MIN_SUBSOLVE_S, LNS_BURST_SHARE * budget.time_limit_s)
+        burst_start = time.monotonic()
         while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+            if improve is not None and time.monotonic() - burst_start >= lns_burst:
+                left = budget.remaining() - RESERVE_S
+                self._ls(ci, improve, best.routes, budget, rng, best, stats, min(1.0, LS_LNS_RATIO * lns_burst / left))
+                mark("ls")
+                burst_start = time.monotonic()
+                continue
             if budget.iterations is not None and tries >= budget.iterations:
                 stats["stop_reason"] = "iterations"
                 break
@@ -526,14 +554,10 @@ class HybridSolver:
                 rec["gain"] += gain
                 fails = 0
                 mark(f"lns:{strategy}")
-                if improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
-                    self._ls(ci, improve, best.routes, budget, rng, best, stats, LS_SLICE_SHARE)
             else:
                 fails += 1
                 if fails >= 2 * len(self.strategies):
                     size, free, fails = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
-                    if improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
-                        self._ls(ci, improve, best.routes, budget, rng, best, stats, LS_SLICE_SHARE)
         stats["lns_final"] = {"agvs": size, "free_tasks": free, "tries": tries}
         mark("lns")
         return ("", None)
