@@ -8,7 +8,8 @@ lowest objective. Loading the weights runs in a background thread started by
 the constructor, so it overlaps with reading the instance; when it (or the
 decoding) has not finished within the budget, the solver returns the
 ``rule`` schedule instead, with ``stats["fallback"] = "rule"``, so the time
-limit holds. The result goes through
+limit holds (the rule schedule is built first, so even on 1000 tasks it
+never runs after the limit). The result goes through
 :func:`hybrid_sched.solution.build_solution`: ``feasible`` when the evaluator
 finds no broken hard constraint, else ``unknown``; never ``optimal``.
 """
@@ -59,23 +60,25 @@ class RlSolver:
         except BaseException as exc:  # re-raised in solve(), on the caller's thread
             self._load_error = exc
 
-    def _fallback(self, ci: CompiledInstance, t0: float, seed: int, stats: dict, why: str) -> Solution:
+    def _fallback(self, ci: CompiledInstance, routes, t0: float, seed: int, stats: dict, why: str) -> Solution:
         from hybrid_sched.evaluator import evaluate
-        from solvers.rule import dispatch_shortest_first
 
-        routes = dispatch_shortest_first(ci)
         status = "feasible" if evaluate(ci, routes).is_valid else "unknown"
         stats = {**stats, "fallback": "rule", "fallback_reason": why}
         return build_solution(ci, self.name, routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
+        from solvers.rule import dispatch_shortest_first
+
         t0 = time.perf_counter()
+        # The fallback first: on 1000 tasks it takes 0.2 s, which must not come after the time limit.
+        rule_routes = dispatch_shortest_first(ci)
         self._loader.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
         if self._load_error is not None:
             raise self._load_error
         if self._loaded is None:
-            return self._fallback(ci, t0, seed, {"checkpoint": str(self.checkpoint)},
+            return self._fallback(ci, rule_routes, t0, seed, {"checkpoint": str(self.checkpoint)},
                                   "the model was still loading when the time limit came")
         from hybrid_sched.evaluator import evaluate
         from rl.decode import decode
@@ -93,7 +96,7 @@ class RlSolver:
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
                  "rollouts_finished": finished}
         if best.routes is None:
-            return self._fallback(ci, t0, seed, stats, "no rollout finished within the time limit")
+            return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
         status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
         return build_solution(ci, self.name, best.routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)
