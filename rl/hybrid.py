@@ -144,6 +144,8 @@ LS_LNS_RATIO = 1.5
 MAX_SUBSOLVE_S = 1.0
 """Longest time one LNS sub-solve may take."""
 STRATEGIES = ("confidence", "latest", "random")
+TIMELINE_MAX = 12
+"""Most entries of ``stats["timeline"]``."""
 
 
 def sub_instance(ci: CompiledInstance, agvs: list[int], tasks: list[int],
@@ -302,6 +304,13 @@ class HybridSolver:
 
     def _proposals(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, t0: float):
         """Rollouts of the policy offered to ``best``; returns ``(pref, order key, meta)`` or Nones."""
+        n = ci.num_tasks
+        estimate = GREEDY_S_BASE + GREEDY_S_PER_TASK2 * n * n
+        share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
+        if estimate > share * (budget.remaining() - RESERVE_S):
+            stats["rl"] = {"skipped": "the greedy rollout would not finish within the policy's share of the time",
+                           "greedy_estimate_s": round(estimate, 4)}
+            return None, None, None
         try:
             torch_ok = budget.remaining() >= MIN_TORCH_BUDGET_S or "torch" in sys.modules
             self.load(allow_torch=torch_ok)
@@ -314,11 +323,8 @@ class HybridSolver:
         from rl.decode import decode
 
         stats["rl"] = rl = {"policy": kind, "model_ready_s": round(time.perf_counter() - t0, 4)}
-        share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
         start = time.monotonic()
         deadline = start + share * max(0.0, budget.remaining() - RESERVE_S)
-        n = ci.num_tasks
-        estimate = GREEDY_S_BASE + GREEDY_S_PER_TASK2 * n * n
         rl["greedy_estimate_s"] = round(estimate, 4)
         if start + estimate > deadline:
             rl["skipped"] = "the greedy rollout would not finish within the policy's share of the time"
@@ -384,7 +390,12 @@ class HybridSolver:
         timeline = stats["timeline"]
 
         def mark(stage: str) -> None:
-            timeline.append((stage, round(time.perf_counter() - t0, 4), best.ev.objective))
+            # (stage, seconds since the start, incumbent objective) when the incumbent changed (the
+            # bench keeps a cell's stats only while their JSON is short)
+            if not timeline or best.ev.objective < timeline[-1][2] or len(timeline) < 3:
+                if len(timeline) >= TIMELINE_MAX:
+                    del timeline[1]
+                timeline.append((stage, round(time.perf_counter() - t0, 4), float(best.ev.objective)))
 
         mark("rule")
         rule_routes = best.routes
