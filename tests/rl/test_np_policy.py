@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import pickle
 import subprocess
@@ -75,6 +76,39 @@ def test_logits_equal_torch_on_random_observations(global_state, shape, one_torc
         assert got.shape == (B, N + 1) and got.dtype == np.float32
         assert np.array_equal(got[~mask], np.full((~mask).sum(), NEG, dtype=np.float32))
         np.testing.assert_allclose(got[mask], want.numpy()[mask], atol=1e-4, rtol=0)
+
+
+def test_large_scores_take_the_stable_softmax(one_torch_thread, monkeypatch):
+    """Attention weights scaled up until unshifted exp overflows: the max-subtracting branch still matches torch."""
+    import rl.np_policy as np_policy
+
+    cfg = PolicyConfig(d_model=16, num_heads=2, num_layers=2)
+    torch.manual_seed(5)
+    agent = Agent(cfg).eval()
+    with torch.no_grad():
+        for layer in agent.encoder.layers:
+            layer.self_attn.in_proj_weight[:32].mul_(12.0)  # queries and keys
+    np_agent = NumpyAgent(_numpy_params(agent), cfg)
+    obs, mask = _random_batch(np.random.default_rng(5), 4, 5, 12)
+    with torch.no_grad():
+        want, _ = agent.logits(obs_to_tensors(obs), torch.as_tensor(mask))
+    got = np_agent.logits(obs, mask)
+    np.testing.assert_allclose(got[mask], want.numpy()[mask], atol=1e-4, rtol=0)
+    monkeypatch.setattr(np_policy, "SAFE_EXP", math.inf)  # never shift: exp overflows, so the branch was needed
+    with np.errstate(over="ignore", invalid="ignore"):
+        unshifted = np_agent.logits(obs, mask)
+    assert not np.isfinite(unshifted[mask]).all()
+
+
+def test_torch_agent_still_decodes(one_torch_thread):
+    """decode() with the torch Agent (training and compare code): greedy equal to the numpy actor's, samples run."""
+    ci = load_instance(ROOT / "instances/small/small-05-wh12x16-t12a4-return.json")
+    np_agent, cfg = load_policy(DEFAULT_CHECKPOINT)
+    torch_agent, _ = load_agent(DEFAULT_CHECKPOINT)
+    got = decode(torch_agent, [ci], cfg, greedy=True, samples=3, seed=1)[0]
+    ref = decode(np_agent, [ci], cfg, greedy=True, samples=0)[0]
+    assert got.finished == 4 and got.greedy_objective == ref.objective
+    assert got.objective <= got.greedy_objective
 
 
 @pytest.mark.parametrize("path", ["instances/small/small-02-wh12x16-t8a3.json", "instances/small/small-13-wh20x20-t12a4-hardbal.json",
