@@ -85,6 +85,7 @@ import importlib.util
 import json
 import logging
 import sys
+import threading
 import time
 import traceback
 from dataclasses import replace
@@ -113,6 +114,11 @@ MIN_TORCH_BUDGET_S = 6.0
 """Without the numpy policy, the torch policy is loaded only with at least this many seconds left."""
 POLICY_SHARE = 0.35
 """Largest share of the time left that decoding the policy's rollouts may take."""
+BACKGROUND_IMPORT_MIN_S = 4.0
+"""OR-Tools is imported in a background thread only with at least this many seconds left."""
+POLICY_LOAD_S = 0.3
+"""Estimated seconds to import the numpy policy and read the checkpoint in a fresh process (measured
+0.23-0.28 s in bench cells)."""
 GREEDY_S_BASE, GREEDY_S_PER_TASK2 = 0.05, 3e-5
 """Estimated seconds of one greedy rollout of the numpy policy: ``base + c n^2`` (measured on the
 loaded 2-core machine: 0.04 s at 12 tasks, 0.12 s at 50, 1.0 s at 200, over 15 s at 1000)."""
@@ -214,6 +220,13 @@ class _Best:
         return True
 
 
+def _import_cp_model() -> None:
+    try:
+        import ortools.sat.python.cp_model  # noqa: F401
+    except Exception:  # reported when CP-SAT is first used
+        logger.exception("hybrid: importing OR-Tools failed")
+
+
 def _local_search():
     """``solvers.local_search.improve`` or None when that module is not there."""
     if importlib.util.find_spec("solvers.local_search") is None:
@@ -307,8 +320,9 @@ class HybridSolver:
         n = ci.num_tasks
         estimate = GREEDY_S_BASE + GREEDY_S_PER_TASK2 * n * n
         share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
-        if estimate > share * (budget.remaining() - RESERVE_S):
-            stats["rl"] = {"skipped": "the greedy rollout would not finish within the policy's share of the time",
+        load_s = 0.0 if self._policy is not None else POLICY_LOAD_S
+        if estimate + load_s > share * (budget.remaining() - RESERVE_S):
+            stats["rl"] = {"skipped": "loading the policy and its greedy rollout would not fit in its share of the time",
                            "greedy_estimate_s": round(estimate, 4)}
             return None, None, None
         try:
@@ -324,11 +338,9 @@ class HybridSolver:
 
         stats["rl"] = rl = {"policy": kind, "model_ready_s": round(time.perf_counter() - t0, 4)}
         start = time.monotonic()
-        deadline = start + share * max(0.0, budget.remaining() - RESERVE_S)
+        left = max(0.0, budget.remaining() - RESERVE_S)
+        deadline = start + min(left, max(share * left, 1.5 * estimate))
         rl["greedy_estimate_s"] = round(estimate, 4)
-        if start + estimate > deadline:
-            rl["skipped"] = "the greedy rollout would not finish within the policy's share of the time"
-            return None, None, meta
         runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)
         greedy_s = time.monotonic() - start
         # The K samples run as one batch (rollouts unfinished at the deadline are lost), so K shrinks
@@ -387,6 +399,14 @@ class HybridSolver:
     def _search(self, ci, budget: Budget, seed: int, best: _Best, stats: dict, t0: float):
         rng = np.random.default_rng(seed)
         n = ci.num_tasks
+        self._importer = None
+        if (self.use_mip and "ortools.sat.python.cp_model" not in sys.modules
+                and budget.remaining() > BACKGROUND_IMPORT_MIN_S):
+            # OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: import it beside the
+            # policy and local search (measured: the main thread keeps ~85 % of its speed). Not a
+            # daemon (an interpreter exiting mid-import can abort), so only with ample time left.
+            self._importer = threading.Thread(target=_import_cp_model, name="hybrid-ortools-import")
+            self._importer.start()
         timeline = stats["timeline"]
 
         def mark(stage: str) -> None:
@@ -446,9 +466,16 @@ class HybridSolver:
             return proof
         return self._lns(ci, budget, seed, best, stats, pref, rng, improve, mark)
 
-    @staticmethod
-    def _ortools_ready(budget: Budget, stats: dict) -> bool:
+    def _ortools_ready(self, budget: Budget, stats: dict) -> bool:
         """Import OR-Tools' CP-SAT when there is time for it and a solve after it (timed in stats)."""
+        importer = getattr(self, "_importer", None)
+        if importer is not None:
+            start = time.monotonic()
+            importer.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
+            stats["ortools_import_wait_s"] = round(time.monotonic() - start, 4)
+            if importer.is_alive():
+                stats["mip"] = "not started: OR-Tools was still importing"
+                return False
         if "ortools.sat.python.cp_model" not in sys.modules:
             if budget.remaining() < MIN_MIP_S + RESERVE_S:
                 stats["mip"] = f"not started: less than {MIN_MIP_S:g} s left before importing OR-Tools"
