@@ -113,6 +113,10 @@ class LocalSearch:
         neighbourhood size, that count as a local optimum.
     ruin_share, ruin_max
         A ruin removes between 2 and ``min(ruin_share * n, ruin_max)`` tasks (at least 3).
+    shift_share
+        Shares of sampled relocations to a random position of a random route,
+        and by 1 to 3 places along the task's own route (the others: to the
+        front of a random route (0.1), or next to a granular neighbour).
     kick_every
         Every ``kick_every`` local optima without a new best, the ruin removes
         ``min(0.8 n, 2 ruin_max)`` tasks.
@@ -134,6 +138,7 @@ class LocalSearch:
                  rng: np.random.Generator, *, stats: dict[str, Any] | None = None,
                  max_iters: int | None = None, neighbours: int = 12, accept_eps: float = 0.01,
                  stall_factor: float = 1.0, ruin_share: float = 0.5, ruin_max: int = 12, string_share: float = 0.5, kick_every: int = 25,
+                 shift_share: tuple[float, float] = (0.15, 0.15),
                  adaptive_batch: bool = True, time_weight: float = 0.0,
                  move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None) -> None:
         self.ci = ci
@@ -148,6 +153,7 @@ class LocalSearch:
         self.ruin_max = ruin_max
         self.string_share = string_share
         self.kick_every = kick_every
+        self.shift_share = shift_share
         self.adaptive_batch = adaptive_batch
         self.time_weight = time_weight
         self.mix = np.cumsum(np.asarray(move_mix, dtype=float) / float(np.sum(move_mix))).tolist()
@@ -167,6 +173,7 @@ class LocalSearch:
             plan.append(route)
         plan.append(np.flatnonzero(~seen).tolist())  # pseudo-route m: the unserved tasks
         self.labels = np.append(np.arange(m), -1)
+        self.label_list = self.labels.tolist()
         self.due = np.asarray(ci.due, dtype=float)
         self.k = max(1, min(neighbours, n - 1))
         self._granular()
@@ -217,7 +224,15 @@ class LocalSearch:
             for i, t in enumerate(r):
                 self.route_of[t] = a
                 self.idx_of[t] = i
-        self.parts = [np.asarray(r, dtype=np.int64) for r in self.cur]
+        # The current plan as one giant tour (routes in AGV order, the unserved
+        # last) and the tour positions each route occupies in it.
+        self.base_order = np.fromiter((t for r in self.cur for t in r), dtype=np.int64, count=self.n)
+        self.base_agv = np.repeat(self.labels, [len(r) for r in self.cur])
+        self.seg: list[list[int]] = []
+        at = 0
+        for r in self.cur:
+            self.seg.append(list(range(at, at + len(r))))
+            at += len(r)
 
     # -- scoring ---------------------------------------------------------------
 
@@ -242,14 +257,30 @@ class LocalSearch:
         """(violations, objectives, BatchEvaluation) of the current plan with each change applied."""
         t0 = _now()
         B = len(plans)
-        order = np.empty((B, self.n), dtype=np.int64)
-        agv = np.empty((B, self.n), dtype=np.int64)
+        # A neighbour changes a few routes and keeps their total size, so its
+        # tour is the current one with the tasks of those routes rewritten into
+        # the positions they occupy (each route's tasks stay in order, and the
+        # evaluator reads a route's order from the tour order alone).
+        order = np.repeat(self.base_order[None, :], B, axis=0)
+        agv = np.repeat(self.base_agv[None, :], B, axis=0)
+        rows: list[int] = []
+        cols: list[int] = []
+        vals: list[int] = []
+        labs: list[int] = []
+        seg, labels = self.seg, self.label_list
         for b, ch in enumerate(plans):
-            parts = list(self.parts)
-            for a, r in ch.items():
-                parts[a] = np.asarray(r, dtype=np.int64)
-            order[b] = np.concatenate(parts)
-            agv[b] = np.repeat(self.labels, [len(p) for p in parts])
+            k = len(cols)
+            for a in sorted(ch):  # the positions of the routes in increasing order
+                r = ch[a]
+                cols += seg[a]
+                vals += r
+                labs += [labels[a]] * len(r)
+            if len(vals) != len(cols):
+                raise ValueError("a neighbour changed the number of tasks of the routes it rewrites")
+            rows += [b] * (len(cols) - k)
+        if rows:
+            order[rows, cols] = vals
+            agv[rows, cols] = labs
         ev = batch_evaluate(self.ci, order, agv)
         dt = _now() - t0
         self.iters += 1
@@ -412,7 +443,18 @@ class LocalSearch:
                     b = int(rng.integers(m))
                     out.append((_REL, a, i, b, 0 if a != b or i != 0 else min(1, len(R[b]) - 1)))
                     continue
-                if c < 0.55:
+                lo, hi = 0.1 + self.shift_share[0], 0.1 + sum(self.shift_share)
+                if c < hi and (a == m or c < lo):  # anywhere (an unserved task: into a random route)
+                    b = int(rng.integers(m))
+                    j = int(rng.integers(len(R[b]) + (0 if a == b else 1)))
+                    out.append((_REL, a, i, b, j))
+                    continue
+                if c < hi:  # a short shift along its own route (earlier or later by 1..3)
+                    j = i + (q % 3 + 1) * (1 if q % 2 else -1)
+                    if 0 <= j < len(R[a]):
+                        out.append((_REL, a, i, a, j))
+                    continue
+                if c < 0.65:
                     u = self.pred_nn[t][q]  # t right after u
                     b, j = route_of[u], idx_of[u] + 1
                 else:
@@ -511,14 +553,17 @@ class LocalSearch:
         ``r + B`` (``r``: the fixed cost of a batch in units of one plan, a
         fixed model of :func:`batch_evaluate` measured at n = 50 and 1000, not
         the clock, so that capped runs are reproducible), the rate is
-        ``(1 - (1 - p)^B) / (r + B)``.
+        ``E / (r + B)`` where ``E``, the improvements a batch applies, is the
+        larger of ``1 - (1 - p)^B`` (at least one) and ``min(p B, m / 4, 16)``
+        (several on disjoint routes, combined).
         """
         if not self.adaptive_batch:
             return self.batch_size
         n, p = self.n, min(max(self.p_imp, 1e-4), 0.9)
-        r = 13.0 * n / (0.26 * n + 15.0)
+        r = 13.0 * n / (0.26 * n + 30.0)
         sizes = [s for s in (8, 16, 32, 64, 128, 256, 512) if s <= self.batch_size] or [self.batch_size]
-        return max(sizes, key=lambda b: (1.0 - (1.0 - p) ** b) / (r + b))
+        combine = max(1.0, min(self.m / 4.0, 16.0))  # improving moves on disjoint routes that one batch can apply
+        return max(sizes, key=lambda b: max(1.0 - (1.0 - p) ** b, min(p * b, combine)) / (r + b))
 
     def _descend(self) -> None:
         """Local search from the current plan until a local optimum, the deadline or the cap."""
@@ -695,6 +740,7 @@ class LocalSearch:
         self.stats["best_objective"] = self.best_key[1]
         self.stats["best_violations"] = self.best_key[0]
         self.stats["search_s"] = time.perf_counter() - t0
+        self.stats["batch_cost_ms"] = [round(1e3 * (self.c0 or 0.0), 3), round(1e3 * (self.c1 or 0.0), 4)]
         return self._result(self.best)
 
     def _set_current_plan(self, plan: list[list[int]]) -> None:

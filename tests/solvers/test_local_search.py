@@ -194,3 +194,19 @@ def test_solver_on_an_infeasible_instance_says_unknown():
     sol = LocalSearchSolver().solve(ci, Budget(time_limit_s=60.0, iterations=10), seed=0)
     assert sol.status == "unknown"
     assert sol.evaluation.violations
+
+
+@pytest.mark.parametrize("num_tasks,num_agvs,unserved", [(7, 3, 0), (9, 2, 2)])
+def test_scores_of_every_neighbour_equal_the_evaluator(num_tasks, num_agvs, unserved):
+    """The neighbour encoding (routes rewritten into their tour positions) scores what evaluate() scores."""
+    ci = _generated(num_tasks, num_agvs, 13)
+    start = _random_plan(ci, np.random.default_rng(4), unserved)
+    search = ls.LocalSearch(ci, start, FAR, np.random.default_rng(0))
+    search._index()
+    changes = [c for c in (search._changes(mv) for mv in search._enumerate()) if c is not None]
+    assert len(changes) > 100
+    nv, obj, _ = search._score(changes)
+    for ch, v, o in zip(changes, nv.tolist(), obj.tolist()):
+        plan = search._apply(ch)
+        ev = evaluate(ci, [tuple(r) for r in plan[:num_agvs]])
+        assert (len(ev.violations), ev.objective) == (v, pytest.approx(o, rel=1e-12))
