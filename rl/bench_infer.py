@@ -14,6 +14,9 @@ path alone (torch is then never imported).
 decodes every instance greedily step by step with both policies and reports
 the first step where their argmax actions differ (none: equal throughout) and
 the largest logit difference over valid actions.
+
+``--samples K`` times one batch of ``K`` sampled rollouts (what ``RlSolver``
+runs after the greedy one) instead; the two paths draw different samples.
 """
 
 from __future__ import annotations
@@ -38,16 +41,16 @@ def _instances(paths: list[str]):
     return [load_instance(f) for f in files]
 
 
-def _time_greedy(agent, ci, cfg, repeats: int) -> dict:
+def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0) -> dict:
     from rl.decode import decode
 
     wall, cpu, res = [], [], None
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        res = decode(agent, [ci], cfg, greedy=True, samples=0, seed=0)[0]
+        res = decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0)[0]
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return {"greedy_s": [round(t, 4) for t in wall], "median_s": round(statistics.median(wall), 4),
+    return {"sampled_s" if samples else "greedy_s": [round(t, 4) for t in wall], "median_s": round(statistics.median(wall), 4),
             "median_cpu_s": round(statistics.median(cpu), 4), "objective": res.objective, "routes": res.routes}
 
 
@@ -97,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=4)
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     p.add_argument("--no-torch", action="store_true", help="time the numpy path only (never imports torch)")
+    p.add_argument("--samples", type=int, default=0,
+                   help="time one batch of this many sampled rollouts instead of the greedy one")
     p.add_argument("--check-actions", action="store_true",
                    help="compare the greedy actions of both policies step by step instead of timing")
     args = p.parse_args(argv)
@@ -125,11 +130,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for ci in instances:
         row = {"instance": ci.instance.name, "num_tasks": ci.num_tasks, "num_agvs": ci.num_agvs,
-               "numpy": _time_greedy(np_agent, ci, cfg, args.repeats)}
+               "samples": args.samples, "numpy": _time_greedy(np_agent, ci, cfg, args.repeats, args.samples)}
         if torch_agent is not None:
-            row["torch"] = _time_greedy(torch_agent, ci, cfg, args.repeats)
+            row["torch"] = _time_greedy(torch_agent, ci, cfg, args.repeats, args.samples)
             row["torch"]["threads"] = args.threads
-            row["same_routes"] = row["numpy"]["routes"] == row["torch"]["routes"]
+            if not args.samples:  # sampled rollouts differ (numpy vs torch generator)
+                row["same_routes"] = row["numpy"]["routes"] == row["torch"]["routes"]
             row["speedup"] = round(row["torch"]["median_s"] / row["numpy"]["median_s"], 1)
         for k in ("numpy", "torch"):
             row.get(k, {}).pop("routes", None)
