@@ -23,6 +23,16 @@ the big-M model, then rebuilds with both row sets under the (better)
 incumbent's cap for the rest (:data:`AUTO_PHASES`); the best bound of any
 phase is kept, as each is a valid bound.
 
+The route model (``timing="routes"``, :class:`_RouteModel`) is a second MILP: one binary per
+(AGV, ordered route), costed by the evaluator's ``serve`` timing, with one route per AGV and
+each task covered once, ``T_max`` and the balance term as rows. It needs an incumbent: routes
+are enumerated by extension and dropped when a lower bound on ``F`` of any plan using them (or
+an extension) exceeds the incumbent's cost, or when another route of the same AGV over the same
+tasks ending at the same task dominates them (:func:`_undominated`); on the small instances this
+leaves thousands of routes and an LP that is nearly integral. ``timing="auto"`` (the default)
+tries it first and falls back to the arc phases when enumeration passes
+:data:`MAX_ROUTE_COLUMNS` routes or :data:`ROUTE_ENUMERATION_SHARE` of the time.
+
 Exactness matters because the soft balance term ``max(0, T_max - zeta *
 T_avg)`` rewards a later ``T_avg``: a model that lets AGVs wait would find
 schedules the evaluator does not accept. Subtours through zero-time arcs are
@@ -30,16 +40,19 @@ excluded by Miller-Tucker-Zemlin order variables (along any other arc the
 completion time strictly grows).
 
 Strengthening, none of which cuts off a plan at most as costly as the
-incumbent: the incumbent is the rule plan improved by a short
-relocate/swap descent scored by the evaluator; since every term of ``F`` is
+incumbent: the incumbent is the rule plan improved by an iterated local search
+(relocate/swap descent with random kicks, :func:`_improve`) scored by the
+evaluator, put in the symmetry rows' AGV order (:func:`_canonical`) so that
+HiGHS accepts it as a start; since every term of ``F`` is
 non-negative, no term of a plan at most as costly can exceed ``F_inc`` minus
 the lower bounds of the other terms, which caps ``T_max``, every ``C_j``
 (through its tardiness or the mean completion) and the penalty arguments; earliest
 completions are propagated, and arcs that cannot meet the cap or a hard due
 time are fixed to 0; busy-time cuts (``T_a`` at least the AGV's travel and
-service time), no 2-cycles, and symmetry breaking among interchangeable AGVs
-(same start, speed, availability and range: idle ones last, first tasks in
-increasing order).
+service time), parallel-machine capacity cuts on the completions separated
+at the root LP (:meth:`_Model.capacity_cut`), no 2-cycles, and symmetry
+breaking among interchangeable AGVs (same start, speed, availability and
+range: idle ones last, first tasks in increasing order).
 
 The objective is ``F`` of spec section 4. The linear terms (makespan, mean
 completion, distance, tardiness with ``k = 1``, balance and range penalties
@@ -62,7 +75,9 @@ evaluator's objective of the plan meets the bound (within
 (exact) hard-constraint system infeasible and no valid plan is known;
 otherwise ``feasible`` with the best plan, or the rule plan when nothing
 valid is found in time (``unknown``: it breaks a hard constraint). The bound
-is the MILP's dual bound minus :data:`OPTIMALITY_TOLERANCE` (relative).
+is the MILP's dual bound minus :data:`OPTIMALITY_TOLERANCE` (relative); the route model's
+bound is one too, since the only routes it leaves out belong to plans costlier than a known
+plan (or are dominated by a route that does at least as well in every plan).
 ``budget.workers`` sets HiGHS ``threads``, the seed its ``random_seed``.
 """
 
@@ -80,7 +95,7 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.errors import SolverRefusedError
-from hybrid_sched.evaluator import Evaluation, evaluate
+from hybrid_sched.evaluator import HARD_TOLERANCE, Evaluation, evaluate, serve
 from hybrid_sched.solution import Solution, build_solution
 from solvers.base import Budget
 from solvers.rule import dispatch_shortest_first
@@ -94,9 +109,18 @@ OPTIMALITY_TOLERANCE = 1e-6
 """Relative (and absolute, below 1) gap between the evaluator's objective and the MILP bound
 accepted as "met"; also what is subtracted from the MILP bound before it is reported."""
 
-TIMINGS = ("bigm", "flow", "both")
+ARC_TIMINGS = ("bigm", "flow", "both")
 """How arrival and finish times are tied to the arcs: two-sided big-M rows with bounds-derived
 Ms, the time flow ``tau`` (a stronger LP, slower nodes), or both sets of rows."""
+
+TIMINGS = ARC_TIMINGS + ("routes",)
+"""The models: the arc model with one of :data:`ARC_TIMINGS`, or ``"routes"``, the
+set-partitioning model over enumerated routes (:class:`_RouteModel`)."""
+
+MAX_ROUTE_COLUMNS = 400_000
+ROUTE_ENUMERATION_SHARE = 0.5
+"""The route model is given up (for the arc model) past MAX_ROUTE_COLUMNS routes or when
+enumerating them takes more than ROUTE_ENUMERATION_SHARE of the time left."""
 
 AUTO_PHASES = (("bigm", 0.25), ("both", 0.75))
 """``timing="auto"``: big-M first (fast proofs, good plans), then, with the cap of the better
@@ -114,9 +138,16 @@ MAX_ARCS = 200_000
 """Largest number of arc variables ``num_agvs * num_tasks**2`` the solver accepts (beyond it
 building the model alone outlasts any sensible budget; use cpsat or routing)."""
 
-MAX_DESCENT_S = 1.0
+MAX_DESCENT_S = 5.0
 DESCENT_SHARE = 0.05
-"""The incumbent descent gets at most MAX_DESCENT_S seconds and DESCENT_SHARE of the budget."""
+"""The incumbent search (:func:`_improve`) gets at most MAX_DESCENT_S seconds and DESCENT_SHARE
+of the budget."""
+
+CAPACITY_ROUNDS = 20
+"""Rounds of capacity-cut separation on the LP relaxation before the MILP search (0: none)."""
+
+KICK_MOVES = 3
+"""Random relocations per perturbation of the iterated local search."""
 
 
 @contextlib.contextmanager
@@ -188,8 +219,8 @@ class _Model:
     """The arc MILP of one instance (columns, rows, and the maps back to the plan)."""
 
     def __init__(self, ci: CompiledInstance, f_cap: float = math.inf, timing: str = "bigm"):
-        if timing not in TIMINGS:
-            raise ValueError(f"mip: timing={timing!r}, expected one of {TIMINGS}")
+        if timing not in ARC_TIMINGS:
+            raise ValueError(f"mip: timing={timing!r}, expected one of {ARC_TIMINGS}")
         self.ci = ci
         inst = ci.instance
         obj, con = inst.objective, inst.constraints
@@ -240,6 +271,7 @@ class _Model:
         j_lb = np.where(priced_due, price * np.maximum(0.0, min_c - np.where(priced_due, due, 0.0)) ** obj.k, 0.0)
         tmax_lb = max(float(avail.max()), float((min_c + (ret_len / v[:, None]).min(axis=0)).max()))
         mc_lb = obj.mean_completion / n * float(min_c.sum())
+        self.tmax_lb = tmax_lb
         self.lb_total = obj.makespan * tmax_lb + mc_lb + obj.distance * float(loaded.sum()) + float(j_lb.sum())
         spare = max(0.0, f_cap - self.lb_total) if math.isfinite(f_cap) else math.inf
         if obj.makespan > 0:
@@ -456,13 +488,12 @@ class _Model:
         for i in range(n):
             for j in range(i + 1, n):
                 R.row({self.x[a, k, l]: 1.0 for a in range(m) for k, l in ((i, j), (j, i))}, -math.inf, 1.0)
-        # Symmetry: among interchangeable AGVs, idle ones come last and first tasks ascend.
+        # Symmetry: along each class of interchangeable AGVs (each to the next alike one in instance
+        # order), idle ones come last and first tasks ascend.
         self.twins = 0
-        agv = inst.agvs
         for a in range(m - 1):
-            b = a + 1
-            if (agv[a].start, agv[a].speed, agv[a].available_at, agv[a].max_distance) != \
-                    (agv[b].start, agv[b].speed, agv[b].available_at, agv[b].max_distance):
+            b = next((b for b in range(a + 1, m) if _interchangeable(inst, a, b)), None)
+            if b is None:
                 continue
             self.twins += 1
             R.row({self.o[a]: 1.0, self.o[b]: -1.0}, -math.inf, 0.0)
@@ -495,6 +526,12 @@ class _Model:
                         _add(t, self.x[a, i, j], -float(arc_len[i, j] + loaded[j]))
             R.row(t, -float(ci.max_distance[a]), math.inf)
 
+        # Capacity cuts (see capacity_cut): each task occupies an AGV at least p_j, from r_j on.
+        into = np.where(off_diag, arc_len, math.inf).min(axis=0) / v.max() if n > 1 else np.full(n, math.inf)
+        into = np.minimum(into, (start_len / v[:, None]).min(axis=0))
+        self.occupy = dur + loaded / v.max() + into
+        self.occupy_from = np.maximum(float(avail.min()), rel - into)
+
         # Initial tangents on every convex power (exact already when p == 1).
         self.initial_cuts = []
         for pw in self.powers:
@@ -510,6 +547,40 @@ class _Model:
                 for point in points:
                     pw.points.append(point)
                     self.initial_cuts.append((pw, point))
+
+    def capacity_cut(self, tasks) -> tuple[dict[int, float], float]:
+        """Parallel-machine capacity row ``sum_S p_j C_j >= p(S) r(S) + (p(S)^2 / m + sum_S p_j^2) / 2``.
+
+        Every AGV holds task ``j`` during ``[C_j - p_j, C_j]`` at least, with ``p_j`` the services,
+        the loaded leg at the top speed and the shortest empty leg into ``j`` (from any start or
+        delivery); these intervals are disjoint on one AGV and start no earlier than ``r_j``
+        (availability, or the release minus that empty leg). On one AGV the jobs of ``S`` then
+        satisfy Queyranne's inequality shifted to ``r(S) = min r_j``; summed over the AGVs with
+        ``sum_a p(S_a)^2 >= p(S)^2 / m`` it gives this row, valid for every plan.
+        """
+        S = np.asarray(list(tasks), dtype=int)
+        p = self.occupy[S]
+        total = float(p.sum())
+        rhs = total * float(self.occupy_from[S].min()) + 0.5 * (total**2 / self.m + float((p**2).sum()))
+        return {self.c[int(j)]: float(self.occupy[j]) for j in S}, rhs
+
+    def violated_capacity_cuts(self, col_value, seen: set) -> list[tuple[dict[int, float], float]]:
+        """Capacity rows violated by an LP point: prefixes of its tasks in three completion orders."""
+        val = np.asarray(col_value)
+        c = np.array([val[self.c[j]] for j in range(self.n)])
+        cuts = []
+        for key in (c, c - self.occupy / 2, c - self.occupy):
+            order = np.argsort(key, kind="stable")
+            for size in range(2, self.n + 1):
+                S = frozenset(order[:size].tolist())
+                if S in seen:
+                    continue
+                terms, rhs = self.capacity_cut(S)
+                lhs = sum(coef * val[col] for col, coef in terms.items())
+                if lhs < rhs - 1e-6 * max(1.0, abs(rhs)):
+                    seen.add(S)
+                    cuts.append((terms, rhs))
+        return cuts
 
     @property
     def exact(self) -> bool:
@@ -621,6 +692,284 @@ class _Model:
         return [(pw, float(vals[pw.t])) for pw in self.powers if pw.p != 1.0]
 
 
+
+class _RouteModel:
+    """Set-partitioning MILP over enumerated routes (``timing="routes"``); same interface as :class:`_Model`.
+
+    Column ``z[a, r] = 1`` when AGV ``a`` drives route ``r`` (an ordered task list), timed by the
+    evaluator's :func:`~hybrid_sched.evaluator.serve`; its cost is the route's own part of ``F``
+    (tardiness, mean-completion share, distance, range penalty), exact for every ``k`` and ``a``.
+    ``T_a = sum_r T(r) z[a, r] + available_at_a o_a``, ``T_max >= T_a``, and the balance row as in
+    the arc model. Routes are enumerated by extension, pruned when a lower bound on ``F`` of any
+    plan containing the route (or an extension of it) exceeds the cap (the incumbent), and by
+    dominance among routes of one AGV with the same task set and last task (see
+    :func:`_undominated`), so the MILP optimum is the true optimum whenever it is at most the cap.
+    Without an incumbent (``f_cap`` infinite) only hard deadlines prune, and the model is built
+    only when every ordered task list fits in ``max_columns`` (then it also proves infeasibility).
+    Raises :class:`_TooManyRoutes` past ``max_columns`` routes or the deadline.
+    """
+
+    def __init__(self, ci: CompiledInstance, f_cap: float, max_columns: int, deadline: float):
+        if not math.isfinite(f_cap) and sum(math.perm(ci.num_tasks, k) for k in range(1, ci.num_tasks + 1)) \
+                > max_columns:
+            raise _TooManyRoutes("no incumbent to prune routes with")
+        self.ci = ci
+        inst = ci.instance
+        obj, con = inst.objective, inst.constraints
+        n, m = ci.num_tasks, ci.num_agvs
+        self.n, self.m = n, m
+        arc = _Model(ci, f_cap, "bigm")  # only for its bounds: earliest completions, lower bounds
+        min_c = np.array([arc.R.lower[arc.c[j]] for j in range(n)])
+        self.H = arc.H
+        due = np.asarray(ci.due, dtype=float)
+        price = obj.alpha * np.asarray(ci.weight, dtype=float)
+        priced = (con.deadlines == "soft") & np.isfinite(due) & (price > 0)
+        hard = (con.deadlines == "hard") & np.isfinite(due)
+        loaded = np.asarray(ci.loaded_dist, dtype=float)
+        mc = obj.mean_completion / n
+        # Per-task lower bounds of the route-separable part of F (summed over the tasks not yet routed).
+        task_lb = mc * min_c + obj.distance * loaded + np.where(
+            priced, price * np.maximum(0.0, min_c - np.where(priced, due, 0.0)) ** obj.k, 0.0)
+        lb_all = float(task_lb.sum())
+        tmax_lb = arc.tmax_lb
+        cap = f_cap
+        # Dominance slack per unit of T: what a shorter route can cost through the balance term.
+        # (a = 1: mu zeta / m; a > 1 has no such constant, so only equal finish times compare.)
+        if con.balance == "off" or con.mu == 0 and con.balance == "soft":
+            kappa = 0.0
+        elif con.balance == "soft" and con.a == 1:
+            kappa = con.mu * con.zeta / m
+        else:
+            kappa = math.inf
+        ret_on = con.return_to_start
+        self.columns: list[tuple[int, tuple[int, ...], float, float]] = []  # (agv, route, T, cost)
+        by_signature: dict[tuple, list[tuple[tuple[int, ...], float, float]]] = {}
+        for a in range(m):
+            ag = inst.agvs[a]
+            sig = (ag.start, ag.speed, ag.available_at, ag.max_distance)
+            if sig not in by_signature:
+                by_signature[sig] = self._enumerate(
+                    a, cap, task_lb, lb_all, tmax_lb, min_c, due, price, priced, hard, kappa, ret_on,
+                    max_columns - len(self.columns), deadline)
+            for route, T, cost in by_signature[sig]:
+                self.columns.append((a, route, T, cost))
+            if len(self.columns) > max_columns:
+                raise _TooManyRoutes(f"more than {max_columns} routes")
+
+        R = _Rows()
+        self.R = R
+        self.z = [R.binary(cost) for (_a, _r, _T, cost) in self.columns]
+        self.index = {(a, r): k for k, (a, r, _T, _c) in enumerate(self.columns)}
+        self.o = {a: R.binary() for a in range(m)}
+        avail = np.asarray(ci.available_at, dtype=float)
+        t_top = max([T for (_a, _r, T, _c) in self.columns] + [float(avail.max())])
+        self.T = {a: R.var(float(avail[a]), t_top) for a in range(m)}
+        self.Tmax = R.var(0.0, t_top, obj.makespan)
+        self.powers: list[_Power] = []
+        self.g = None
+        if con.balance == "soft" and con.mu > 0:
+            self.g = _Model._power_cost(self, con.mu, con.a, t_top)
+        cover: list[dict[int, float]] = [{} for _ in range(n)]
+        per_agv: list[dict[int, float]] = [{self.o[a]: 1.0} for a in range(m)]
+        finish: list[dict[int, float]] = [{self.T[a]: 1.0, self.o[a]: -float(avail[a])} for a in range(m)]
+        for k, (a, route, T, _c) in enumerate(self.columns):
+            for j in route:
+                cover[j][self.z[k]] = 1.0
+            per_agv[a][self.z[k]] = 1.0
+            finish[a][self.z[k]] = -T
+        for j in range(n):
+            R.row(cover[j], 1.0, 1.0)
+        for a in range(m):
+            R.row(per_agv[a], 1.0, 1.0)
+            R.row(finish[a], 0.0, 0.0)
+            R.row({self.Tmax: 1.0, self.T[a]: -1.0}, 0.0, math.inf)
+        if con.balance != "off":
+            t = {self.Tmax: 1.0}
+            for a in range(m):
+                t[self.T[a]] = -con.zeta / m
+            if con.balance == "hard":
+                R.row(t, -math.inf, 0.0)
+            elif self.g is not None:
+                t[self.g] = -1.0
+                R.row(t, -math.inf, 0.0)
+        # Symmetry, as in the arc model: idle ones last, first tasks ascending along each class.
+        self.twins = 0
+        for a in range(m - 1):
+            b = next((b for b in range(a + 1, m) if _interchangeable(inst, a, b)), None)
+            if b is None:
+                continue
+            self.twins += 1
+            R.row({self.o[a]: 1.0, self.o[b]: -1.0}, -math.inf, 0.0)
+            t = {self.o[b]: -(n + 1.0)}
+            for k, (c, route, _T, _c) in enumerate(self.columns):
+                if c == a:
+                    t[self.z[k]] = route[0] + 1.0
+                elif c == b:
+                    t[self.z[k]] = -(route[0] + 1.0)
+            R.row(t, -math.inf, -1.0)
+        self.fixed = 0
+        self.initial_cuts = []
+        for pw in self.powers:
+            if pw.p != 1.0:
+                top = R.upper[pw.t]
+                points = [0.0]
+                if top > 0:
+                    p = top * TANGENT_RANGE
+                    while p < top:
+                        points.append(p)
+                        p *= TANGENT_RATIO
+                    points.append(top)
+                for point in points:
+                    pw.points.append(point)
+                    self.initial_cuts.append((pw, point))
+
+    def _enumerate(self, a, cap, task_lb, lb_all, tmax_lb, min_c, due, price, priced, hard, kappa, ret_on,
+                   max_columns, deadline):
+        """Routes of AGV ``a`` that a plan costing at most ``cap`` may use (level by level)."""
+        ci = self.ci
+        inst = ci.instance
+        obj, con = inst.objective, inst.constraints
+        f = ci.fast
+        n = self.n
+        v = float(ci.speed[a])
+        home = int(ci.agv_start[a])
+        max_d = float(ci.max_distance[a])
+        ranged = math.isfinite(max_d) and con.mu > 0
+        mc = obj.mean_completion / n
+        ret_t = [f.dist[int(ci.delivery[j])][home] / v if ret_on else 0.0 for j in range(n)]
+        ret_d = [f.dist[int(ci.delivery[j])][home] if ret_on else 0.0 for j in range(n)]
+        min_ret_t, min_ret_d = min(ret_t), min(ret_d)
+
+        def over(d):
+            return con.mu * max(0.0, d - max_d) ** con.a if ranged else 0.0
+
+        out: list[tuple[tuple[int, ...], float, float]] = []
+        # A label: (route, C_last, position, distance, separable cost so far, lb of the routed tasks, mask)
+        level = [((), float(ci.available_at[a]), home, 0.0, 0.0, 0.0, 0)]
+        while level:
+            buckets: dict[tuple[int, int], list] = {}
+            for route, t, pos, dist, cost, lb_in, mask in level:
+                if time.monotonic() > deadline:
+                    raise _TooManyRoutes("route enumeration ran out of time")
+                for j in range(n):
+                    if mask >> j & 1:
+                        continue
+                    _s, _pe, _ds, c, leg = serve(ci, a, t, pos, j)
+                    tard = c - due[j] if c > due[j] else 0.0
+                    if hard[j] and tard > HARD_TOLERANCE * max(1.0, float(due[j])):
+                        continue
+                    cost_j = cost + mc * c + obj.distance * leg + (price[j] * tard**obj.k if priced[j] else 0.0)
+                    dist_j = dist + leg
+                    lb_j = lb_in + task_lb[j]
+                    rest = lb_all - lb_j
+                    # Any extension: T >= c + shortest return, distance >= dist_j + shortest return.
+                    if (cost_j + rest + obj.makespan * max(tmax_lb, c + min_ret_t) + obj.distance * min_ret_d
+                            + over(dist_j + min_ret_d) > cap):
+                        continue
+                    label = (route + (j,), c, int(ci.delivery[j]), dist_j, cost_j, lb_j, mask | 1 << j)
+                    buckets.setdefault((label[6], j), []).append(label)
+            level = []
+            for labels in buckets.values():
+                kept = _undominated(labels, kappa, ranged)
+                for label in kept:
+                    route, c, _pos, dist, cost, lb_j, _mask = label
+                    j = route[-1]
+                    T = c + ret_t[j]
+                    col_cost = cost + obj.distance * ret_d[j] + over(dist + ret_d[j])
+                    if col_cost + (lb_all - lb_j) + obj.makespan * max(tmax_lb, T) <= cap:
+                        out.append((route, T, col_cost))
+                        if len(out) > max_columns:
+                            raise _TooManyRoutes(f"more than {max_columns} routes")
+                    level.append(label)
+        return out
+
+    @property
+    def exact(self) -> bool:
+        return all(pw.p == 1.0 for pw in self.powers)
+
+    def tangent(self, pw: _Power, t0: float) -> tuple[dict[int, float], float]:
+        return _Model.tangent(self, pw, t0)
+
+    def routes_from(self, col_value) -> tuple[tuple[int, ...], ...]:
+        val = np.asarray(col_value)
+        routes: list[tuple[int, ...]] = [() for _ in range(self.m)]
+        for k, (a, route, _T, _c) in enumerate(self.columns):
+            if val[self.z[k]] > 0.5:
+                routes[a] = route
+        return tuple(routes)
+
+    def values_of(self, ev: Evaluation) -> np.ndarray | None:
+        """A MILP point for an evaluated plan, or None when one of its routes is not a column."""
+        R = self.R
+        val = np.zeros(len(R.lower))
+        for a, route in enumerate(ev.routes):
+            if not route:
+                val[self.o[a]] = 1.0
+                continue
+            k = self.index.get((a, tuple(route)))
+            if k is None:
+                return None
+            val[self.z[k]] = 1.0
+        for a in range(self.m):
+            val[self.T[a]] = float(ev.agv_finish[a])
+        val[self.Tmax] = float(ev.agv_finish.max())
+        con = self.ci.instance.constraints
+        if self.g is not None:
+            val[self.g] = max(0.0, float(ev.agv_finish.max() - con.zeta * ev.agv_finish.mean()))
+        for pw in self.powers:
+            val[pw.q] = val[pw.t] ** pw.p
+        return np.clip(val, R.lower, R.upper)
+
+    def power_points(self, ev: Evaluation) -> list[tuple[_Power, float]]:
+        vals = self.values_of(ev)
+        if vals is None:
+            con = self.ci.instance.constraints
+            g = max(0.0, float(ev.agv_finish.max() - con.zeta * ev.agv_finish.mean()))
+            return [(pw, g) for pw in self.powers if pw.p != 1.0]
+        return [(pw, float(vals[pw.t])) for pw in self.powers if pw.p != 1.0]
+
+
+class _TooManyRoutes(Exception):
+    """Route enumeration would exceed its column or time budget (the arc model is used instead)."""
+
+
+def _undominated(labels: list, kappa: float, ranged: bool) -> list:
+    """The labels (same AGV, task set and last task) that no other label dominates.
+
+    Label ``y`` dominates ``x`` when it finishes no later, travels no farther (when distance can
+    cost a range penalty) and its separable cost is lower by at least ``kappa`` per unit of finish
+    time gained: every extension of ``y`` is then no worse than the same extension of ``x`` in any
+    plan (delays only shrink along a route, tardiness grows at least as fast from a later time,
+    and an earlier ``T_a`` raises the balance term by at most ``kappa`` per unit). Of equal labels
+    the first in (finish, cost, route) order survives.
+    """
+    if len(labels) < 2:
+        return labels
+    labels = sorted(labels, key=lambda x: (x[1], x[4], x[0]))
+    kept = []
+    if ranged:
+        for x in labels:
+            if not any(y[1] <= x[1] and y[3] <= x[3] and
+                       y[4] + (0.0 if y[1] == x[1] else kappa * (x[1] - y[1])) <= x[4] for y in kept):
+                kept.append(x)
+        return kept
+    if math.isinf(kappa):
+        last_c = None
+        for x in labels:  # equal finish times only: the cheapest of each
+            if x[1] != last_c:
+                kept.append(x)
+                last_c = x[1]
+        return kept
+    best = math.inf  # min over earlier labels of cost - kappa * finish
+    for x in labels:
+        val = x[4] - kappa * x[1]
+        if best <= val:
+            continue
+        kept.append(x)
+        best = val
+    return kept
+
+
 class MipSolver:
     """Arc-based MILP solved by HiGHS; exact for linear terms, tangent refinement for powers.
 
@@ -634,11 +983,15 @@ class MipSolver:
 
     name = "mip"
 
-    def __init__(self, log_to_console: bool = False, timing: str = "auto"):
+    def __init__(self, log_to_console: bool = False, timing: str = "auto",
+                 capacity_rounds: int = CAPACITY_ROUNDS):
         if timing not in TIMINGS + ("auto",):
             raise ValueError(f"mip: timing={timing!r}, expected one of {TIMINGS}")
+        if capacity_rounds < 0:
+            raise ValueError(f"mip: capacity_rounds={capacity_rounds!r}, expected >= 0")
         self.log_to_console = log_to_console
         self.timing = timing
+        self.capacity_rounds = int(capacity_rounds)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         arcs = ci.num_agvs * ci.num_tasks**2
@@ -650,10 +1003,25 @@ class MipSolver:
         rule_ev = evaluate(ci, dispatch_shortest_first(ci))
         # Incumbent: the rule plan improved by a short descent (it prunes the MILP search).
         search_s = min(MAX_DESCENT_S, DESCENT_SHARE * budget.remaining())
-        improved = _descend(ci, rule_ev, time.monotonic() + search_s)
-        run = _Run(best=improved if improved.is_valid else None,
-                   source="rule" if improved.routes == rule_ev.routes else "rule+descent")
-        phases = [(self.timing, 1.0)] if self.timing != "auto" else list(AUTO_PHASES)
+        improved = _improve(ci, rule_ev, time.monotonic() + search_s, seed)
+        source = "rule" if improved.routes == rule_ev.routes else "rule+descent"
+        improved = _canonical(ci, improved)
+        run = _Run(best=improved if improved.is_valid else None, source=source)
+        phases = [(self.timing, 1.0)] if self.timing in ARC_TIMINGS else list(AUTO_PHASES)
+        if self.timing in ("auto", "routes"):
+            # The route model first (exact, strong LP) when an incumbent caps it to few routes.
+            # Without an incumbent nothing prunes the routes and a hard-constraint proof of
+            # infeasibility is the arc model's strength: "auto" then goes to the arc phases.
+            left = budget.remaining() - TIME_MARGIN_S
+            if left > 0 and (run.best is not None or self.timing == "routes"):
+                now = time.monotonic()
+                try:
+                    self._phase(ci, run, "routes", now + left, budget, seed,
+                                enumeration_deadline=now + ROUTE_ENUMERATION_SHARE * left)
+                except _TooManyRoutes as exc:
+                    log.info("mip: route model skipped (%s); arc model instead", exc)
+                    run.phases.append({"timing": "routes", "skipped": str(exc),
+                                       "seconds": round(time.monotonic() - now, 3)})
         for k, (timing, share) in enumerate(phases):
             left = budget.remaining() - TIME_MARGIN_S
             if left <= 0 or run.proven or run.infeasible:
@@ -663,7 +1031,8 @@ class MipSolver:
             self._phase(ci, run, timing, phase_deadline, budget, seed)
 
         stats = {
-            "model": "arc MILP (HiGHS)",
+            "model": "route set-partitioning MILP (HiGHS)" if any(
+                ph["timing"] == "routes" and "skipped" not in ph for ph in run.phases) else "arc MILP (HiGHS)",
             "timing": self.timing,
             "approximation": "none: exact MILP" if run.exact else
                              "tangent outer approximation of convex powers, refined adaptively",
@@ -696,13 +1065,17 @@ class MipSolver:
                               runtime_s=runtime, seed=seed, stats=stats)
 
     def _phase(self, ci: CompiledInstance, run: "_Run", timing: str, deadline: float, budget: Budget,
-               seed: int) -> None:
+               seed: int, enumeration_deadline: float | None = None) -> None:
         """Build the model for the current incumbent and solve it (with tangent rounds) until the deadline."""
         import highspy
 
         best = run.best
         f_cap = math.inf if best is None else best.objective + _tol(best.objective)
-        model = _Model(ci, f_cap, timing)
+        if timing == "routes":
+            model = _RouteModel(ci, f_cap, MAX_ROUTE_COLUMNS,
+                                deadline if enumeration_deadline is None else enumeration_deadline)
+        else:
+            model = _Model(ci, f_cap, timing)
         run.exact = model.exact
         R = model.R
         with _stdout_to_stderr():
@@ -717,6 +1090,10 @@ class MipSolver:
         # HiGHS keeps one global thread scheduler per process, sized by the first run; a later run
         # asking for another thread count fails with status 'Not Set'. Reset it so each solve gets its own.
         highspy.Highs.resetGlobalScheduler(True)
+        if timing == "routes":
+            # Presolve (probing, dominated columns) takes tens of seconds on thousands of route
+            # columns and a model of a few dozen rows gains little from it.
+            h.setOptionValue("presolve", "off")
 
         lp = highspy.HighsLp()
         lp.num_col_ = len(R.lower)
@@ -740,14 +1117,18 @@ class MipSolver:
         if best is not None:
             num_cuts += _add_tangents(h, model, best)
 
+        if self.capacity_rounds and timing != "routes":
+            num_cuts += _root_capacity_cuts(h, model, self.capacity_rounds)
+
         statuses: list[str] = []
         while True:
             left = min(deadline - time.monotonic(), budget.remaining() - TIME_MARGIN_S)
             if left <= 0:
                 break
             h.setOptionValue("time_limit", float(left))  # per run (getRunTime is cumulative)
-            if run.best is not None:
-                h.setSolution(_solution(highspy, model.values_of(run.best)))
+            start = model.values_of(run.best) if run.best is not None else None
+            if start is not None:
+                h.setSolution(_solution(highspy, start))
             h.run()
             status = h.getModelStatus()
             statuses.append(h.modelStatusToString(status))
@@ -783,6 +1164,7 @@ class MipSolver:
             "horizon": model.H,
             "columns": len(R.lower), "rows": h.getNumRow(), "binaries": int(sum(R.integer)),
             "interchangeable_agv_pairs": model.twins, "arcs_fixed_to_zero": model.fixed,
+            "routes": len(model.columns) if timing == "routes" else None,
             "tangent_cuts": num_cuts, "highs_status": statuses, "seconds": round(h.getRunTime(), 3),
         })
 
@@ -798,6 +1180,33 @@ class _Run:
     infeasible: bool = False
     exact: bool = True
     phases: list[dict] = field(default_factory=list)
+
+
+def _interchangeable(inst, a: int, b: int) -> bool:
+    """AGVs ``a`` and ``b`` are alike for every figure (same start, speed, availability, range)."""
+    x, y = inst.agvs[a], inst.agvs[b]
+    return (x.start, x.speed, x.available_at, x.max_distance) == (y.start, y.speed, y.available_at, y.max_distance)
+
+
+def _canonical(ci: CompiledInstance, ev: Evaluation) -> Evaluation:
+    """The same plan with the routes of interchangeable AGVs in the order the symmetry rows demand.
+
+    Within each class of interchangeable AGVs (in instance order), busy AGVs come first, by
+    increasing first task, idle ones last; without this a warm start breaking a symmetry row is
+    rejected by HiGHS.
+    """
+    inst = ci.instance
+    routes = list(ev.routes)
+    placed: set[int] = set()
+    for a in range(len(routes)):
+        if a in placed:
+            continue
+        group = [b for b in range(a, len(routes)) if b == a or _interchangeable(inst, a, b)]
+        placed.update(group)
+        for b, r in zip(group, sorted((routes[b] for b in group), key=lambda r: (not r, r[0] if r else 0))):
+            routes[b] = r
+    routes_t = tuple(tuple(r) for r in routes)
+    return ev if routes_t == tuple(tuple(r) for r in ev.routes) else evaluate(ci, routes_t)
 
 
 def _better(a: Evaluation, b: Evaluation) -> bool:
@@ -840,6 +1249,51 @@ def _descend(ci: CompiledInstance, ev: Evaluation, deadline: float) -> Evaluatio
     return best
 
 
+def _improve(ci: CompiledInstance, ev: Evaluation, deadline: float, seed: int) -> Evaluation:
+    """Iterated local search: :func:`_descend`, then perturb the best plan and descend again.
+
+    A perturbation moves :data:`KICK_MOVES` random tasks to random positions; the result is kept
+    when the evaluator scores it better. Deterministic for a seed (up to the deadline).
+    """
+    rng = np.random.default_rng(seed)
+    best = _descend(ci, ev, deadline)
+    n, m = ci.num_tasks, ci.num_agvs
+    while time.monotonic() < deadline and n > 1:
+        routes = [list(r) for r in best.routes]
+        for _ in range(KICK_MOVES):
+            a = int(rng.choice([k for k in range(m) if routes[k]]))
+            j = routes[a].pop(int(rng.integers(len(routes[a]))))
+            b = int(rng.integers(m))
+            routes[b].insert(int(rng.integers(len(routes[b]) + 1)), j)
+        trial = _descend(ci, evaluate(ci, routes), deadline)
+        if _better(trial, best):
+            best = trial
+    return best
+
+
+def _root_capacity_cuts(h, model: _Model, rounds: int) -> int:
+    """Add capacity rows violated by the LP relaxation, re-solving it up to ``rounds`` times."""
+    import highspy
+
+    h.setOptionValue("solve_relaxation", True)
+    seen: set = set()
+    added = 0
+    try:
+        for _ in range(rounds):
+            h.run()
+            if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+                break
+            cuts = model.violated_capacity_cuts(h.getSolution().col_value, seen)
+            for terms, rhs in cuts:
+                _add_row(h, terms, rhs)
+            added += len(cuts)
+            if not cuts:
+                break
+    finally:
+        h.setOptionValue("solve_relaxation", False)
+    return added
+
+
 def _add_row(h, terms: dict[int, float], lower: float) -> None:
     h.addRow(lower, math.inf, len(terms), np.array(list(terms), dtype=np.int32), np.array(list(terms.values())))
 
@@ -865,3 +1319,128 @@ def _solution(highspy, values: np.ndarray):
     sol.col_value = values.tolist()
     sol.value_valid = True
     return sol
+
+
+# -- agreement check against proven optima (python -m solvers.mip --check FOLDER) ------------------
+
+CHECK_COLUMNS = ["instance", "num_tasks", "num_agvs", "status", "objective", "bound", "optimum", "agree",
+                 "consistent", "proof_time_s", "runtime_s", "wall_s", "load_1min", "plan_from", "stop_reason"]
+"""Columns of the check CSV: ``agree`` = proven optimal and equal to the optimum within
+:data:`AGREE_RTOL` (relative); ``consistent`` = bound <= optimum <= objective (within the same
+tolerance); ``proof_time_s`` = the solver's runtime when proven, else empty."""
+
+AGREE_RTOL = 1e-5
+
+
+def check(folder, optima_csv, time_limit_s: float, out, workers: int = 1, seed: int = 0,
+          command: str = "", only: list[str] | None = None) -> list[dict]:
+    """Solve every instance of ``folder`` (one at a time) and compare with ``optima_csv``.
+
+    One CSV row per instance is written (and flushed) to ``out`` as soon as it is solved; the file
+    starts with ``#`` lines naming the command, the date, the machine, HiGHS and the load average.
+
+    Parameters
+    ----------
+    folder, optima_csv, out
+        Paths: the instances (``*.json``), the proven optima (columns ``instance`` and
+        ``optimal_objective``) and the CSV to write.
+    time_limit_s
+        Budget of each solve.
+    workers, seed
+        HiGHS threads and seed.
+    command
+        The command line recorded in the header.
+    only
+        Instance names to solve (default: all).
+    """
+    import csv
+    import datetime
+    import platform
+    from pathlib import Path
+
+    import highspy
+
+    from hybrid_sched.instance import load_instance
+
+    with _stdout_to_stderr():
+        highs_version = highspy.Highs().version()
+    folder, out = Path(folder), Path(out)
+    with open(optima_csv, newline="") as fh:
+        optima = {r["instance"]: float(r["optimal_objective"])
+                  for r in csv.DictReader(line for line in fh if not line.startswith("#"))}
+    files = sorted(p for p in folder.glob("*.json") if not p.name.endswith(".expected.json"))
+    if only:
+        files = [p for p in files if p.stem in only]
+    if not files:
+        raise SystemExit(f"mip --check: {folder}: no *.json instances")
+    solver = MipSolver()
+    rows = []
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", newline="") as fh:
+        fh.write(f"# command: {command}\n")
+        fh.write(f"# date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}\n")
+        fh.write(f"# machine: {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}, "
+                 f"HiGHS {highs_version}; load average at start (1/5/15 min): "
+                 f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+        writer = csv.DictWriter(fh, fieldnames=CHECK_COLUMNS)
+        writer.writeheader()
+        for path in files:
+            load_1 = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            ci = load_instance(path)
+            sol = solver.solve(ci, Budget(time_limit_s=time_limit_s, workers=workers), seed=seed)
+            wall = time.perf_counter() - t0
+            want = optima.get(path.stem)
+            tol = AGREE_RTOL * max(1.0, abs(want)) if want is not None else 0.0
+            agree = (want is not None and sol.status == "optimal" and sol.objective is not None
+                     and abs(sol.objective - want) <= tol)
+            consistent = (want is not None and sol.objective is not None and sol.objective >= want - tol
+                          and (sol.bound is None or sol.bound <= want + tol))
+            row = {
+                "instance": path.stem, "num_tasks": ci.num_tasks, "num_agvs": ci.num_agvs, "status": sol.status,
+                "objective": f"{sol.objective:.6f}" if sol.objective is not None else "",
+                "bound": f"{sol.bound:.6f}" if sol.bound is not None else "",
+                "optimum": "" if want is None else f"{want:.6f}", "agree": agree, "consistent": consistent,
+                "proof_time_s": f"{sol.runtime_s:.2f}" if sol.status == "optimal" else "",
+                "runtime_s": f"{sol.runtime_s:.2f}", "wall_s": f"{wall:.2f}", "load_1min": f"{load_1:.2f}",
+                "plan_from": sol.stats.get("plan_from", ""), "stop_reason": sol.stats.get("stop_reason", ""),
+            }
+            writer.writerow(row)
+            fh.flush()
+            log.info("%s: %s %s (optimum %s) agree=%s in %.1f s", path.stem, sol.status, row["objective"],
+                     row["optimum"], agree, wall)
+            rows.append(row)
+        proven = sum(r["status"] == "optimal" for r in rows)
+        agreed = sum(r["agree"] for r in rows)
+        times = [float(r["proof_time_s"]) for r in rows if r["proof_time_s"]]
+        fh.write(f"# summary: {proven}/{len(rows)} proven optimal, {agreed}/{len(rows)} equal to the optimum; "
+                 f"max proof time {max(times) if times else float('nan'):.2f} s; load average at end: "
+                 f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m solvers.mip --check FOLDER --time-limit S --out CSV``: the agreement check."""
+    import argparse
+    import shlex
+    from pathlib import Path
+
+    p = argparse.ArgumentParser(prog="python -m solvers.mip", description="mip agreement check against optima")
+    p.add_argument("--check", type=Path, required=True, metavar="FOLDER", help="folder of *.json instances")
+    p.add_argument("--optima", type=Path, default=None,
+                   help="CSV of proven optima (default: FOLDER/optima.csv)")
+    p.add_argument("--time-limit", type=float, default=120.0, help="seconds per instance (default 120)")
+    p.add_argument("--out", type=Path, required=True, help="CSV to write")
+    p.add_argument("--workers", type=int, default=1, help="HiGHS threads (default 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--only", nargs="*", default=None, help="instance names (stems) to solve")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    command = "python -m solvers.mip " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    rows = check(args.check, args.optima or args.check / "optima.csv", args.time_limit, args.out,
+                 workers=args.workers, seed=args.seed, command=command, only=args.only)
+    return 0 if all(r["agree"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
