@@ -134,6 +134,8 @@ QP_SHARE = 0.1
 """Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
 QP_MAX_VARS = 20000
 """The QP is not built above this many allocation variables ``n x m`` (setup alone takes seconds)."""
+PORTFOLIO_MIN_S = 0.4
+"""Shortest local-search slice of the portfolio: fewer starts (the best ones) when time is short."""
 PORTFOLIO_SHARE = 0.3
 """Share of the time left for the local-search slices from the distinct starts (rollouts, QP, rule)."""
 FULL_SHARE = 0.6
@@ -440,7 +442,13 @@ class HybridSolver:
             # the QP plan, the rule), as local search's outcome varies more with its start and its
             # random moves than the starts' objectives do; the best result goes on
             starts = list(dict.fromkeys(tuple(tuple(int(j) for j in r) for r in c) for c in candidates + [rule_routes]))
-            per = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S) / len(starts)
+            total = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S)
+            # each slice at least PORTFOLIO_MIN_S (shorter ones gain less than one longer run): the
+            # best starts first
+            keep = max(1, min(len(starts), int(total / PORTFOLIO_MIN_S)))
+            starts = sorted(starts, key=lambda r: (not evaluate(ci, r).is_valid, evaluate(ci, r).objective))[:keep]
+            stats["portfolio_starts"] = len(starts)
+            per = total / len(starts)
             for routes in starts:
                 left = budget.remaining() - RESERVE_S
                 if left <= 0:
