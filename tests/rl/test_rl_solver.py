@@ -64,3 +64,15 @@ def test_registry_and_shipped_model():
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)
     assert sol.solver == "rl" and sol.status in ("feasible", "unknown")
     assert not check_solution(ci, solution_to_dict(ci, sol, paths=False)).problems
+
+
+@pytest.mark.parametrize("margin, expected", [(1e-9, 6), (1e9, 0)])
+def test_samples_sized_to_the_time_left(tiny_checkpoint, monkeypatch, margin, expected):
+    """The sampled batch holds as many rollouts as k * SAMPLE_MARGIN greedy times fit in what is left."""
+    import rl.solver
+
+    monkeypatch.setattr(rl.solver, "SAMPLE_MARGIN", margin)
+    ci = _instances()[0]
+    sol = RlSolver(checkpoint=tiny_checkpoint, samples=6).solve(ci, Budget(time_limit_s=30.0), seed=1)
+    assert sol.stats["samples_run"] == expected
+    assert sol.stats["rollouts_finished"] == 1 + expected
