@@ -4,9 +4,9 @@ Loads a checkpoint (safetensors weights + JSON config; default the shipped
 ``rl/models/default``) into the numpy actor :class:`rl.np_policy.NumpyAgent`
 (no torch import), builds the greedy schedule, then, while the budget
 allows, ``samples`` sampled schedules in one batch, and keeps the one with the
-lowest objective (fewer samples when the time left after the greedy
-rollout would not let all of them finish: a batch costs about as many greedy
-rollouts as it has rows). Loading the weights runs in a background thread started by
+lowest objective. The samples run in batches sized to the time left (a
+batch cut by the deadline yields nothing; the first batch is sized by the
+greedy rollout's time, later ones by the measured time per sampled rollout). Loading the weights runs in a background thread started by
 the constructor, so it overlaps with reading the instance; when it (or the
 decoding) has not finished within the budget, the solver returns the
 ``rule`` schedule instead, with ``stats["fallback"] = "rule"``, so the time
@@ -30,7 +30,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
 RESERVE_S = 0.05
 """Seconds kept back from the budget for building the solution."""
 SAMPLE_MARGIN = 1.25
-"""A batch of k sampled rollouts is started only when k * SAMPLE_MARGIN greedy decoding times are left."""
+"""A batch of k sampled rollouts starts only when k * SAMPLE_MARGIN times the estimated cost of one is left."""
 
 
 class RlSolver:
@@ -92,20 +92,26 @@ class RlSolver:
         deadline = time.monotonic() + max(0.0, budget.remaining() - RESERVE_S)
         t_greedy = time.monotonic()
         best = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)[0]
-        t_greedy = time.monotonic() - t_greedy
+        per_rollout = max(time.monotonic() - t_greedy, 1e-6)
         greedy_obj = best.greedy_objective
         finished = best.finished
-        # A batch of k rollouts costs about k greedy ones (the attention is not amortised), and a
-        # batch cut by the deadline yields nothing: run as many samples as the time left allows.
-        left = deadline - time.monotonic()
-        run = min(self.samples, int(left / (SAMPLE_MARGIN * max(t_greedy, 1e-6)))) if best.routes is not None else 0
-        if run >= 1:
-            sampled = decode(agent, [ci], cfg, greedy=False, samples=run, seed=seed, deadline=deadline)[0]
+        # A batch cut by the deadline yields nothing, so each batch holds only as many rollouts
+        # as SAMPLE_MARGIN times their measured cost fits in the time left (first estimate: the
+        # greedy rollout; a batch of k costs up to k of them, the attention is not amortised).
+        run, batch = 0, 0
+        while best.routes is not None and run < self.samples:
+            k = min(self.samples - run, int((deadline - time.monotonic()) / (SAMPLE_MARGIN * per_rollout)))
+            if k < 1:
+                break
+            t_batch = time.monotonic()
+            sampled = decode(agent, [ci], cfg, greedy=False, samples=k, seed=seed + batch, deadline=deadline)[0]
+            per_rollout = max((time.monotonic() - t_batch) / k, 1e-6)
+            run, batch = run + k, batch + 1
             finished += sampled.finished
             if sampled.routes is not None and sampled.objective < best.objective:
                 best = sampled
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
-                 "samples_run": max(run, 0), "rollouts_finished": finished}
+                 "samples_run": run, "sample_batches": batch, "rollouts_finished": finished}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
         status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
