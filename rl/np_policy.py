@@ -10,12 +10,18 @@ policy uses), the final LayerNorm and the pointer head
 ``C tanh(q . k / sqrt(d))`` masked by the action mask. The critic is not
 evaluated (inference needs only the actor); its weights are still checked.
 
-Exactness: the last encoder layer is evaluated only for the tokens the
-pointer head reads (the global, retire and deciding-AGV tokens and the task
-tokens that some row may pick); keys and values still come from every real
-token, so the logits equal the full forward up to float32 rounding
-(``tests/rl/test_np_policy.py`` holds them equal to the torch ``Agent`` and
-greedy decoding to the same actions).
+Exactness: the same function up to float32 rounding
+(``tests/rl/test_np_policy.py`` holds the logits equal to the torch ``Agent``
+and greedy decoding to the same actions; ``python -m rl.bench_infer
+--check-actions`` over the shipped suites). For speed, the last encoder layer
+is evaluated only for the tokens the pointer head reads (the global, retire
+and deciding-AGV tokens and the task tokens some row may pick), with keys and
+values from every real token (served tasks are real tokens: ``task_mask``
+masks padding only, so they cannot be dropped); padded tokens are dropped when
+every row shares one padding pattern (a masked key contributes an exact 0);
+each LayerNorm's affine and the attention scales are folded into the linear
+map after them; the softmax is normalised after the value product and skips
+the row maximum when ``|q| |k|`` bounds every score by :data:`SAFE_EXP`.
 
 :func:`load_policy` reads a checkpoint of :mod:`rl.checkpoint` with
 ``safetensors.numpy`` and its JSON config (never unpickled, never torch).
