@@ -11,12 +11,16 @@ format of :mod:`hybrid_sched.bench`) and writes one row per instance file of
   ``solver@T``; when several reach it within a relative ``1e-9``, the
   smallest time limit, then the solver name, then the file path comes first
   and ``best_ties`` counts the others);
-- ``lower_bound``: the largest ``bound`` of a record that did not fail
+- ``solver_bound``: the largest ``bound`` of a record that did not fail
   (status ``error`` or ``timeout`` records are ignored), or the objective of
-  a record with status ``optimal``, with ``bound_found_by`` and
-  ``bound_source`` likewise (first the largest bound, then the smallest time
-  limit, then the solver, then the file); when no record proves a bound, the
-  cells are empty and ``bound_found_by`` says ``none proven``;
+  a record with status ``optimal``, with ``solver_bound_by`` and
+  ``solver_bound_source`` likewise (first the largest bound, then the
+  smallest time limit, then the solver, then the file); when no record
+  proves a bound, the cells are empty and ``solver_bound_by`` says
+  ``none proven``;
+- ``single_task_bound``: :func:`single_task_bound` of the instance, a bound
+  that needs no solver (empty when not computed);
+- ``lower_bound``: the larger of the two, ``lower_bound_by`` naming which;
 - ``gap_pct = 100 * (best_known - lower_bound) / |best_known|`` (``|.|``
   replaced by 1 when it is 0), empty without a bound;
 - ``optimal``: ``yes`` when the bound reaches the best known value (within
@@ -52,8 +56,10 @@ VALID_STATUSES = ("optimal", "feasible")
 FAILED_STATUSES = ("error", "timeout")
 TOLERANCE = 1e-9
 COLUMNS = ("instance", "num_tasks", "num_agvs", "best_known", "best_found_by", "best_ties", "best_source",
-           "lower_bound", "bound_found_by", "bound_source", "gap_pct", "optimal", "records", "note")
+           "solver_bound", "solver_bound_by", "solver_bound_source", "single_task_bound", "lower_bound",
+           "lower_bound_by", "gap_pct", "optimal", "records", "note")
 NONE_PROVEN = "none proven"
+SINGLE_TASK = "single-task bound"
 
 
 @dataclass(frozen=True)
@@ -135,8 +141,46 @@ def _number(rec: dict[str, Any], key: str) -> float | None:
     return None
 
 
+def single_task_bound(ci) -> float:
+    """A lower bound on the objective of every schedule that serves all tasks, needing no solver.
+
+    Each task ``j`` served by AGV ``a`` completes no earlier than when ``a``
+    serves it first, straight from its start at ``available_at``
+    (:func:`hybrid_sched.evaluator.serve`: shortest paths obey the triangle
+    inequality and the timetable never idles): ``C_j >= L_j = min_a
+    serve(a, j).completion``. Hence ``T_max >= max(max_j L_j, max_a
+    available_at_a)``, the mean completion is ``>= mean_j L_j``, the distance
+    is ``>= sum_j`` loaded leg, the tardiness price is ``>= sum_j alpha *
+    weight_j * max(0, L_j - due_j)^k`` (0 with ``deadlines: off``) and the
+    penalty is ``>= 0``; the weighted sum of these is the bound. It ignores
+    every interaction between tasks, so it is tight only when one task's own
+    earliest completion decides the makespan and no task is late.
+
+    Parameters
+    ----------
+    ci
+        A :class:`hybrid_sched.compiled.CompiledInstance`.
+    """
+    import numpy as np
+
+    from hybrid_sched.evaluator import serve
+
+    inst = ci.instance
+    obj, con = inst.objective, inst.constraints
+    earliest = np.array([min(serve(ci, a, float(ci.available_at[a]), ci.agv_start[a], j)[3]
+                             for a in range(ci.num_agvs)) for j in range(ci.num_tasks)])
+    t_max = max(float(earliest.max()), float(np.max(ci.available_at)))
+    bound = obj.makespan * t_max + obj.mean_completion * float(earliest.mean())
+    bound += obj.distance * float(np.sum(ci.loaded_dist))
+    if con.deadlines != "off":
+        late = np.maximum(0.0, earliest - ci.due)  # due inf (none): 0
+        bound += float(sum(obj.alpha * w * x**obj.k for w, x in zip(ci.weight.tolist(), late.tolist()) if x > 0))
+    return bound
+
+
 def reference_rows(records: Iterable[tuple[str, dict[str, Any]]], suite_dir: str | os.PathLike,
-                   relative_to: str | os.PathLike | None = None) -> list[dict[str, Any]]:
+                   relative_to: str | os.PathLike | None = None,
+                   single_task: dict[str, float] | None = None) -> list[dict[str, Any]]:
     """The reference table of a suite (one dict per instance, keys :data:`COLUMNS`).
 
     Parameters
@@ -147,6 +191,9 @@ def reference_rows(records: Iterable[tuple[str, dict[str, Any]]], suite_dir: str
         The suite folder; its name is the records' ``suite``.
     relative_to
         Results files are written relative to this folder (default: as given).
+    single_task
+        :func:`single_task_bound` per instance file name (without ``.json``);
+        None or a missing name: not used.
     """
     suite = Path(suite_dir).name
     by_file: dict[str, list[tuple[str, dict]]] = {}
@@ -190,18 +237,28 @@ def reference_rows(records: Iterable[tuple[str, dict[str, Any]]], suite_dir: str
             row.update(best_known=repr(b.value), best_found_by=b.by, best_ties=len(ties) - 1, best_source=b.source)
         else:
             row.update(best_found_by="no schedule found")
+        lb: Found | None = None
         if bounds:
             high = max(f.value for f in bounds)
             lb = sorted((f for f in bounds if _close(f.value, high)), key=lambda f: (f.time_limit_s, f.solver, f.source))[0]
-            row.update(lower_bound=repr(lb.value), bound_found_by=lb.by, bound_source=lb.source)
-            if b is not None:
-                row["gap_pct"] = f"{100.0 * (b.value - lb.value) / (abs(b.value) if b.value != 0 else 1.0):.4f}"
-                if lb.value > b.value and not _close(lb.value, b.value):
-                    notes.append(f"bound {lb.value:g} ({lb.by}) is above the best known value {b.value:g}")
-                    log.warning("%s/%s: bound %g above best known %g", suite, inst["file"], lb.value, b.value)
-            row["optimal"] = "yes" if b is not None and (lb.value >= b.value or _close(lb.value, b.value)) else "no"
+            row.update(solver_bound=repr(lb.value), solver_bound_by=lb.by, solver_bound_source=lb.source)
         else:
-            row.update(bound_found_by=NONE_PROVEN, optimal="no")
+            row.update(solver_bound_by=NONE_PROVEN)
+        single = (single_task or {}).get(inst["file"])
+        low_value, low_by = (lb.value, lb.by) if lb is not None else (None, "")
+        if single is not None:
+            row["single_task_bound"] = repr(single)
+            if low_value is None or single > low_value:
+                low_value, low_by = single, SINGLE_TASK
+        if low_value is not None:
+            row.update(lower_bound=repr(low_value), lower_bound_by=low_by)
+            if b is not None:
+                row["gap_pct"] = f"{100.0 * (b.value - low_value) / (abs(b.value) if b.value != 0 else 1.0):.4f}"
+                if low_value > b.value and not _close(low_value, b.value):
+                    notes.append(f"bound {low_value:g} ({low_by}) is above the best known value {b.value:g}")
+                    log.warning("%s/%s: bound %g above best known %g", suite, inst["file"], low_value, b.value)
+        row["optimal"] = "yes" if (b is not None and low_value is not None
+                                   and (low_value >= b.value or _close(low_value, b.value))) else "no"
         row["note"] = "; ".join(notes)
         rows.append(row)
     return rows
@@ -229,10 +286,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("results_dir", help="folder searched recursively for results.jsonl files")
     p.add_argument("--suite", required=True, help="the suite folder (its name is the records' suite)")
     p.add_argument("--out", "-o", help="CSV file to write (default stdout)")
+    p.add_argument("--no-single-task-bound", action="store_true",
+                   help="do not compile the instances for the single-task bound")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
-        rows = reference_rows(read_records(args.results_dir), args.suite, relative_to=Path.cwd())
+        records = read_records(args.results_dir)
+        single = None
+        if not args.no_single_task_bound:
+            from hybrid_sched.instance import load_instance
+
+            single = {i["file"]: single_task_bound(load_instance(str(Path(args.suite) / f"{i['file']}.json")))
+                      for i in suite_instances(args.suite)}
+        rows = reference_rows(records, args.suite, relative_to=Path.cwd(), single_task=single)
         if args.out:
             write_rows(args.out, rows)
         else:
@@ -242,8 +308,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"python -m hybrid_sched.references: error: {exc}", file=sys.stderr)
         return 2
-    bounded = sum(1 for r in rows if r["lower_bound"] != "")
-    print(f"{args.out or 'stdout'}: {len(rows)} instances, {bounded} with a proven lower bound, "
+    bounded = sum(1 for r in rows if r["solver_bound"] != "")
+    print(f"{args.out or 'stdout'}: {len(rows)} instances, {bounded} with a solver's lower bound, "
           f"{sum(1 for r in rows if r['optimal'] == 'yes')} proven optimal", file=sys.stderr)
     return 0
 

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import csv
+import glob
 import json
 
 import pytest
 
 from hybrid_sched.bench import read_reference
 from hybrid_sched.errors import InputError
-from hybrid_sched.references import main, read_records, reference_rows
+from hybrid_sched.instance import load_instance
+from hybrid_sched.references import main, read_records, reference_rows, single_task_bound
 
 INSTANCE = {"format": "hybrid-sched/instance@1", "name": "{name}", "map": {"grid": ["..."]},
             "agvs": [{"id": "a", "start": "r0c0"}],
@@ -53,15 +55,15 @@ def test_best_and_bound_with_their_origin(layout):
     i1 = rows["i1"]
     assert float(i1["best_known"]) == 100.0
     assert i1["best_found_by"] == "ga@1s" and i1["best_ties"] == 1 and i1["best_source"] == "a/results.jsonl"
-    assert float(i1["lower_bound"]) == 55.0 and i1["bound_found_by"] == "mip@60s"
-    assert i1["bound_source"] == "b/deep/results.jsonl"
+    assert float(i1["solver_bound"]) == 55.0 and i1["solver_bound_by"] == "mip@60s"
+    assert i1["solver_bound_source"] == "b/deep/results.jsonl" and i1["lower_bound_by"] == "mip@60s"
     assert float(i1["gap_pct"]) == pytest.approx(45.0) and i1["optimal"] == "no" and i1["records"] == 5
     i2 = rows["i2"]
     assert float(i2["best_known"]) == 50.0 and i2["best_found_by"] == "cpsat@1s" and i2["best_ties"] == 1
     assert float(i2["lower_bound"]) == 50.0 and i2["optimal"] == "yes" and float(i2["gap_pct"]) == 0.0
     i3 = rows["i3"]
     assert i3["best_known"] == "" and i3["best_found_by"] == "no schedule found"
-    assert i3["lower_bound"] == "" and i3["bound_found_by"] == "none proven" and i3["optimal"] == "no"
+    assert i3["lower_bound"] == "" and i3["solver_bound_by"] == "none proven" and i3["optimal"] == "no"
     assert i3["num_tasks"] == 2 and i3["num_agvs"] == 1
 
 
@@ -76,12 +78,44 @@ def test_command_writes_a_bench_reference_table(layout, tmp_path, capsys):
     suite, results = layout
     out = tmp_path / "reference.csv"
     assert main([str(results), "--suite", str(suite), "--out", str(out)]) == 0
-    assert "3 instances, 2 with a proven lower bound, 1 proven optimal" in capsys.readouterr().err
+    assert "3 instances, 2 with a solver's lower bound, 1 proven optimal" in capsys.readouterr().err
     with open(out, newline="") as fh:
         assert [r["instance"] for r in csv.DictReader(fh)] == ["i1", "i2", "i3"]
     ref = read_reference(str(out))  # the table doubles as a --reference file of the bench
     assert ref["i1"].best_known == 100.0 and ref["i1"].optimal is None
     assert ref["i2"].optimal == 50.0 and ref["i3"].best_known is None
+    with open(out, newline="") as fh:
+        i3 = [r for r in csv.DictReader(fh) if r["instance"] == "i3"][0]
+    assert float(i3["single_task_bound"]) == 4.0 and i3["lower_bound_by"] == "single-task bound"
+
+
+def test_single_task_bound_by_hand_and_where_it_decides(layout):
+    suite, results = layout
+    # Grid "...", AGV at r0c0: t1 r0c1 -> r0c2 completes at 2 alone, t2 r0c2 -> r0c0 at 2 + 2 = 4.
+    assert single_task_bound(load_instance(str(suite / "i1.json"))) == 4.0
+    rows = {r["instance"]: r for r in reference_rows(read_records(results), suite,
+                                                      single_task={"i1": 4.0, "i2": 50.0, "i3": 4.0})}
+    assert rows["i1"]["lower_bound_by"] == "mip@60s"  # the solver's 55 beats 4
+    assert rows["i2"]["optimal"] == "yes"
+    rows = {r["instance"]: r for r in reference_rows(read_records(results), suite, single_task={"i1": 100.0})}
+    assert rows["i1"]["lower_bound_by"] == "single-task bound" and rows["i1"]["optimal"] == "yes"
+
+
+EXAMPLES = sorted(glob.glob("/work/shared/spec/examples/*.expected.json"))
+
+
+@pytest.mark.skipif(not EXAMPLES, reason="spec examples not present")
+def test_single_task_bound_never_exceeds_a_known_optimum():
+    checked = 0
+    for exp in EXAMPLES:
+        with open(exp) as fh:
+            opt = json.load(fh).get("optimal_objective")
+        if not isinstance(opt, (int, float)):
+            continue
+        bound = single_task_bound(load_instance(exp.replace(".expected.json", ".json")))
+        assert 0 < bound <= opt * (1 + 1e-9), exp
+        checked += 1
+    assert checked >= 10
 
 
 def test_bad_inputs(layout, tmp_path, capsys):
