@@ -240,7 +240,8 @@ def reference_rows(records: Iterable[tuple[str, dict[str, Any]]], suite_dir: str
         lb: Found | None = None
         if bounds:
             high = max(f.value for f in bounds)
-            lb = sorted((f for f in bounds if _close(f.value, high)), key=lambda f: (f.time_limit_s, f.solver, f.source))[0]
+            lb = sorted((f for f in bounds if _close(f.value, high)),
+                        key=lambda f: (f.time_limit_s, f.solver, f.source))[0]
             row.update(solver_bound=repr(lb.value), solver_bound_by=lb.by, solver_bound_source=lb.source)
         else:
             row.update(solver_bound_by=NONE_PROVEN)

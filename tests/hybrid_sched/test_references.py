@@ -15,7 +15,8 @@ from hybrid_sched.references import main, read_records, reference_rows, single_t
 
 INSTANCE = {"format": "hybrid-sched/instance@1", "name": "{name}", "map": {"grid": ["..."]},
             "agvs": [{"id": "a", "start": "r0c0"}],
-            "tasks": [{"id": "t1", "pickup": "r0c1", "delivery": "r0c2"}, {"id": "t2", "pickup": "r0c2", "delivery": "r0c0"}]}
+            "tasks": [{"id": "t1", "pickup": "r0c1", "delivery": "r0c2"},
+                      {"id": "t2", "pickup": "r0c2", "delivery": "r0c0"}]}
 
 
 def _rec(inst, solver, t, status, obj=None, bound=None, suite="mysuite"):
