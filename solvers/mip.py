@@ -978,15 +978,18 @@ class MipSolver:
     log_to_console
         Let HiGHS print its log (on stderr).
     timing
-        ``"auto"`` (default: the phases of :data:`AUTO_PHASES`) or one of :data:`TIMINGS`.
+        ``"auto"`` (default: the route model, else the arc phases of :data:`AUTO_PHASES`),
+        ``"arc"`` (the arc phases only) or one of :data:`TIMINGS` (that model only).
+    capacity_rounds
+        Separation rounds of capacity cuts at the arc model's root LP (0: none).
     """
 
     name = "mip"
 
     def __init__(self, log_to_console: bool = False, timing: str = "auto",
                  capacity_rounds: int = CAPACITY_ROUNDS):
-        if timing not in TIMINGS + ("auto",):
-            raise ValueError(f"mip: timing={timing!r}, expected one of {TIMINGS}")
+        if timing not in TIMINGS + ("auto", "arc"):
+            raise ValueError(f"mip: timing={timing!r}, expected auto, arc or one of {TIMINGS}")
         if capacity_rounds < 0:
             raise ValueError(f"mip: capacity_rounds={capacity_rounds!r}, expected >= 0")
         self.log_to_console = log_to_console
@@ -1333,7 +1336,7 @@ AGREE_RTOL = 1e-5
 
 
 def check(folder, optima_csv, time_limit_s: float, out, workers: int = 1, seed: int = 0,
-          command: str = "", only: list[str] | None = None) -> list[dict]:
+          command: str = "", only: list[str] | None = None, solver: "MipSolver | None" = None) -> list[dict]:
     """Solve every instance of ``folder`` (one at a time) and compare with ``optima_csv``.
 
     One CSV row per instance is written (and flushed) to ``out`` as soon as it is solved; the file
@@ -1352,6 +1355,8 @@ def check(folder, optima_csv, time_limit_s: float, out, workers: int = 1, seed: 
         The command line recorded in the header.
     only
         Instance names to solve (default: all).
+    solver
+        The configured solver (default: ``MipSolver()``).
     """
     import csv
     import datetime
@@ -1373,11 +1378,13 @@ def check(folder, optima_csv, time_limit_s: float, out, workers: int = 1, seed: 
         files = [p for p in files if p.stem in only]
     if not files:
         raise SystemExit(f"mip --check: {folder}: no *.json instances")
-    solver = MipSolver()
+    solver = solver or MipSolver()
     rows = []
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", newline="") as fh:
         fh.write(f"# command: {command}\n")
+        fh.write(f"# solver: mip timing={solver.timing} capacity_rounds={solver.capacity_rounds} "
+                 f"time_limit_s={time_limit_s} workers={workers} seed={seed}\n")
         fh.write(f"# date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}\n")
         fh.write(f"# machine: {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}, "
                  f"HiGHS {highs_version}; load average at start (1/5/15 min): "
@@ -1434,11 +1441,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=1, help="HiGHS threads (default 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--only", nargs="*", default=None, help="instance names (stems) to solve")
+    p.add_argument("--timing", default="auto", choices=("auto", "arc") + TIMINGS,
+                   help="model: auto (routes, else arcs), arc, or one model (default auto)")
+    p.add_argument("--capacity-rounds", type=int, default=CAPACITY_ROUNDS,
+                   help=f"capacity-cut rounds at the arc model's root (default {CAPACITY_ROUNDS})")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     command = "python -m solvers.mip " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     rows = check(args.check, args.optima or args.check / "optima.csv", args.time_limit, args.out,
-                 workers=args.workers, seed=args.seed, command=command, only=args.only)
+                 workers=args.workers, seed=args.seed, command=command, only=args.only,
+                 solver=MipSolver(timing=args.timing, capacity_rounds=args.capacity_rounds))
     return 0 if all(r["agree"] for r in rows) else 1
 
 

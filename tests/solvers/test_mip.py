@@ -281,6 +281,7 @@ def test_check_writes_agreement_rows(tmp_path):
     assert rc == 1
     lines = out.read_text().splitlines()
     assert lines[0].startswith("# command: python -m solvers.mip --check")
+    assert lines[1].startswith("# solver: mip timing=auto capacity_rounds=20 time_limit_s=20.0")
     got = list(csv.DictReader(line for line in lines if not line.startswith("#")))
     assert [r["instance"] for r in got] == ["tiny-0", "tiny-1"]
     assert [r["agree"] for r in got] == ["True", "False"]
