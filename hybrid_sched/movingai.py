@@ -19,7 +19,8 @@ Scenario (``.scen``)
     height start_x start_y goal_x goal_y optimal_length`` (runs of blanks are
     accepted in place of tabs when the map name has none). Every row is
     checked: the width and height must be the map's, both ends inside the map
-    and on passable cells.
+    and on passable cells. The map-name field is kept but not compared with
+    the map file's name (copies get renamed). CRLF line ends are accepted.
 
 Which rows make what
     The rows are taken in file order (the MAPF practice of "the first k

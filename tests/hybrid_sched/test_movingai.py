@@ -171,3 +171,12 @@ def test_missing_file_and_bad_options_exit_2(files, tmp_path, capsys):
         assert cli.main(["convert-movingai", str(files[0]), str(files[1]), *extra]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1
+
+
+def test_crlf_files_and_no_due_times(tmp_path):
+    m = _write(tmp_path, "crlf.map", MAP.replace("\n", "\r\n"))
+    sc = _write(tmp_path, "crlf.scen", SCEN.replace("\n", "\r\n"))
+    doc = convert_files(m, sc, ConvertConfig(num_tasks=2, num_agvs=2, tightness=None))
+    assert doc["map"]["grid"][1] == ".@@@." and all(t["due"] is None for t in doc["tasks"])
+    assert cli.main(["convert-movingai", m, sc, "--tasks", "2", "--agvs", "1", "--due-tightness", "none",
+                     "--out", str(tmp_path / "x.json")]) == 0
