@@ -12,7 +12,11 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    there, else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds
    left: importing torch costs 2-6 s), decodes one greedy and ``samples``
    sampled rollouts in one batch (:func:`rl.decode.decode`), within
-   :data:`POLICY_SHARE` of the time left. The per-task AGV preferences
+   :data:`POLICY_SHARE` of the time left; it is skipped when loading it
+   (:data:`POLICY_LOAD_S`) plus the estimated greedy rollout
+   (:data:`GREEDY_S_BASE` + :data:`GREEDY_S_PER_TASK2` ``n^2``) would not
+   fit, and ``K`` shrinks to what the time after the greedy rollout affords
+   (:func:`samples_per_greedy`). The per-task AGV preferences
    ``P[j, a]`` are the frequencies with which task ``j`` went to AGV ``a``
    across the finished rollouts (the policy's action probabilities are
    conditional on a partial plan, so these are the marginals of its
@@ -26,10 +30,11 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    model).
 4. **Local search** (switch ``ls``, :func:`solvers.local_search.improve`:
    relocate / swap / 2-opt* / or-opt with a batched evaluator, never worse):
-   a portfolio of short slices (:data:`PORTFOLIO_SHARE` of the time left in
-   all) from each distinct start (the best rollout, the greedy rollout, the
-   QP plan, the rule), as its outcome varies with the start and its random
-   moves more than the starts' objectives say; then from the incumbent,
+   a portfolio of slices (:data:`PORTFOLIO_SHARE` of the time left in all,
+   at least :data:`PORTFOLIO_MIN_S` each, so only the best starts when time
+   is short) from the distinct starts (the best rollout, the greedy rollout,
+   the QP plan, the rule), as its outcome varies with the start and its
+   random moves more than the starts' objectives say; then from the incumbent,
    taking turns with CP-SAT. Local search is a switch of its own, not
    part of "MIP repair", so that the ablation separates what CP-SAT adds
    from what cheap moves add.
@@ -37,10 +42,11 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    hinted with the current plan through ``hint_routes``).
 
    * Instances of at most :data:`FULL_MAX_TASKS` tasks: one solve of the
-     *whole* instance, hinted with the incumbent, with the time left; its
-     route model proves optimality on most of them, and ``optimal`` with its
-     bound is reported only from that proof on the full instance when the
-     returned plan is no worse than CP-SAT's.
+     *whole* instance, hinted with the incumbent, with :data:`FULL_SHARE` of
+     the time left (all of it without local search; local search takes the
+     rest when it does not prove); its route model proves optimality on most
+     of them, and ``optimal`` with its bound is reported only from that proof
+     on the full instance when the returned plan is no worse than CP-SAT's.
    * Larger ones: large-neighbourhood search. A neighbourhood is a set of
      tasks to free: the route *suffixes* of a few AGVs (each AGV then starts
      where and when its fixed prefix ends, :func:`sub_instance`), at most
@@ -58,11 +64,15 @@ incumbent by a plan the evaluator scores better, valid before invalid):
      grows (one AGV more, two tasks more, up to :data:`MAX_FREE_TASKS`).
      LNS and local search take turns: a burst of LNS moves
      (:data:`LNS_BURST_SHARE` of the time limit), then a local-search slice
-     :data:`LS_LNS_RATIO` times as long from the incumbent. ``stats["lns"]`` counts tries, accepted moves and gain per
-     strategy, so which strategy works can be read off a benchmark.
-   * CP-SAT is not started with less than :data:`MIN_MIP_S` seconds left
-     before OR-Tools is imported (its import alone costs ~0.5 s): then local
-     search takes the time.
+     :data:`LS_LNS_RATIO` times as long from the incumbent. ``stats["lns"]``
+     counts tries, accepted moves and gain per strategy, so which strategy
+     works can be read off a benchmark.
+   * OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: with
+     at least :data:`BACKGROUND_IMPORT_MIN_S` seconds left it is imported in
+     a background thread from the start; otherwise CP-SAT is not started
+     with less than :data:`MIN_MIP_S` seconds left before the import (then
+     local search takes the time). ``stats["ortools_import_s"]`` /
+     ``["ortools_import_wait_s"]`` say what it cost.
 
 Status through :func:`hybrid_sched.solution.build_solution`: ``feasible``
 when the evaluator finds the plan valid, else ``unknown``; ``optimal`` (with
