@@ -50,7 +50,8 @@ def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0) -> dict:
         res = decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0)[0]
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return {"sampled_s" if samples else "greedy_s": [round(t, 4) for t in wall], "median_s": round(statistics.median(wall), 4),
+    return {"sampled_s" if samples else "greedy_s": [round(t, 4) for t in wall],
+            "median_s": round(statistics.median(wall), 4),
             "median_cpu_s": round(statistics.median(cpu), 4), "objective": res.objective, "routes": res.routes}
 
 

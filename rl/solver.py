@@ -3,11 +3,12 @@
 Loads a checkpoint (safetensors weights + JSON config; default the shipped
 ``rl/models/default``) into the numpy actor :class:`rl.np_policy.NumpyAgent`
 (no torch import), builds the greedy schedule, then, while the budget
-allows, ``samples`` sampled schedules in one batch, and keeps the one with the
+allows, up to ``samples`` sampled schedules, and keeps the one with the
 lowest objective. The samples run in batches sized to the time left (a
 batch cut by the deadline yields nothing; the first batch is sized by the
-greedy rollout's time, later ones by the measured time per sampled rollout). Loading the weights runs in a background thread started by
-the constructor, so it overlaps with reading the instance; when it (or the
+greedy rollout's time, later ones by the measured time per sampled
+rollout). Loading the weights runs in a background thread started by the
+constructor, so it overlaps with reading the instance; when it (or the
 decoding) has not finished within the budget, the solver returns the
 ``rule`` schedule instead, with ``stats["fallback"] = "rule"``, so the time
 limit holds (the rule schedule is built first, so even on 1000 tasks it

@@ -111,7 +111,8 @@ def test_torch_agent_still_decodes(one_torch_thread):
     assert got.objective <= got.greedy_objective
 
 
-@pytest.mark.parametrize("path", ["instances/small/small-02-wh12x16-t8a3.json", "instances/small/small-13-wh20x20-t12a4-hardbal.json",
+@pytest.mark.parametrize("path", ["instances/small/small-02-wh12x16-t8a3.json",
+                                  "instances/small/small-13-wh20x20-t12a4-hardbal.json",
                                   "instances/medium/medium-wh40x60-t50a10-s210.json"])
 def test_shipped_model_greedy_actions_equal_torch(path, one_torch_thread):
     """The shipped model decodes greedily to the same action at every step with numpy and torch."""
