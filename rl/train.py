@@ -175,7 +175,8 @@ def _rollout_seed(seed: int, update: int) -> int:
     return int(np.random.SeedSequence([seed, update]).generate_state(1)[0])
 
 
-CSV_FIELDS = (["update", "global_step", "sps", "time/rollout_s", "time/update_s", "time/validation_s"]
+CSV_FIELDS = (["update", "global_step", "sps", "time/rollout_s", "time/update_s", "time/cpu_s",
+               "time/validation_s"]
               + [f"episode/{k}" for k in EPISODE_KEYS] + ["episode/count"]
               + [f"lambda/{c}" for c in CONSTRAINTS] + ["mu"] + [f"violation/{c}" for c in CONSTRAINTS]
               + ["losses/pg", "losses/value", "losses/entropy", "losses/approx_kl", "losses/clipfrac",
@@ -254,7 +255,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
         bar = tqdm(total=args.num_updates * args.batch_size, initial=global_step, unit="step", file=sys.stderr,
                    dynamic_ncols=True)
     for update in range(start_update, args.num_updates + 1):
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (update - 1.0) / args.num_updates)
         if args.dynamic_penalty:
@@ -367,6 +368,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
                     "losses/clipfrac": float(np.mean(clipfracs)), "losses/explained_variance": explained,
                     "losses/epochs_run": epochs_run})
         row["time/rollout_s"], row["time/update_s"] = round(t_rollout - t0, 2), round(t_update - t_rollout, 2)
+        row["time/cpu_s"] = round(time.process_time() - cpu0, 2)  # this process's CPU seconds (shared machine)
         if val is not None and (update % args.eval_every == 0 or update == args.num_updates):
             row.update(validate(agent, args, val))
             row["time/validation_s"] = round(time.perf_counter() - t_update, 2)
