@@ -21,7 +21,9 @@ masks padding only, so they cannot be dropped); padded tokens are dropped when
 every row shares one padding pattern (a masked key contributes an exact 0);
 each LayerNorm's affine and the attention scales are folded into the linear
 map after them; the softmax is normalised after the value product and skips
-the row maximum when ``|q| |k|`` bounds every score by :data:`SAFE_EXP`.
+the row maximum when every score is bounded by :data:`SAFE_EXP` (from the
+weights alone, :func:`_score_bound`: 13.2 for the shipped model, or else from
+the input's ``|q| |k|``).
 
 :func:`load_policy` reads a checkpoint of :mod:`rl.checkpoint` with
 ``safetensors.numpy`` and its JSON config (never unpickled, never torch).
@@ -122,6 +124,25 @@ class _Layer:
     b1: np.ndarray
     w2: np.ndarray  # (f, d)
     b2: np.ndarray
+    score_bound: float  # bounds every |q . k| of this layer, whatever the input (see _score_bound)
+
+
+def _score_bound(w_q: np.ndarray, b_q: np.ndarray, w_k: np.ndarray, b_k: np.ndarray, heads: int) -> float:
+    """A bound on every attention score ``|q . k|`` of a layer, from its weights alone.
+
+    The normalised token ``y = (x - mean) / sqrt(var + eps)`` has ``|y| < sqrt(d)``, so a
+    head's query has ``|q| <= ||W_q||_2 sqrt(d) + |b_q|`` (spectral norm), the same for
+    keys, and ``|q . k| <= |q| |k|``. ``w_q``, ``w_k`` are (d_in, d_out), scale folded in.
+    """
+    d = w_q.shape[0]
+    hd = w_q.shape[1] // heads
+    out = 0.0
+    for h in range(heads):
+        cols = slice(h * hd, (h + 1) * hd)
+        q = np.linalg.norm(w_q[:, cols], 2) * math.sqrt(d) + np.linalg.norm(b_q[cols])
+        k = np.linalg.norm(w_k[:, cols], 2) * math.sqrt(d) + np.linalg.norm(b_k[cols])
+        out = max(out, float(q * k))
+    return out
 
 
 def _f32(a) -> np.ndarray:
@@ -191,13 +212,14 @@ class NumpyAgent:
             b_v[:, :hd] = (be1 @ wv + bv).reshape(H, hd)
             b_v[:, hd] = 1.0
             w1, l1b = w[q + "linear1.weight"].T, w[q + "linear1.bias"]
+            bound = _score_bound(g1[:, None] * wq * scale, (be1 @ wq + bq) * scale, g1[:, None] * wk, be1 @ wk + bk, H)
             self._layers.append(_Layer(
                 _f32(g1[:, None] * wq * scale), _f32((be1 @ wq + bq) * scale),
                 _f32((g1[:, None] * wk).T), _f32((be1 @ wk + bk)[:, None]),
                 _f32(w_v.reshape(d, H * (hd + 1))), _f32(b_v.reshape(-1)),
                 _f32(w[q + "self_attn.out_proj.weight"].T), _f32(w[q + "self_attn.out_proj.bias"]),
                 _f32(g2[:, None] * w1), _f32(be2 @ w1 + l1b),
-                _f32(w[q + "linear2.weight"].T), _f32(w[q + "linear2.bias"])))
+                _f32(w[q + "linear2.weight"].T), _f32(w[q + "linear2.bias"]), bound))
         # The final LayerNorm folded into the pointer head; 1 / sqrt(d) into the query.
         g, be = w["norm.weight"], w["norm.bias"]
         wq, bq = w["query.weight"].T, w["query.bias"]  # (2d, d): decider rows, then global rows
@@ -237,8 +259,10 @@ class NumpyAgent:
         Q = x.shape[1]
         q = (y @ lay.w_q + lay.b_q).reshape(B, Q, H, hd).transpose(0, 2, 1, 3)  # (B, H, Q, hd), pre-scaled
         s = q @ kt  # (B, H, Q, T)
-        bound = math.sqrt(float(np.einsum("bhqe,bhqe->bhq", q, q).max()) *
-                          float(np.einsum("bhet,bhet->bht", kt, kt).max()))  # |q . k| <= |q| |k|
+        bound = lay.score_bound
+        if not bound <= SAFE_EXP:  # the weights allow large scores: this input's |q| |k|
+            bound = math.sqrt(float(np.einsum("bhqe,bhqe->bhq", q, q).max()) *
+                              float(np.einsum("bhet,bhet->bht", kt, kt).max()))
         if key_bias is not None:
             s += key_bias
         if not bound <= SAFE_EXP:

@@ -20,6 +20,7 @@ from rl.checkpoint import CheckpointError, save_checkpoint
 from rl.config import PolicyConfig
 from rl.decode import decode
 from rl.env import AGV_FEATURES, GLOBAL_FEATURES, TASK_FEATURES, DispatchVectorEnv
+from rl import np_policy
 from rl.np_policy import NEG, NumpyAgent, load_policy
 from rl.policy import Agent, obs_to_tensors
 from rl.solver import DEFAULT_CHECKPOINT
@@ -80,8 +81,6 @@ def test_logits_equal_torch_on_random_observations(global_state, shape, one_torc
 
 def test_large_scores_take_the_stable_softmax(one_torch_thread, monkeypatch):
     """Attention weights scaled up until unshifted exp overflows: the max-subtracting branch still matches torch."""
-    import rl.np_policy as np_policy
-
     cfg = PolicyConfig(d_model=16, num_heads=2, num_layers=2)
     torch.manual_seed(5)
     agent = Agent(cfg).eval()
@@ -98,6 +97,27 @@ def test_large_scores_take_the_stable_softmax(one_torch_thread, monkeypatch):
     with np.errstate(over="ignore", invalid="ignore"):
         unshifted = np_agent.logits(obs, mask)
     assert not np.isfinite(unshifted[mask]).all()
+
+
+def test_score_bound_holds_for_any_token():
+    """Every attention score of a layer stays within the bound computed from its weights (any input)."""
+    np_agent, _ = load_policy(DEFAULT_CHECKPOINT)
+    assert all(lay.score_bound <= np_policy.SAFE_EXP for lay in np_agent._layers)  # the shipped model never shifts
+    torch.manual_seed(3)
+    big = NumpyAgent(_numpy_params(Agent(PolicyConfig(d_model=16, num_heads=2, num_layers=1))),
+                     PolicyConfig(d_model=16, num_heads=2, num_layers=1))
+    rng = np.random.default_rng(3)
+    for agent in (np_agent, big):
+        d, H, hd = agent._d, agent._h, agent._hd
+        for scale in (1e-3, 1.0, 1e3):
+            x = (rng.standard_t(2, size=(1, 300, d)) * scale).astype(np.float32)
+            x[0, :5] = 7.0  # constant tokens: variance 0
+            y = agent._normalize(x)
+            for lay in agent._layers:
+                q = (y @ lay.w_q + lay.b_q).reshape(300, H, hd)
+                k = (np.matmul(lay.w_kt, y[0].T) + lay.b_kt).reshape(H, hd, 300)
+                worst = max(float(np.abs(q[:, h] @ k[h]).max()) for h in range(H))
+                assert worst <= lay.score_bound * (1 + 1e-5)
 
 
 def test_torch_agent_still_decodes(one_torch_thread):
