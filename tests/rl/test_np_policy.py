@@ -170,6 +170,16 @@ def test_sampling_is_seeded_and_valid():
     assert served == list(range(ci.num_tasks))
 
 
+def test_mixed_sizes_in_one_batch_decode_like_alone():
+    """Instances of different sizes in one decode call (padded, per-row key masks) give each its own greedy."""
+    agent, cfg = load_policy(DEFAULT_CHECKPOINT)
+    cis = [load_instance(p) for p in sorted((ROOT / "instances/small").glob("small-*.json"))[:4]]
+    together = decode(agent, cis, cfg, greedy=True, samples=1, seed=0)
+    for ci, res in zip(cis, together):
+        alone = decode(agent, [ci], cfg, greedy=True)[0]
+        assert res.greedy_objective == alone.objective and res.finished == 2
+
+
 def _write(stem: Path, tensors: dict[str, np.ndarray], config: dict) -> None:
     from safetensors.numpy import save_file
 
