@@ -34,8 +34,10 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    at least :data:`PORTFOLIO_MIN_S` each, so only the best starts when time
    is short) from the distinct starts (the best rollout, the greedy rollout,
    the QP plan, the rule), as its outcome varies with the start and its
-   random moves more than the starts' objectives say; then from the incumbent,
-   taking turns with CP-SAT. Local search is a switch of its own, not
+   random moves more than the starts' objectives say; then, taking turns
+   with CP-SAT, from the incumbent and from the portfolio's runner-up (an
+   elite start; when a turn from either yields a new incumbent, the other
+   plan becomes the elite). Local search is a switch of its own, not
    part of "MIP repair", so that the ablation separates what CP-SAT adds
    from what cheap moves add.
 5. **CP-SAT** (switch ``mip``, :class:`solvers.cpsat.CpSatSolver`, always
@@ -232,6 +234,11 @@ class _Best:
         return True
 
 
+def _rank(ci: CompiledInstance, routes) -> tuple[bool, float]:
+    ev = evaluate(ci, routes)
+    return (not ev.is_valid, ev.objective)
+
+
 def _import_cp_model() -> None:
     try:
         import ortools.sat.python.cp_model  # noqa: F401
@@ -412,6 +419,7 @@ class HybridSolver:
         rng = np.random.default_rng(seed)
         n = ci.num_tasks
         self._importer = None
+        self._elite = None
         if (self.use_mip and "ortools.sat.python.cp_model" not in sys.modules
                 and budget.remaining() > BACKGROUND_IMPORT_MIN_S):
             # OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: import it beside the
@@ -459,11 +467,18 @@ class HybridSolver:
             starts = sorted(starts, key=lambda r: (not evaluate(ci, r).is_valid, evaluate(ci, r).objective))[:keep]
             stats["portfolio_starts"] = len(starts)
             per = total / len(starts)
+            results = []
             for routes in starts:
                 left = budget.remaining() - RESERVE_S
                 if left <= 0:
                     break
-                self._ls(ci, improve, routes, budget, rng, best, stats, min(1.0, per / left))
+                out = self._ls(ci, improve, routes, budget, rng, best, stats, min(1.0, per / left))
+                if out is not None:
+                    results.append(tuple(tuple(int(j) for j in r) for r in out))
+            # the runner-up of the portfolio stays an elite start: later local-search turns alternate
+            # between the incumbent and it (a start that converges slower can end in a better basin)
+            others = sorted((r for r in set(results) if r != best.routes), key=lambda r: _rank(ci, r))
+            self._elite = others[0] if others else None
             mark("ls")
         if not self.use_mip:
             if improve is not None:
@@ -523,11 +538,11 @@ class HybridSolver:
                        "changed_tasks": int(np.sum(qp.allocation != pref.argmax(axis=1)))}
         return qp_routes
 
-    def _ls(self, ci, improve, routes, budget: Budget, rng, best: _Best, stats: dict, share: float) -> None:
-        """One local-search slice from ``routes`` (``share`` of the time left), offered to ``best``."""
+    def _ls(self, ci, improve, routes, budget: Budget, rng, best: _Best, stats: dict, share: float):
+        """One local-search slice from ``routes`` (``share`` of the time left), offered to ``best``; its plan."""
         left = budget.remaining() - RESERVE_S
         if left <= 0:
-            return
+            return None
         rec = stats.setdefault("ls", {"slices": 0, "accepted": 0, "seconds": 0.0})
         start = time.monotonic()
         out = improve(ci, routes, start + share * left, rng)
@@ -535,6 +550,7 @@ class HybridSolver:
         rec["seconds"] = round(rec["seconds"] + time.monotonic() - start, 4)
         if best.offer(ci, out, "ls"):
             rec["accepted"] += 1
+        return out
 
     def _cpsat(self, sub, budget: Budget, time_s: float, seed: int, hint):
         from solvers.cpsat import CpSatSolver
@@ -570,7 +586,7 @@ class HybridSolver:
         m = ci.num_agvs
         size, free = min(self.neighbourhood, m), self.free_tasks
         tried: set = set()
-        fails = skips = turn = tries = 0
+        fails = skips = turn = tries = ls_turns = 0
         slice_s = max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, 0.1 * budget.time_limit_s))
         # local search and CP-SAT take turns: a burst of LNS moves, then a local-search slice
         # LS_LNS_RATIO times as long (measured: local search gains more per second on 50-1000 tasks)
@@ -579,7 +595,18 @@ class HybridSolver:
         while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
             if improve is not None and time.monotonic() - burst_start >= lns_burst:
                 left = budget.remaining() - RESERVE_S
-                self._ls(ci, improve, best.routes, budget, rng, best, stats, min(1.0, LS_LNS_RATIO * lns_burst / left))
+                elite = getattr(self, "_elite", None)
+                ls_turns += 1
+                from_elite = elite is not None and ls_turns % 2 == 0
+                before = best.routes
+                out = self._ls(ci, improve, elite if from_elite else best.routes, budget, rng, best, stats,
+                               min(1.0, LS_LNS_RATIO * lns_burst / left))
+                if out is not None:
+                    out = tuple(tuple(int(j) for j in r) for r in out)
+                    if best.routes != before:  # a new incumbent: the old one becomes the elite
+                        self._elite = before if from_elite else elite
+                    elif from_elite:
+                        self._elite = out
                 mark("ls")
                 burst_start = time.monotonic()
                 continue
