@@ -87,14 +87,75 @@ def compare_suite(agent, args, folder: Path, samples: int, seed: int) -> dict:
     return out
 
 
+def _pct(x: float) -> str:
+    return "n/a" if x is None or x != x else f"{x:+.1%}"
+
+
+def ablation_table(folder: str | Path, arms: list[str]) -> str:
+    """Markdown table of ablation arms from ``folder/ARM-{config.json,log.csv,compare.json}``.
+
+    Per arm: its four improvement flags; the greedy validation ratio to the
+    rule at its last logged validation (``log.csv``); greedy and best-of-K
+    against the rule and the gaps to the proven optima (``compare.json``); the
+    greedy means of the paper's three figures on the first suite; and the same
+    three figures of the sampled training episodes of the last update.
+    """
+    folder = Path(folder)
+    flags = ("structured_reward", "dynamic_penalty", "kl_correction", "global_state")
+    head = ("| arm | structured reward | dynamic penalty | KL correction | global state | decisions "
+            "| greedy val. / rule (last) | greedy vs rule: {s} | best-of-{k} vs rule: {s} "
+            "| gap to optimum greedy / best-of-{k}: {g} | greedy on {p0}: completion / P / tardiness "
+            "| training episodes, last update: completion / P / tardiness |")
+    rows = []
+    for arm in arms:
+        cfg = json.loads((folder / f"{arm}-config.json").read_text(encoding="utf-8"))
+        with open(folder / f"{arm}-log.csv", newline="", encoding="utf-8") as fh:
+            log = list(csv.DictReader(fh))
+        cmp_ = json.loads((folder / f"{arm}-compare.json").read_text(encoding="utf-8"))
+        k, suites = cmp_["samples"], cmp_["suites"]
+        val = [r for r in log if r.get("val/ratio_to_rule") not in ("", None)]
+        last = log[-1]
+        g = lambda r, key: float(r[key]) if r.get(key) not in ("", None) else float("nan")  # noqa: E731
+        with_opt = [r for r in suites if "optima_known" in r]
+        cells = [f"`{arm}`"] + ["on" if cfg[f] else "**off**" for f in flags] + [last["global_step"]]
+        cells.append(f"{g(val[-1], 'val/ratio_to_rule'):.3f}" if val else "n/a")
+        cells.append(" / ".join(_pct(r["greedy_vs_rule"]) for r in suites))
+        cells.append(" / ".join(_pct(r.get(f"best_of_{k}_vs_rule")) for r in suites))
+        cells.append("; ".join(f"{_pct(r['greedy_gap_to_optimum'])} / {_pct(r.get(f'best_of_{k}_gap_to_optimum'))}"
+                               for r in with_opt))
+        s0 = suites[0]
+        cells.append(" / ".join(f"{s0[f'greedy_{key}']:.4g}" if f"greedy_{key}" in s0 else "n/a"
+                                for key in PAPER_FIGURES))
+        cells.append(" / ".join(f"{g(last, f'episode/{key}'):.4g}" for key in PAPER_FIGURES))
+        rows.append("| " + " | ".join(cells) + " |")
+        suite_names = "/".join(Path(r["suite"]).name for r in suites)
+        gap_names = "; ".join(Path(r["suite"]).name for r in with_opt)
+    s0 = suites[0]
+    rule = ("| rule (shortest distance first) | | | | | | 1 | | | "
+            + "; ".join(f"{_pct(r['rule_gap_to_optimum'])}" for r in with_opt) + " | "
+            + " / ".join(f"{s0[f'rule_{key}']:.4g}" if f"rule_{key}" in s0 else "n/a" for key in PAPER_FIGURES)
+            + " | |")
+    header = head.format(s=suite_names, k=k, g=gap_names, p0=Path(s0["suite"]).name)
+    return "\n".join([header, "|" + "---|" * (header.count("|") - 1), *rows, rule])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m rl.compare", description=__doc__.splitlines()[0])
-    p.add_argument("suites", nargs="+", help="folders of instance files")
+    p.add_argument("suites", nargs="*", help="folders of instance files")
     p.add_argument("--model", default=None, help="checkpoint stem (default: the shipped rl/models/default)")
     p.add_argument("--samples", type=int, default=64, help="sampled schedules per instance (best kept)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--ablation-table", metavar="DIR", default=None,
+                   help="print the markdown table of the arms named by --arms from DIR/ARM-{config.json,log.csv,"
+                        "compare.json} instead of comparing")
+    p.add_argument("--arms", default="", help="comma-separated arm names for --ablation-table")
     a = p.parse_args(argv)
+    if a.ablation_table:
+        print(ablation_table(a.ablation_table, [x for x in a.arms.split(",") if x]))
+        return 0
+    if not a.suites:
+        p.error("the following arguments are required: suites")
     import torch
 
     from rl.solver import DEFAULT_CHECKPOINT

@@ -190,3 +190,29 @@ def test_compare_suite_reports_paper_figures(tmp_path):
     for key in PAPER_FIGURES:
         assert out[f"rule_{key}"] == pytest.approx(np.mean([ev.metrics[key] for ev in rule]))
         assert out[f"greedy_{key}"] == pytest.approx(np.mean([ev.metrics[key] for ev in greedy]))
+
+
+def test_ablation_table_reads_the_arm_files(tmp_path):
+    """rl.compare --ablation-table: one row per arm with its flags, last validation and comparison figures."""
+    from rl.compare import main
+
+    suite = {"suite": "instances/small", "instances": 2, "greedy_vs_rule": -0.25, "best_of_4_vs_rule": -0.5,
+             "optima_known": 2, "rule_gap_to_optimum": 1.0, "greedy_gap_to_optimum": 0.5,
+             "best_of_4_gap_to_optimum": 0.125, "rule_mean_completion": 7.0, "greedy_mean_completion": 6.0,
+             "rule_penalty": 3.0, "greedy_penalty": 2.0, "rule_mean_tardiness": 1.0, "greedy_mean_tardiness": 0.5}
+    (tmp_path / "armA-compare.json").write_text(json.dumps({"samples": 4, "suites": [suite]}))
+    (tmp_path / "armA-config.json").write_text(json.dumps(
+        {"structured_reward": True, "dynamic_penalty": False, "kl_correction": True, "global_state": False}))
+    (tmp_path / "armA-log.csv").write_text(
+        "update,global_step,val/ratio_to_rule,episode/mean_completion,episode/penalty,episode/mean_tardiness\n"
+        "1,10,0.9,1,2,3\n2,20,,4,5,6\n")
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["--ablation-table", str(tmp_path), "--arms", "armA"]) == 0
+    row = [ln for ln in buf.getvalue().splitlines() if ln.startswith("| `armA`")][0]
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells == ["`armA`", "on", "**off**", "on", "**off**", "20", "0.900", "-25.0%", "-50.0%",
+                     "+50.0% / +12.5%", "6 / 2 / 0.5", "4 / 5 / 6"]
