@@ -63,6 +63,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import weakref
 from typing import Any, Sequence
 
 import numpy as np
@@ -76,6 +77,9 @@ log = logging.getLogger(__name__)
 
 _now = time.monotonic
 """The clock of the deadline checks (a module attribute so that tests can replace it)."""
+
+_GRANULAR_CACHE: dict[str, tuple] = {}
+"""The granular neighbour lists of the last instance, for callers (the hybrid) that call :func:`improve` often."""
 
 ENUMERATE_MAX = 4000
 """Largest full neighbourhood (moves of every kind) enumerated each pass."""
@@ -176,7 +180,8 @@ class LocalSearch:
         self.label_list = self.labels.tolist()
         self.due = np.asarray(ci.due, dtype=float)
         self.k = max(1, min(neighbours, n - 1))
-        self._granular()
+        self.succ_nn: list[list[int]] = []
+        self.pred_nn: list[list[int]] = []
         self.iters = 0
         self.since_best = 0  # local optima since the best last improved
         self.focus: list[int] = []  # tasks that sampled moves favour (those of the last ruin)
@@ -198,9 +203,15 @@ class LocalSearch:
     # -- neighbourhoods ------------------------------------------------------
 
     def _granular(self) -> None:
-        ci, n = self.ci, self.n
+        """The ``k`` nearest successors and predecessors of every task (cached for the last instance)."""
+        ci, n, k = self.ci, self.n, self.k
+        key = (id(ci), n, k, self.time_weight)
+        hit = _GRANULAR_CACHE.get("last")
+        if hit is not None and hit[0] == key and hit[1]() is ci:
+            self.succ_nn, self.pred_nn = hit[2], hit[3]
+            return
         if n < 2:
-            self.succ_nn = self.pred_nn = np.zeros((n, 0), dtype=np.int64)
+            self.succ_nn, self.pred_nn = [[] for _ in range(n)], [[] for _ in range(n)]
             return
         link = ci.dist[ci.delivery[:, None], ci.pickup[None, :]].astype(float)  # link[t, u]: t then u
         if self.time_weight > 0:
@@ -210,11 +221,17 @@ class LocalSearch:
             when = np.where(np.isfinite(due), due, np.asarray(ci.release, dtype=float))
             link = link + self.time_weight * float(np.mean(ci.speed)) * np.abs(when[None, :] - when[:, None])
         np.fill_diagonal(link, np.inf)
-        k = self.k
-        self.succ_nn = np.argpartition(link, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(link, axis=1)[:, :k]
-        self.pred_nn = np.argpartition(link.T, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(link.T, axis=1)[:, :k]
-        self.succ_nn = self.succ_nn.tolist()
-        self.pred_nn = self.pred_nn.tolist()
+        if k < n - 1:
+            succ = np.argpartition(link, k - 1, axis=1)[:, :k]
+            pred = np.argpartition(link.T, k - 1, axis=1)[:, :k]
+        else:
+            succ = np.argsort(link, axis=1)[:, :k]
+            pred = np.argsort(link.T, axis=1)[:, :k]
+        self.succ_nn, self.pred_nn = succ.tolist(), pred.tolist()
+        try:
+            _GRANULAR_CACHE["last"] = (key, weakref.ref(ci), self.succ_nn, self.pred_nn)
+        except TypeError:  # an instance object without weak references: no cache
+            pass
 
     def _index(self) -> None:
         """Route and position of every task in the current plan."""
@@ -716,9 +733,12 @@ class LocalSearch:
     def run(self) -> Routes:
         """Search until the deadline or the cap; the best plan (never worse than the input)."""
         t0 = time.perf_counter()
-        self._index()
-        if self._capacity(1) == 0:  # no time or no iteration left: the input as it is
+        # Before anything costly: no time (the first batch costs about
+        # 13 us per task) or no iteration left gives the input as it is.
+        if self._capacity(1) == 0 or self._time_left() < 1.3e-5 * self.n:
             return self._result(self.input_plan)
+        self._granular()
+        self._index()
         nv, obj, ev = self._score([{}])
         self._set_current(self.cur, (int(nv[0]), float(obj[0])), ev, 0)
         self.best, self.best_key = [list(r) for r in self.cur], self.cur_key

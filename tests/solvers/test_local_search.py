@@ -210,3 +210,12 @@ def test_scores_of_every_neighbour_equal_the_evaluator(num_tasks, num_agvs, unse
         plan = search._apply(ch)
         ev = evaluate(ci, [tuple(r) for r in plan[:num_agvs]])
         assert (len(ev.violations), ev.objective) == (v, pytest.approx(o, rel=1e-12))
+
+
+@pytest.mark.parametrize("num_tasks,num_agvs", [(1, 2), (2, 1), (2, 3)])
+def test_one_or_two_tasks(num_tasks, num_agvs):
+    ci = _generated(num_tasks, num_agvs, 0)
+    start = _random_plan(ci, np.random.default_rng(0))
+    out = improve(ci, start, FAR, np.random.default_rng(0), max_iters=30)
+    assert _no_worse(_key(ci, out), _key(ci, start))
+    assert sorted(t for r in out for t in r) == list(range(num_tasks))
