@@ -268,7 +268,9 @@ _IN_CONSOLE_SCRIPT = False
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hybrid-sched`` console script."""
     global _T0, _CALLS
-    if _CALLS:  # an in-process call after the first (tests, notebooks): not timed from the import
+    if _CALLS or not _IN_CONSOLE_SCRIPT:
+        # an in-process call (tests, notebooks) is timed from its own start, not from the import
+        # (a test process imports this module at collection, long before its first call)
         _T0 = time.monotonic()
     _CALLS += 1
     parser = build_parser()

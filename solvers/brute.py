@@ -71,7 +71,8 @@ class BruteForceSolver:
                 seen += 1
                 if ev.is_valid and ev.objective < best_obj:
                     best, best_obj = ev.routes, ev.objective
-        stats = {"plans_evaluated": seen, "plans_total": total, "complete": complete}
+        stats = {"plans_evaluated": seen, "plans_total": total, "complete": complete,
+                 "stop_reason": "complete" if complete else "time_limit"}
         if best is None:
             status = "infeasible" if complete else "unknown"
         else:

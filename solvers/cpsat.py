@@ -409,6 +409,9 @@ class CpSatSolver:
                 stats["bound_source"] = "circuit"
 
         stats["schedule_from"] = best.source
+        # "proof": every phase ended by a proof, so the result does not depend on the clock;
+        # "time_limit": a phase ended on its (wall-clock or deterministic) limit or was skipped
+        stats["stop_reason"] = "proof" if infeasible or best.certified(lower) else "time_limit"
         if infeasible:
             status, chosen, bound = "infeasible", None, None
         elif best.valid:
