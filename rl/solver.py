@@ -70,7 +70,7 @@ class RlSolver:
         from hybrid_sched.evaluator import evaluate
 
         status = "feasible" if evaluate(ci, routes).is_valid else "unknown"
-        stats = {**stats, "fallback": "rule", "fallback_reason": why}
+        stats = {**stats, "fallback": "rule", "fallback_reason": why, "stop_reason": "time_limit"}
         return build_solution(ci, self.name, routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)
 
@@ -102,6 +102,8 @@ class RlSolver:
         run, batch = 0, 0
         while best.routes is not None and run < self.samples:
             k = min(self.samples - run, int((deadline - time.monotonic()) / (SAMPLE_MARGIN * per_rollout)))
+            if budget.deterministic:  # one batch of every sample: the result must not depend on the clock
+                k = self.samples - run
             if k < 1:
                 break
             t_batch = time.monotonic()
@@ -112,7 +114,8 @@ class RlSolver:
             if sampled.routes is not None and sampled.objective < best.objective:
                 best = sampled
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
-                 "samples_run": run, "sample_batches": batch, "rollouts_finished": finished}
+                 "samples_run": run, "sample_batches": batch, "rollouts_finished": finished,
+                 "stop_reason": "complete" if finished == 1 + self.samples else "time_limit"}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
         status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
