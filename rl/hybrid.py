@@ -69,6 +69,9 @@ incumbent by a plan the evaluator scores better, valid before invalid):
      :data:`LS_LNS_RATIO` times as long from the incumbent. ``stats["lns"]``
      counts tries, accepted moves and gain per strategy, so which strategy
      works can be read off a benchmark.
+   * above :data:`LNS_MAX_TASKS` tasks (with local search on) there is no
+     LNS: local search runs uninterrupted (measured on 1000 tasks at 10 s:
+     4-6x lower than with LNS turns);
    * OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: with
      at least :data:`BACKGROUND_IMPORT_MIN_S` seconds left it is imported in
      a background thread from the start; otherwise CP-SAT is not started
@@ -161,6 +164,8 @@ LNS_BURST_SHARE = 0.06
 """Share of the time limit one burst of LNS moves takes before local search has its turn."""
 LS_LNS_RATIO = 1.5
 """A local-search turn lasts this many times an LNS burst."""
+LNS_MAX_TASKS = 500
+"""Above this many tasks (with local search on) no LNS: local search runs uninterrupted."""
 MAX_SUBSOLVE_S = 1.0
 """Longest time one LNS sub-solve may take."""
 STRATEGIES = ("confidence", "latest", "random")
@@ -420,7 +425,8 @@ class HybridSolver:
         n = ci.num_tasks
         self._importer = None
         self._elite = None
-        if (self.use_mip and "ortools.sat.python.cp_model" not in sys.modules
+        if (self.use_mip and not (self.use_ls and n > LNS_MAX_TASKS)
+                and "ortools.sat.python.cp_model" not in sys.modules
                 and budget.remaining() > BACKGROUND_IMPORT_MIN_S):
             # OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: import it beside the
             # policy and local search (measured: the main thread keeps ~85 % of its speed). Not a
@@ -486,6 +492,14 @@ class HybridSolver:
                 mark("ls")
             return ("", None)
         whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
+        if n > LNS_MAX_TASKS and improve is not None:
+            # measured (bench medium-large, 10 s): on 1000 tasks local search alone ended 4-6x lower
+            # than with LNS turns, which cut its runs short; CP-SAT moves of <= 12 tasks barely move
+            # such a plan
+            stats["mip"] = f"LNS off above {LNS_MAX_TASKS} tasks: local search takes the time"
+            self._ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+            mark("ls")
+            return ("", None)
         if not self._ortools_ready(budget, stats):
             if improve is not None:
                 self._ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
