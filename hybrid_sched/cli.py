@@ -244,17 +244,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _exit_now_if_threads_linger(code: int) -> None:
-    """End the process at once when a solver's helper thread is still running.
+    """End the console-script process at once, without interpreter teardown.
 
-    The ``rl`` and ``hybrid`` solvers load torch in a background thread; when
-    the time limit comes first, waiting for that import would overrun
-    ``--time-limit`` and interpreter teardown during it can abort the process.
-    Everything the command writes is flushed before this point.
+    A solver's helper thread may still be running (the ``hybrid`` solver
+    imports OR-Tools in the background, older checkpoints load torch), and
+    waiting for it, or tearing down numpy, OR-Tools and HiGHS (measured
+    0.5-0.7 s on the loaded 2-core machine), would overrun ``--time-limit``.
+    Everything the command writes is closed or flushed before this point; an
+    in-process call (tests, notebooks) returns normally.
     """
     import os
     import threading
 
-    if threading.active_count() > 1 and threading.current_thread() is threading.main_thread() and _IN_CONSOLE_SCRIPT:
+    if threading.current_thread() is threading.main_thread() and _IN_CONSOLE_SCRIPT:
         sys.stdout.flush()
         sys.stderr.flush()
         logging.shutdown()
@@ -295,10 +297,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def _process_age_s() -> float:
+    """Seconds since this process started (Linux ``/proc/self/stat``), 0 where unknown.
+
+    The interpreter's start-up and the ``hybrid_sched`` package import run
+    before this module's first line; ``--time-limit`` counts them too.
+    """
+    import os
+
+    try:
+        with open("/proc/self/stat", "rb") as f:
+            after_name = f.read().rsplit(b")", 1)[1].split()
+        start = int(after_name[19]) / os.sysconf("SC_CLK_TCK")  # field 22, starttime, in ticks since boot
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - start
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0.0
+    return age if 0.0 <= age < 60.0 else 0.0
+
+
 def console_main() -> int:
     """The ``hybrid-sched`` console script: :func:`main` as the process entry point."""
-    global _IN_CONSOLE_SCRIPT
+    global _IN_CONSOLE_SCRIPT, _T0
     _IN_CONSOLE_SCRIPT = True
+    if not _CALLS:
+        _T0 = min(_T0, time.monotonic() - _process_age_s())
     return main()
 
 

@@ -350,3 +350,14 @@ def test_solve_cpsat_imports_neither_torch_nor_cvxpy(tmp_path):
     assert rc == "0", proc.stderr
     assert heavy == "", f"solve --solver cpsat imported {heavy}"
     assert json.loads(out_file.read_text())["status"] == "optimal"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_process_age_counts_interpreter_start_up():
+    """The console script times --time-limit from the process start, read from /proc (seconds, plausible)."""
+    age = cli._process_age_s()
+    assert 0.0 < age < 60.0 or age == 0.0  # 0.0 only when the test process is older than the 60 s guard
+    proc = subprocess.run([sys.executable, "-c", "import time; time.sleep(0.3); import hybrid_sched.cli as c; "
+                           "print(c._process_age_s())"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert 0.3 <= float(proc.stdout) < 60.0
