@@ -160,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "a one-line summary goes to stderr. Exit 0 schedule, 2 bad input, 3 infeasible, "
                        "4 unknown.")
     s.add_argument("instance", help="instance file (hybrid-sched/instance@1)")
-    s.add_argument("--solver", default="cpsat", help="solver name (default cpsat); see `hybrid-sched solvers`")
+    s.add_argument("--solver", default="hybrid", help="solver name (default hybrid); see `hybrid-sched solvers`")
     s.add_argument("--time-limit", type=_positive_float, default=10.0,
                    help="wall-clock seconds for the whole command (default 10)")
     s.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
