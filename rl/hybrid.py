@@ -207,7 +207,7 @@ def multiplier_weights(meta: dict | None) -> tuple[float, float]:
     unweighted QP; a constraint the training found harder to keep (a larger multiplier) is priced
     higher relative to the other. The shipped ``rl/models/default`` was trained with
     ``dynamic_penalty`` off: its multipliers were updated by the augmented-Lagrangian rule from the
-    rollouts' violations (lambda 37.7 balance, 471 tardiness) but never entered its reward, so they
+    rollouts' violations (lambda 170.7 balance, 1896.5 tardiness) but never entered its reward, so they
     measure how often that policy broke each constraint, not prices it learned to respect.
     """
     lam = {}
