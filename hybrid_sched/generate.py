@@ -660,14 +660,15 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--out-dir", help="write each instance to OUT_DIR/NAME.json")
 
 
-def _parse_range(option: str, text: str | None, allow_none: bool = False):
+def _parse_range(option: str, text: str | None, allow_none: bool = False, cast=float):
+    """``"X"`` or ``"LO,HI"`` as a pair of finite numbers (``cast`` each); ``"none"`` when allowed."""
     if text is None:
         return None
     if allow_none and text.strip().lower() == "none":
         return "none"
     parts = text.split(",")
     try:
-        values = [float(p) for p in parts]
+        values = [cast(p) for p in parts]
     except ValueError:
         raise InputError(f"{option}: expected a number or LO,HI, got {text!r}") from None
     if len(values) == 1:

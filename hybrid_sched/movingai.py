@@ -501,18 +501,11 @@ def convert_files(map_path: str | os.PathLike, scen_path: str | os.PathLike, cfg
 # --- command line --------------------------------------------------------------
 
 def _pair(option: str, text: str, cast=float, allow_none: bool = False):
-    if allow_none and text.strip().lower() == "none":
-        return None
-    parts = text.split(",")
-    try:
-        values = [cast(p) for p in parts]
-    except ValueError:
-        raise InputError(f"{option}: expected a number or LO,HI, got {text!r}") from None
-    if len(values) == 1:
-        values = values * 2
-    if len(values) != 2 or not all(math.isfinite(v) for v in values):
-        raise InputError(f"{option}: expected a number or LO,HI of finite numbers, got {text!r}")
-    return (values[0], values[1])
+    """A number or ``LO,HI`` (the parser of ``hybrid-sched generate``); ``None`` for ``none``."""
+    from hybrid_sched.generate import _parse_range
+
+    value = _parse_range(option, text, allow_none=allow_none, cast=cast)
+    return None if value == "none" else value
 
 
 def add_convert_arguments(p: argparse.ArgumentParser) -> None:

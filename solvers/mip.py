@@ -205,6 +205,28 @@ def _add(terms: dict[int, float], col: int, val: float) -> None:
     terms[col] = terms.get(col, 0.0) + val
 
 
+def _initial_tangents(powers, upper) -> list:
+    """Tangent points of every convex power term (``0``, then geometric from ``TANGENT_RANGE * top``).
+
+    Appends the points to each term's ``points`` and returns the ``(term, point)`` cuts.
+    """
+    cuts = []
+    for pw in powers:
+        if pw.p != 1.0:
+            top = upper[pw.t]
+            points = [0.0]
+            if top > 0:
+                p = top * TANGENT_RANGE
+                while p < top:
+                    points.append(p)
+                    p *= TANGENT_RATIO
+                points.append(top)
+            for point in points:
+                pw.points.append(point)
+                cuts.append((pw, point))
+    return cuts
+
+
 @dataclass
 class _Power:
     """A convex cost ``q >= t^p`` kept as tangent lines: cost column ``q`` of argument column ``t``."""
@@ -533,20 +555,7 @@ class _Model:
         self.occupy_from = np.maximum(float(avail.min()), rel - into)
 
         # Initial tangents on every convex power (exact already when p == 1).
-        self.initial_cuts = []
-        for pw in self.powers:
-            if pw.p != 1.0:
-                top = self.R.upper[pw.t]
-                points = [0.0]
-                if top > 0:
-                    p = top * TANGENT_RANGE
-                    while p < top:
-                        points.append(p)
-                        p *= TANGENT_RATIO
-                    points.append(top)
-                for point in points:
-                    pw.points.append(point)
-                    self.initial_cuts.append((pw, point))
+        self.initial_cuts = _initial_tangents(self.powers, self.R.upper)
 
     def capacity_cut(self, tasks) -> tuple[dict[int, float], float]:
         """Parallel-machine capacity row ``sum_S p_j C_j >= p(S) r(S) + (p(S)^2 / m + sum_S p_j^2) / 2``.
@@ -808,20 +817,7 @@ class _RouteModel:
                     t[self.z[k]] = -(route[0] + 1.0)
             R.row(t, -math.inf, -1.0)
         self.fixed = 0
-        self.initial_cuts = []
-        for pw in self.powers:
-            if pw.p != 1.0:
-                top = R.upper[pw.t]
-                points = [0.0]
-                if top > 0:
-                    p = top * TANGENT_RANGE
-                    while p < top:
-                        points.append(p)
-                        p *= TANGENT_RATIO
-                    points.append(top)
-                for point in points:
-                    pw.points.append(point)
-                    self.initial_cuts.append((pw, point))
+        self.initial_cuts = _initial_tangents(self.powers, R.upper)
 
     def _enumerate(self, a, cap, task_lb, lb_all, tmax_lb, min_c, due, price, priced, hard, kappa, ret_on,
                    max_columns, deadline):

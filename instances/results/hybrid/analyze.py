@@ -1,7 +1,8 @@
 """The issue-5 must-show figures of the hybrid solver, read off bench ``results.jsonl`` files.
 
-``python instances/results/hybrid/analyze.py`` prints, from
-``small-2s/results.jsonl`` and ``medium-large/results.jsonl`` beside this file:
+``python instances/results/hybrid/analyze.py [DIR]`` prints, from
+``small-2s/results.jsonl`` and ``medium-large/results.jsonl`` in ``DIR`` (default: the
+folder of this file; ``instances/results/hybrid-final`` for the final runs):
 
 - small at 2 s: gap of every solver to ``instances/small/optima.csv`` (mean, max,
   cells over 3 %, proven optima);
@@ -176,9 +177,10 @@ def lns(records: list[dict]) -> None:
 
 def main() -> int:
     sys.path.insert(0, str(ROOT))
-    sm = _load(HERE / "small-2s" / "results.jsonl")
-    ti = _load(HERE / "tiny-2s" / "results.jsonl")
-    ml = _load(HERE / "medium-large" / "results.jsonl")
+    base = Path(sys.argv[1]).resolve() if len(sys.argv) > 1 else HERE
+    sm = _load(base / "small-2s" / "results.jsonl")
+    ti = _load(base / "tiny-2s" / "results.jsonl")
+    ml = _load(base / "medium-large" / "results.jsonl")
     small(sm)
     small(ti, "tiny")
     medium_large(ml)
