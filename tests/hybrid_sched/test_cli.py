@@ -17,7 +17,7 @@ import pytest
 
 from hybrid_sched import cli
 
-EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
+EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_IDS = sorted(p.name.split(".")[0] for p in EXAMPLES.glob("ex-*.expected.json"))
 
 

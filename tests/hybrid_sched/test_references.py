@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import glob
+from pathlib import Path
 import json
 
 import pytest
@@ -102,7 +103,7 @@ def test_single_task_bound_by_hand_and_where_it_decides(layout):
     assert rows["i1"]["lower_bound_by"] == "single-task bound" and rows["i1"]["optimal"] == "yes"
 
 
-EXAMPLES = sorted(glob.glob("/work/shared/spec/examples/*.expected.json"))
+EXAMPLES = sorted(glob.glob(str(Path(__file__).resolve().parents[2] / "data" / "spec_examples" / "*.expected.json")))
 
 
 @pytest.mark.skipif(not EXAMPLES, reason="spec examples not present")

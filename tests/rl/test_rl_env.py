@@ -16,14 +16,10 @@ from rl import batched
 from rl.env import ENV_ID, DispatchEnv, DispatchVectorEnv, EnvConfig, InvalidActionError
 from rl.sampling import SamplerSpec, sample_pool
 
-EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
-if not EXAMPLES.is_dir():
-    EXAMPLES = Path(__file__).resolve().parents[2] / "shared" / "spec" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 
 
 def _examples():
-    if not EXAMPLES.is_dir():
-        return []
     return sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 
 

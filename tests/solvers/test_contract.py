@@ -39,7 +39,7 @@ from solvers import Budget, available, get_solver
 from solvers.brute import BruteForceSolver
 from solvers.registry import _targets
 
-EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
+EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 TIME_LIMIT_S = 1.0
 ITERATIONS = 40
 """Iteration cap (GA generations, LNS rounds) so that heuristics stop on work, not on the clock."""

@@ -18,7 +18,7 @@ from solvers.brute import BruteForceSolver
 from solvers.ga import GeneticSolver, order_crossover
 from solvers.registry import get_solver
 
-EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
+EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_NAMES = sorted(p.name[: -len(".json")] for p in EXAMPLES.glob("ex-*.json")
                        if not p.name.endswith(".expected.json"))
 

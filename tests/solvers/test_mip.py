@@ -24,7 +24,7 @@ from solvers.base import Budget
 from solvers.brute import BruteForceSolver
 from solvers.mip import MAX_ARCS, MipSolver
 
-EXAMPLES = Path(__file__).resolve().parents[2].parent / "shared" / "spec" / "examples"  # ../shared beside the checkout
+EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 
 
