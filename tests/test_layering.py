@@ -8,12 +8,15 @@ rule:
 
 - nothing in ``hybrid_sched`` imports ``solvers`` or ``rl``, except the CLI
   (``hybrid_sched/cli.py``) and the bench harness (``hybrid_sched/bench*.py``);
-- ``solvers`` never imports ``rl``.
+- ``solvers`` never imports ``rl``;
+- the solver registry is data (entry points in ``pyproject.toml``): the registry module names no
+  solver module, every target is a source file here, and the ``solvers`` targets import no ``rl``.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -115,3 +118,55 @@ def test_import_direction(path):
 def test_the_checker_itself(rel, code, bad):
     """The checker flags forbidden imports in every spelling and nothing else."""
     assert bool(layering_problems(ROOT / rel, code)) == bad
+
+
+# The solver registry is data: entry points of pyproject.toml, read by solvers/registry.py.
+
+def _declared_entry_points() -> dict[str, str]:
+    import tomllib
+
+    from solvers.registry import ENTRY_POINT_GROUP
+
+    doc = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    return dict(doc["project"]["entry-points"][ENTRY_POINT_GROUP])
+
+
+def test_registry_module_names_no_solver_module():
+    """solvers/registry.py holds no string naming a module of rl (or any solver): the targets live in pyproject."""
+    path = ROOT / "solvers" / "registry.py"
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
+    named = [s for s in strings if re.match(r"(rl|solvers)\.\w", s)]
+    assert not named, f"solvers/registry.py names modules in strings: {named}"
+    assert not layering_problems(path, path.read_text(encoding="utf-8"))
+
+
+def test_entry_points_point_into_the_packages_and_are_installed():
+    """Every declared solver is module:Class of a source file here, and the installed metadata is not stale."""
+    from solvers.registry import _declared
+
+    declared = _declared_entry_points()
+    assert len(declared) >= 8
+    for name, target in declared.items():
+        module, sep, attr = target.partition(":")
+        assert sep and attr.isidentifier(), f"{name}: {target!r} is not module:Class"
+        assert module.split(".")[0] in PACKAGES, f"{name}: {module} is outside {PACKAGES}"
+        rel = Path(*module.split("."))
+        assert (ROOT / rel.with_suffix(".py")).is_file() or (ROOT / rel / "__init__.py").is_file(), \
+            f"{name}: no source file for {module}"
+    assert _declared() == declared, "installed entry points differ from pyproject.toml: rerun pip install -e ."
+
+
+def test_solvers_entry_points_do_not_pull_in_rl():
+    """Importing every solver declared in package solvers (in a fresh process) leaves rl unimported."""
+    import subprocess
+    import sys
+
+    modules = sorted({t.partition(":")[0] for t in _declared_entry_points().values() if t.startswith("solvers.")})
+    assert modules
+    code = ("import importlib, sys\n"
+            f"for m in {modules!r}:\n    importlib.import_module(m)\n"
+            "print(sorted(m for m in sys.modules if m == 'rl' or m.startswith('rl.')))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]", f"solvers modules imported rl: {proc.stdout.strip()}"
