@@ -1,8 +1,8 @@
 """The issue-5 must-show figures of the hybrid solver, read off bench ``results.jsonl`` files.
 
-``python instances/results/hybrid/analyze.py [DIR]`` prints, from
+``python benchmarks/hybrid-final/analyze.py [DIR]`` prints, from
 ``small-2s/results.jsonl`` and ``medium-large/results.jsonl`` in ``DIR`` (default: the
-folder of this file; ``instances/results/hybrid-final`` for the final runs):
+folder of this file):
 
 - small at 2 s: gap of every solver to ``instances/small/optima.csv`` (mean, max,
   cells over 3 %, proven optima);
@@ -30,7 +30,7 @@ from collections import defaultdict
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[2]
+ROOT = HERE.parents[1]
 TIE = 1e-9
 
 

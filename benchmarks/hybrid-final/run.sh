@@ -1,7 +1,7 @@
 #!/bin/bash
 # The small-2s and medium-large runs of this folder (the tiny-2s run is the same command on instances/tiny).
-cd "$(dirname "$0")/../../.." && . .venv/bin/activate
-O=instances/results/hybrid-final
+cd "$(dirname "$0")/../.." && . .venv/bin/activate
+O=benchmarks/hybrid-final
 run() {
   echo "$(date -u +%FT%TZ) load=$(cut -d' ' -f1-3 /proc/loadavg) commit=$(git rev-parse --short HEAD) $*" >> $O/commands.txt
   "$@"; local rc=$?
