@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         import torch
 
-        from rl.train import load_agent
+        from rl.agent_io import load_agent
 
         torch.set_num_threads(args.threads)
         torch_agent, _ = load_agent(DEFAULT_CHECKPOINT)

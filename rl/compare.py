@@ -159,7 +159,7 @@ def main(argv=None) -> int:
     import torch
 
     from rl.solver import DEFAULT_CHECKPOINT
-    from rl.train import load_agent
+    from rl.agent_io import load_agent
 
     torch.set_num_threads(a.threads)
     agent, args = load_agent(a.model or DEFAULT_CHECKPOINT)

@@ -333,7 +333,7 @@ class HybridSolver:
             raise RuntimeError("no numpy policy and no time to import torch")
         import torch
 
-        from rl.train import load_agent
+        from rl.agent_io import load_agent
 
         torch.set_num_threads(1)  # CP-SAT and local search share the 2-core machine
         agent, args = load_agent(self.checkpoint)

@@ -1,6 +1,7 @@
 """IPPO: PPO with the paper's improvements, each behind a flag (CleanRL ``ppo.py`` style).
 
-``hybrid-sched train --config FILE --out RUN_DIR [--resume]``. With every flag
+``hybrid-sched train --config FILE --out RUN_DIR [--resume]`` (or ``python -m rl.train_cli``;
+the command line lives in :mod:`rl.train_cli`, loading a trained model in :mod:`rl.agent_io`). With every flag
 off (``structured_reward``, ``dynamic_penalty``, ``kl_correction``,
 ``global_state``) this is plain masked PPO on the objective-difference reward.
 
@@ -29,7 +30,6 @@ checkpoint holds weights, Adam state, multipliers and every RNG state, so
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import json
@@ -450,31 +450,3 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
             optimizer.step()
             acc = hit.float().mean()
     return {"bc/decisions": n, "bc/cross_entropy": float(ce.item()), "bc/accuracy": float(acc.item())}
-
-
-def load_agent(stem: str | Path) -> tuple[Agent, Args]:
-    """The policy and training config of a checkpoint (safetensors + JSON, never pickle)."""
-    tensors, meta = load_checkpoint(stem)
-    args = args_from_dict(meta.get("config", {}), str(stem))
-    agent = Agent(args.policy_config())
-    try:
-        agent.load_state_dict(model_state(tensors))
-    except RuntimeError as exc:
-        raise InputError(f"checkpoint: weights do not fit the config ({exc})", str(stem)) from None
-    agent.eval()
-    return agent, args
-
-
-# -- command line --------------------------------------------------------------------------
-def main(argv=None) -> int:
-    """``python -m rl.train --config FILE --out DIR``."""
-    from rl.train_cli import add_train_arguments, cmd_train
-
-    p = argparse.ArgumentParser(prog="python -m rl.train", description=__doc__.splitlines()[0])
-    add_train_arguments(p)
-    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
-    return cmd_train(p.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

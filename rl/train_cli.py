@@ -1,10 +1,16 @@
-"""``hybrid-sched train``: its arguments and entry point, without importing torch at parse time."""
+"""``hybrid-sched train``: its arguments and entry point, without importing torch at parse time.
+
+``python -m rl.train_cli --config FILE --out DIR`` runs the same command without the
+``hybrid-sched`` front end. The trainer (:mod:`rl.train`) never imports this module back.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import logging
+import sys
 from pathlib import Path
 
 from hybrid_sched.errors import InputError
@@ -35,3 +41,19 @@ def cmd_train(a: argparse.Namespace) -> int:
     stem = train(args, a.out, resume=a.resume, progress=not a.no_progress)
     print(json.dumps({"model": str(stem) + ".safetensors", "run": str(a.out)}))
     return 0
+
+
+def main(argv=None) -> int:
+    """``python -m rl.train_cli --config FILE --out DIR``."""
+    p = argparse.ArgumentParser(prog="python -m rl.train_cli", description="Train the IPPO dispatch policy.")
+    add_train_arguments(p)
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
+    try:
+        return cmd_train(p.parse_args(argv))
+    except InputError as exc:
+        print(f"rl.train_cli: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -24,7 +24,7 @@ from rl import np_policy
 from rl.np_policy import NEG, NumpyAgent, load_policy
 from rl.policy import Agent, obs_to_tensors
 from rl.solver import DEFAULT_CHECKPOINT
-from rl.train import load_agent
+from rl.agent_io import load_agent
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -13,7 +13,8 @@ import torch
 
 from hybrid_sched.errors import InputError
 from rl.checkpoint import CheckpointError, load_checkpoint
-from rl.train import Args, TrainingDivergedError, args_from_dict, load_agent, train
+from rl.agent_io import load_agent
+from rl.train import Args, TrainingDivergedError, args_from_dict, train
 
 TINY = {"total_timesteps": 192, "num_envs": 4, "num_steps": 24, "num_minibatches": 2, "update_epochs": 2,
         "pool_size": 8, "eval_every": 0, "d_model": 16, "num_heads": 2, "num_layers": 1, "max_agvs": 5,
