@@ -231,9 +231,11 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
         + con.mu * penalty
     )
     # Tasks per hour of makespan; null when T_max is 0 (or so close to 0, e.g.
-    # a subnormal available_at, that the rate is not a finite float).
-    hours = t_max * ci.seconds_per_time_unit / 3600.0
-    throughput = num_served / hours if hours > 0 else None
+    # a subnormal available_at, that the rate is not a finite float). Divided by
+    # T_max in seconds, not hours: T_max / 3600 underflows to 0 for a subnormal
+    # T_max, which would turn 0 tasks per hour into null.
+    seconds = t_max * ci.seconds_per_time_unit
+    throughput = num_served * 3600.0 / seconds if seconds > 0 else None
     if throughput is not None and not math.isfinite(throughput):
         throughput = None
 

@@ -16,10 +16,11 @@ from __future__ import annotations
 import json
 import math
 from collections import deque
+from fractions import Fraction
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from hybrid_sched.compiled import compile_instance
@@ -27,7 +28,7 @@ from hybrid_sched.evaluator import HARD_TOLERANCE, evaluate, routes_from_ids
 from hybrid_sched.instance import instance_to_dict, load_instance, parse_instance
 from hybrid_sched.schema import METRIC_NAMES
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXPECTED_FILES = sorted(EXAMPLES.glob("ex-*.expected.json"))
 REL = 1e-9
 
@@ -140,6 +141,22 @@ def _oracle_distances(doc: dict) -> dict[str, dict[str, float]]:
     return d
 
 
+def _exact_ratio(num: Fraction, den: Fraction, zero):
+    """``num / den`` in exact rationals, rounded once to a float; ``zero`` when ``den`` is 0.
+
+    Float division would be wrong at the edges the format allows: ``T_avg`` and
+    ``T_max`` converted to hours underflow to 0 for a subnormal ``available_at``
+    (5e-324), and the rate then overflows. A ratio beyond the largest float is
+    not a number the solution file can hold (JSON has no Infinity): ``None``.
+    """
+    if den == 0:
+        return zero
+    try:
+        return float(Fraction(num) / Fraction(den))
+    except OverflowError:
+        return None
+
+
 def oracle(doc: dict, orders: list[list[str]]) -> dict:
     """Spec sections 3-4 for task-id orders per AGV: times, figures, violations."""
     dist = _oracle_distances(doc)
@@ -216,15 +233,15 @@ def oracle(doc: dict, orders: list[list[str]]) -> dict:
     metrics = {
         "makespan": t_max,
         "mean_agv_completion": t_avg,
-        "balance_ratio": 1.0 if t_max == 0 and t_avg == 0 else t_max / t_avg,
+        "balance_ratio": _exact_ratio(n_agvs * Fraction(t_max), sum(map(Fraction, finish)), zero=1.0),
         "mean_completion": mean_completion,
         "mean_tardiness": sum(tard.values()) / len(tasks),
         "tardiness_penalty": j_pen,
         "distance": total_dist,
         "penalty": p,
         "objective": w_make * t_max + w_comp * mean_completion + w_dist * total_dist + j_pen + mu * p,
-        "throughput_per_hour": (len(served) / (t_max * UNIT_S[doc.get("time_unit", "s")] / 3600.0)
-                                if t_max > 0 else None),
+        "throughput_per_hour": _exact_ratio(3600 * len(served), Fraction(t_max) * Fraction(UNIT_S[doc.get("time_unit", "s")]),
+                                            zero=None),
     }
     return {"times": times, "finish": finish, "distance": travelled, "metrics": metrics,
             "violations": sorted(violations, key=repr)}
@@ -346,6 +363,50 @@ def doc_and_orders(draw, kind: str | None = None, partial: bool = False):
     return doc, orders
 
 
+# --- pinned examples: the edges of the legal range (checked on every run, before the drawn ones) ------
+
+
+def _pinned(name: str, agvs: list[dict], tasks: list[dict], orders: list[list[str]], **extra) -> tuple:
+    """A euclidean instance dict on the 1 x 1 square (p0 .. p3) and its task-id orders."""
+    nodes = [{"id": f"p{i}", "x": float(i % 2), "y": float(i // 2)} for i in range(4)]
+    doc = {"format": "hybrid-sched/instance@1", "name": name, "map": {"metric": "euclidean", "nodes": nodes},
+           "agvs": agvs, "tasks": tasks, **extra}
+    return doc, orders
+
+
+# The draw that made the old oracle fail in about 2 of 3 runs: available_at = 5e-324 (the smallest
+# subnormal) and nothing to travel, so T_max = 5e-324 and T_max in hours underflows to 0.
+SUBNORMAL_MAKESPAN = _pinned("subnormal-makespan", [{"id": "a", "start": "p0", "available_at": 5e-324}],
+                             [{"id": "t0", "pickup": "p0", "delivery": "p0"}], [["t0"]])
+SUBNORMAL_IDLE = _pinned("subnormal-idle", [{"id": "a", "start": "p0", "available_at": 5e-324}],
+                         [{"id": "t0", "pickup": "p0", "delivery": "p1"}], [[]])
+# T_avg = 5e-324 / 3 underflows to 0 while T_max does not: T_max / T_avg is 3, not a division by 0.
+SUBNORMAL_AVERAGE = _pinned("subnormal-average",
+                            [{"id": "a", "start": "p0", "available_at": 5e-324}, {"id": "b", "start": "p1"},
+                             {"id": "c", "start": "p2"}],
+                            [{"id": "t0", "pickup": "p0", "delivery": "p0"}], [["t0"], [], []],
+                            time_unit="min")
+# Every number at the top of the legal range (schema.MAX_MAGNITUDE, MIN_SPEED): huge times, tiny rates.
+LARGE_VALUES = _pinned("large-values",
+                       [{"id": "slow", "start": "p0", "speed": 1e-6, "available_at": 1e9, "max_distance": 1.0},
+                        {"id": "fast", "start": "p3", "speed": 1e9, "available_at": 1e9}],
+                       [{"id": f"t{j}", "pickup": f"p{j}", "delivery": f"p{3 - j}", "release": 1e9, "due": 1e9,
+                         "pickup_service": 1e9, "delivery_service": 1e9, "weight": 1e9} for j in range(3)],
+                       [["t0", "t1"], ["t2"]], time_unit="h",
+                       objective={"makespan": 1e9, "mean_completion": 1e9, "distance": 1e9,
+                                  "tardiness": {"alpha": 1e9, "k": 3.0}},
+                       constraints={"zeta": 1.0, "balance": "soft", "deadlines": "hard", "return_to_start": True,
+                                    "penalty": {"mu": 1e9, "a": 2.0, "b": 2.0}})
+FULL_EXAMPLES = {"euclidean": [SUBNORMAL_MAKESPAN, SUBNORMAL_AVERAGE, LARGE_VALUES]}
+PARTIAL_EXAMPLES = [SUBNORMAL_MAKESPAN, SUBNORMAL_IDLE, SUBNORMAL_AVERAGE, LARGE_VALUES]
+
+
+def _with_examples(test, cases):
+    for case in cases:
+        test = example(case)(test)
+    return test
+
+
 def _check_against_oracle(doc: dict, orders: list[list[str]]) -> None:
     ci = compile_instance(parse_instance(doc, "random"))
     ev = evaluate(ci, routes_from_ids(ci, orders))
@@ -373,11 +434,15 @@ def test_evaluator_matches_the_oracle_on_full_plans(kind):
     def check(case):
         _check_against_oracle(*case)
 
-    check()
+    _with_examples(check, FULL_EXAMPLES.get(kind, []))()
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(doc_and_orders(partial=True))
+@example(SUBNORMAL_MAKESPAN)
+@example(SUBNORMAL_IDLE)
+@example(SUBNORMAL_AVERAGE)
+@example(LARGE_VALUES)
 def test_evaluator_matches_the_oracle_on_partial_plans(case):
     """Unserved tasks: assignment penalty |h|^b, one 'assignment' violation each, NaN times."""
     _check_against_oracle(*case)
