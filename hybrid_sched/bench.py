@@ -78,6 +78,7 @@ from pathlib import Path  # noqa: E402
 from typing import Any, Iterable, Sequence  # noqa: E402
 
 from hybrid_sched.errors import InputError  # noqa: E402
+from hybrid_sched.references import Reference, read_reference_table  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -542,73 +543,9 @@ def _finish(r: _Running, elapsed: float) -> dict:
 
 # -- the summary -----------------------------------------------------------------
 
-@dataclass(frozen=True)
-class Reference:
-    """Reference values of an instance: best known objective and proven optimum."""
-
-    best_known: float | None = None
-    optimal: float | None = None
-
-
-_FLAG_TRUE = {"true", "yes", "1", "y", "t", "optimal"}
-_FLAG_FALSE = {"false", "no", "0", "n", "f", ""}
-
-
 def read_reference(path: str) -> dict[str, Reference]:
-    """A reference table: CSV with ``instance`` and ``best_known`` and/or ``optimal_objective``.
-
-    A column ``optimal`` holds either a flag (true/false, yes/no, 1/0: the
-    best known value is proven optimal) or the optimal objective itself.
-    Empty cells, ``infeasible`` and ``n/a`` mean no value.
-
-    Raises
-    ------
-    InputError
-        When the file cannot be read, lacks the columns or holds a bad number.
-    """
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-            fields = [f.strip() for f in (rows and rows[0].keys()) or []]
-    except OSError as exc:
-        raise InputError(f"--reference: cannot read: {exc.strerror}", path) from None
-    except csv.Error as exc:
-        raise InputError(f"--reference: bad CSV: {exc}", path) from None
-    if not rows:
-        return {}
-    if "instance" not in fields or not ({"best_known", "optimal_objective", "optimal"} & set(fields)):
-        raise InputError(f"--reference: needs columns instance and best_known or optimal_objective (got {fields})",
-                         path)
-
-    def num(row: dict, col: str, n: int) -> float | None:
-        text = (row.get(col) or "").strip()
-        if text.lower() in ("", "infeasible", "n/a", "na", "none", "null", "-"):
-            return None
-        try:
-            value = float(text)
-        except ValueError:
-            raise InputError(f"--reference: row {n}, {col}: expected a number, got {text!r}", path) from None
-        if not math.isfinite(value):
-            raise InputError(f"--reference: row {n}, {col}: must be finite, got {text!r}", path)
-        return value
-
-    out: dict[str, Reference] = {}
-    for n, raw in enumerate(rows, 2):
-        row = {(k or "").strip(): v for k, v in raw.items()}
-        name = (row.get("instance") or "").strip()
-        if not name:
-            raise InputError(f"--reference: row {n}, instance: empty", path)
-        best = num(row, "best_known", n)
-        opt = num(row, "optimal_objective", n)
-        flag = (row.get("optimal") or "").strip().lower()
-        if flag in _FLAG_TRUE:
-            opt = opt if opt is not None else best
-        elif flag not in _FLAG_FALSE and "optimal" in row:
-            opt = num(row, "optimal", n)
-        if best is None:
-            best = opt
-        out[name] = Reference(best, opt)
-    return out
+    """A ``--reference`` table: :func:`hybrid_sched.references.read_reference_table` (the one reader)."""
+    return read_reference_table(path)
 
 
 def _merge_references(tables: Iterable[dict[str, Reference]]) -> dict[str, Reference]:

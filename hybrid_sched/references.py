@@ -32,6 +32,12 @@ format of :mod:`hybrid_sched.bench`) and writes one row per instance file of
 
 A record belongs to an instance when its ``instance_file`` is the instance's
 file name without ``.json`` and its ``suite`` is the suite folder's name.
+
+Reading tables: :func:`read_reference_table` is the one reader of every table
+of reference values (these ``reference.csv`` files, the ``optima.csv`` files of
+``instances/tiny`` and ``instances/small``, a bench ``--reference`` file);
+:func:`read_optima` keeps only the proven optima. The bench, ``rl.compare``,
+``solvers.mip --check`` and the analysis scripts under ``benchmarks/`` call it.
 """
 
 from __future__ import annotations
@@ -43,9 +49,10 @@ import logging
 import math
 import os
 import sys
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from hybrid_sched.errors import InputError
 
@@ -75,6 +82,110 @@ class Found:
     def by(self) -> str:
         """``solver@T`` (T in seconds, as in the results key)."""
         return f"{self.solver}@{self.time_limit_s:g}s"
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference values of an instance.
+
+    Attributes
+    ----------
+    best_known
+        The best known objective (the optimum when it is proven); None: none known.
+    optimal
+        The proven optimal objective; None: not proven (or no schedule exists).
+    infeasible
+        True when the table says the instance is proven infeasible (``status`` column).
+    """
+
+    best_known: float | None = None
+    optimal: float | None = None
+    infeasible: bool = False
+
+
+_FLAG_TRUE = {"true", "yes", "1", "y", "t", "optimal"}
+_FLAG_FALSE = {"false", "no", "0", "n", "f", ""}
+_NO_VALUE = {"", "infeasible", "n/a", "na", "none", "null", "-"}
+_PROVEN_STATUSES = {"optimal", "infeasible"}
+
+
+def read_reference_table(path: str | os.PathLike) -> dict[str, Reference]:
+    """The reference values of a CSV table, by instance name (the one reader of such tables).
+
+    Columns: ``instance`` and at least one of ``best_known``, ``optimal_objective``
+    and ``optimal``; every other column is ignored, and lines starting with ``#``
+    are comments. ``optimal`` holds either a flag (true/false, yes/no, 1/0: the
+    best known value is proven optimal) or the optimal objective itself. An
+    optional ``status`` column (``optimal``, ``infeasible``, or anything else)
+    qualifies ``optimal_objective``: with ``infeasible`` the instance is proven
+    infeasible, with another status the value is only a best known one. Empty
+    cells, ``infeasible`` and ``n/a`` mean no value. Reads ``reference.csv``
+    (written by :func:`write_rows`), the suites' ``optima.csv`` and the bench's
+    ``--reference`` files alike.
+
+    Raises
+    ------
+    InputError
+        When the file cannot be read, lacks the columns, names an instance twice
+        or holds a value that is not a finite number (naming the row and the column).
+    """
+    source = str(path)
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            lines = [ln for ln in fh if not ln.startswith("#")]
+        reader = csv.DictReader(lines)
+        fields = [(f or "").strip() for f in (reader.fieldnames or [])]
+        rows = list(reader)
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", source) from None
+    except (csv.Error, UnicodeDecodeError) as exc:
+        raise InputError(f"bad CSV: {exc}", source) from None
+    if not fields:
+        return {}
+    if "instance" not in fields or not ({"best_known", "optimal_objective", "optimal"} & set(fields)):
+        raise InputError(f"needs columns instance and best_known, optimal_objective or optimal (got {fields})",
+                         source)
+
+    def num(row: dict, col: str, n: int) -> float | None:
+        text = (row.get(col) or "").strip()
+        if text.lower() in _NO_VALUE:
+            return None
+        try:
+            value = float(text)
+        except ValueError:
+            raise InputError(f"row {n}, {col}: expected a number, got {text!r}", source) from None
+        if not math.isfinite(value):
+            raise InputError(f"row {n}, {col}: must be finite, got {text!r}", source)
+        return value
+
+    out: dict[str, Reference] = {}
+    for n, raw in enumerate(rows, 2):
+        row = {(k or "").strip(): v for k, v in raw.items()}
+        name = (row.get("instance") or "").strip()
+        if not name:
+            raise InputError(f"row {n}, instance: empty", source)
+        if name in out:
+            raise InputError(f"row {n}, instance: {name!r} given twice", source)
+        best = num(row, "best_known", n)
+        opt = num(row, "optimal_objective", n)
+        status = (row.get("status") or "").strip().lower()
+        infeasible = status == "infeasible"
+        if status and status not in _PROVEN_STATUSES and opt is not None:
+            best, opt = (best if best is not None else opt), None  # a value without a proof
+        flag = (row.get("optimal") or "").strip().lower()
+        if flag in _FLAG_TRUE:
+            opt = opt if opt is not None else best
+        elif flag not in _FLAG_FALSE and "optimal" in row:
+            opt = num(row, "optimal", n)
+        if best is None:
+            best = opt
+        out[name] = Reference(best, opt, infeasible)
+    return out
+
+
+def read_optima(path: str | os.PathLike) -> dict[str, float]:
+    """The proven optima of a reference table (:func:`read_reference_table`), by instance name."""
+    return {name: ref.optimal for name, ref in read_reference_table(path).items() if ref.optimal is not None}
 
 
 def _close(a: float, b: float) -> bool:
@@ -240,8 +351,7 @@ def reference_rows(records: Iterable[tuple[str, dict[str, Any]]], suite_dir: str
         lb: Found | None = None
         if bounds:
             high = max(f.value for f in bounds)
-            lb = sorted((f for f in bounds if _close(f.value, high)),
-                        key=lambda f: (f.time_limit_s, f.solver, f.source))[0]
+            lb = min((f for f in bounds if _close(f.value, high)), key=lambda f: (f.time_limit_s, f.solver, f.source))
             row.update(solver_bound=repr(lb.value), solver_bound_by=lb.by, solver_bound_source=lb.source)
         else:
             row.update(solver_bound_by=NONE_PROVEN)

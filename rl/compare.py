@@ -5,7 +5,7 @@ prints, per suite, the mean objective of the rule, of the greedy policy and
 of the best of ``samples`` sampled schedules (plus the greedy one), the
 relative difference of the means, the per-instance win/tie/loss count of greedy
 against the rule, and the mean gap to the proven optima of
-``SUITE_DIR/optima.csv`` (else ``cpsat_proofs.csv``) where it exists. One JSON document on stdout; a
+``SUITE_DIR/optima.csv`` where it exists. One JSON document on stdout; a
 markdown table on stderr. Every objective comes from the evaluator.
 """
 
@@ -25,26 +25,14 @@ PAPER_FIGURES = ("mean_completion", "penalty", "mean_tardiness")
 
 
 def read_optima(folder: Path) -> dict[str, float]:
-    """Proven optima by instance name from ``optima.csv`` (else ``cpsat_proofs.csv``) of a suite.
+    """Proven optima by instance name from the suite's ``optima.csv`` ({} without one).
 
-    Rows need ``instance`` (or ``name``) and ``optimal_objective`` (or ``optimum``, ``objective``); a
-    ``status`` column, when present, must say ``optimal``. ``#`` lines are comments.
+    Read by :func:`hybrid_sched.references.read_optima`, the one reader of reference tables.
     """
-    for fname in ("optima.csv", "cpsat_proofs.csv"):
-        table = Path(folder) / fname
-        if not table.is_file():
-            continue
-        out: dict[str, float] = {}
-        with open(table, newline="", encoding="utf-8") as fh:
-            lines = [ln for ln in fh if not ln.startswith("#")]
-        for row in csv.DictReader(lines):
-            name = row.get("instance") or row.get("name")
-            status = (row.get("status") or "optimal").strip()
-            value = row.get("optimal_objective") or row.get("optimum") or row.get("objective")
-            if name and value and status == "optimal":
-                out[name] = float(value)
-        return out
-    return {}
+    from hybrid_sched.references import read_optima as read_table_optima
+
+    table = Path(folder) / "optima.csv"
+    return read_table_optima(table) if table.is_file() else {}
 
 
 def compare_suite(agent, args, folder: Path, samples: int, seed: int) -> dict:

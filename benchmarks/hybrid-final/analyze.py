@@ -23,7 +23,6 @@ No figure is typed in by hand: the markdown report quotes this output.
 
 from __future__ import annotations
 
-import csv
 import json
 import sys
 from collections import defaultdict
@@ -45,8 +44,9 @@ def _valid(rec: dict) -> bool:
 
 
 def small(records: list[dict], suite: str = "small") -> None:
-    opt = {r["instance"]: float(r["optimal_objective"])
-           for r in csv.DictReader(open(ROOT / "instances" / suite / "optima.csv")) if r.get("optimal_objective")}
+    from hybrid_sched.references import read_optima
+
+    opt = read_optima(ROOT / "instances" / suite / "optima.csv")
     by = defaultdict(list)
     for r in records:
         if _valid(r) and r["instance"] in opt:

@@ -9,10 +9,10 @@ import json
 
 import pytest
 
-from hybrid_sched.bench import read_reference
 from hybrid_sched.errors import InputError
 from hybrid_sched.instance import load_instance
-from hybrid_sched.references import main, read_records, reference_rows, single_task_bound
+from hybrid_sched.references import (Reference, main, read_optima, read_records, read_reference_table,
+                                     reference_rows, single_task_bound)
 
 INSTANCE = {"format": "hybrid-sched/instance@1", "name": "{name}", "map": {"grid": ["..."]},
             "agvs": [{"id": "a", "start": "r0c0"}],
@@ -83,7 +83,7 @@ def test_command_writes_a_bench_reference_table(layout, tmp_path, capsys):
     assert "3 instances, 2 with a solver's lower bound, 1 proven optimal" in capsys.readouterr().err
     with open(out, newline="") as fh:
         assert [r["instance"] for r in csv.DictReader(fh)] == ["i1", "i2", "i3"]
-    ref = read_reference(str(out))  # the table doubles as a --reference file of the bench
+    ref = read_reference_table(out)  # the table doubles as a --reference file of the bench
     assert ref["i1"].best_known == 100.0 and ref["i1"].optimal is None
     assert ref["i2"].optimal == 50.0 and ref["i3"].best_known is None
     with open(out, newline="") as fh:
@@ -103,11 +103,12 @@ def test_single_task_bound_by_hand_and_where_it_decides(layout):
     assert rows["i1"]["lower_bound_by"] == "single-task bound" and rows["i1"]["optimal"] == "yes"
 
 
-EXAMPLES = sorted(glob.glob(str(Path(__file__).resolve().parents[2] / "data" / "spec_examples" / "*.expected.json")))
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = sorted(glob.glob(str(ROOT / "tests" / "data" / "spec_examples" / "*.expected.json")))
 
 
-@pytest.mark.skipif(not EXAMPLES, reason="spec examples not present")
 def test_single_task_bound_never_exceeds_a_known_optimum():
+    assert EXAMPLES, "tests/data/spec_examples holds the spec's examples"
     checked = 0
     for exp in EXAMPLES:
         with open(exp) as fh:
@@ -129,3 +130,74 @@ def test_bad_inputs(layout, tmp_path, capsys):
         read_records(results)
     assert main([str(results), "--suite", str(suite)]) == 2
     assert "line 2" in capsys.readouterr().err
+
+
+# -- the one reader of reference tables ------------------------------------------------------------
+
+def test_reader_column_spellings(tmp_path):
+    """optima.csv (optimal_objective + status), reference.csv (best_known + optimal flag), comments."""
+    f = tmp_path / "optima.csv"
+    f.write_text("# made by hand\ninstance,num_tasks,status,optimal_objective,command\n"
+                 "a,3,optimal,71.0,x\nb,2,infeasible,,y\nc,4,feasible,80.5,z\n")
+    assert read_reference_table(f) == {"a": Reference(71.0, 71.0), "b": Reference(None, None, infeasible=True),
+                                       "c": Reference(80.5, None)}  # c: a value without a proof
+    assert read_optima(f) == {"a": 71.0}
+    f.write_text("instance,best_known,optimal\na,10,yes\nb,12,no\nc,7,6.5\nd,,\n")
+    assert read_reference_table(str(f)) == {"a": Reference(10.0, 10.0), "b": Reference(12.0, None),
+                                            "c": Reference(7.0, 6.5), "d": Reference()}
+    f.write_text("")
+    assert read_reference_table(f) == {}
+
+
+@pytest.mark.parametrize("text, message", [
+    ("name,value\na,1\n", "needs columns instance"),
+    ("instance,best_known\na,fast\n", "row 2, best_known: expected a number"),
+    ("instance,best_known\na,1\nb,inf\n", "row 3, best_known: must be finite"),
+    ("instance,optimal_objective\na,1\na,2\n", "row 3, instance: 'a' given twice"),
+    ("instance,best_known\n,1\n", "row 2, instance: empty"),
+])
+def test_reader_names_the_file_row_and_column(tmp_path, text, message):
+    f = tmp_path / "bad.csv"
+    f.write_text(text)
+    with pytest.raises(InputError, match=message) as err:
+        read_reference_table(f)
+    assert str(err.value).startswith(str(f))
+    with pytest.raises(InputError, match="cannot read"):
+        read_reference_table(tmp_path / "missing.csv")
+
+
+def test_every_shipped_table_reads():
+    """The suites' optima.csv and reference.csv files, through the one reader."""
+    tiny = read_reference_table(ROOT / "instances" / "tiny" / "optima.csv")
+    assert len(tiny) == 24 and sum(r.optimal is not None for r in tiny.values()) == 22
+    assert sorted(n for n, r in tiny.items() if r.infeasible) == ["tiny-23-wh-t2a3-infeasible-balance",
+                                                                   "tiny-24-graph-t4a2-infeasible-due"]
+    assert len(read_optima(ROOT / "instances" / "small" / "optima.csv")) == 22
+    for suite in ("medium", "large", "warehouse"):
+        path = ROOT / "instances" / suite / "reference.csv"
+        table = read_reference_table(path)
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert sorted(table) == sorted(r["instance"] for r in rows)
+        for r in rows:
+            assert (table[r["instance"]].optimal is not None) == (r["optimal"] == "yes"), (suite, r["instance"])
+
+
+@pytest.mark.parametrize("suite", ["medium", "large", "warehouse"])
+def test_shipped_reference_tables_match_the_committed_runs(suite):
+    """Each reference.csv is what ``python -m hybrid_sched.references benchmarks --suite ...`` builds now.
+
+    Compares every column a solver record decides (the single-task bound needs the instances compiled and is
+    held by the tests above), so a run added to benchmarks/ without a rebuild, or a value no committed run
+    holds, fails here.
+    """
+    rows = reference_rows(read_records(ROOT / "benchmarks"), ROOT / "instances" / suite, relative_to=ROOT)
+    with open(ROOT / "instances" / suite / "reference.csv", newline="") as fh:
+        shipped = {r["instance"]: r for r in csv.DictReader(fh)}
+    assert sorted(shipped) == sorted(r["instance"] for r in rows)
+    for r in rows:
+        s = shipped[r["instance"]]
+        for col in ("best_known", "best_found_by", "best_ties", "best_source", "solver_bound", "solver_bound_by",
+                    "solver_bound_source", "records"):
+            assert str(r[col]) == s[col], (suite, r["instance"], col)
+        assert s["single_task_bound"] != "" and float(s["lower_bound"]) >= float(s["single_task_bound"])
