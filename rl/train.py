@@ -134,7 +134,7 @@ def evaluate_grouped(agent: Agent, obs: dict[str, torch.Tensor], action: torch.T
     summation order (a test holds them together), with a fraction of the
     attention and feed-forward work when the instances differ in size (the
     training pool has 3-20 tasks): on a 2,000-sample minibatch of the ``mix``
-    pool, forward + backward took 0.78 s instead of 1.22 s (rl/results/training.md).
+    pool, forward + backward took 0.78 s instead of 1.22 s (benchmarks/rl/training.md).
     """
     n_task = obs["task_mask"].sum(1)
     n_agv = obs["agv_mask"].sum(1)

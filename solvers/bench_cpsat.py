@@ -2,8 +2,8 @@
 
 Usage::
 
-    python -m solvers.bench_cpsat instances/small --time-limit 60 --out instances/small/cpsat_proofs.csv
-    python -m solvers.bench_cpsat --from instances/small/cpsat_proofs.csv --optima instances/small/optima.csv
+    python -m solvers.bench_cpsat instances/small --time-limit 60 --out benchmarks/cpsat-small/cpsat_proofs.csv
+    python -m solvers.bench_cpsat --from benchmarks/cpsat-small/cpsat_proofs.csv --optima instances/small/optima.csv
 
 Every ``*.json`` instance of the folder (sorted by name) is solved once by
 :class:`solvers.cpsat.CpSatSolver`; one CSV row per instance is written (and
