@@ -737,6 +737,7 @@ class _Model:
                           _frac(obj.mean_completion) / (n * ts)))
         dist_expr = None
         self.D: list = []
+        d_max = int(sc.d_empty.max(axis=(0, 1)).sum() + sc.d_loaded.sum() + m * sc.d_ret.max()) + 1
         if obj.distance > 0 or self.range_on:
             self.D = []
             for a in range(m):
@@ -744,9 +745,14 @@ class _Model:
                         for i in range(-1, n) for j in range(n) if i != j)
                 if ret_on:
                     e = e + sum(int(sc.d_ret[a, j]) * x[a, j, n] for j in range(n))
-                self.D.append(e)
+                # a variable, not the sum itself: an add_max_equality over a weighted sum of
+                # literals makes CP-SAT's presolve (PropagateAndReduceLinMax) build the exact
+                # domain of the sum, up to 2^(arcs) intervals (8.5 GB and no return on
+                # tests/data/repro/hard-balance-8-tasks.json)
+                d_var = md.new_int_var(0, d_max, f"D[{a}]")
+                md.add(d_var == e)
+                self.D.append(d_var)
             dist_expr = sum(self.D)
-        d_max = int(sc.d_empty.max(axis=(0, 1)).sum() + sc.d_loaded.sum() + m * sc.d_ret.max()) + 1
         if obj.distance > 0:
             terms.append((obj.distance / ds, dist_expr, d_max, "distance", _frac(obj.distance) / ds))
 
@@ -778,7 +784,10 @@ class _Model:
                 cap = min(g_max, math.ceil(g_cap * unit) + 2)
                 self.narrowed = self.narrowed or cap < g_max
             g = md.new_int_var(0, cap, "balance_excess")
-            md.add_max_equality(g, [self.zd * m * tmax - self.zn * sum(T), 0])
+            # the signed excess as its own variable (see D[a] above: no sum inside a max)
+            signed = md.new_int_var(-self.zn * m * H, self.zd * m * H, "balance_signed_excess")
+            md.add(signed == self.zd * m * tmax - self.zn * sum(T))
+            md.add_max_equality(g, [signed, 0])
             self.errors.append(("balance", (1 + con.zeta) * sc.delta_t + self.zeta_err * H / ts, con.a, con.mu))
             pw, pmax = self._power(g, cap, con.a, "balance")
             terms.append((con.mu / unit**con.a, pw, pmax, "balance",

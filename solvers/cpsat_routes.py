@@ -384,7 +384,12 @@ def solve_master(ci: CompiledInstance, columns: list[list[Column]], groups: list
         g_hi = min(zd * m * t_hi_all, math.ceil(g_cap_real * unit) + 1)
         if con.a == 1:
             g = md.new_int_var(0, g_hi, "excess")
-            md.add_max_equality(g, [excess, 0])
+            # the signed excess as its own variable: an add_max_equality over a weighted sum of
+            # column literals makes CP-SAT's presolve build the exact domain of the sum
+            # (exponential in the literals)
+            signed = md.new_int_var(-zn * m * (t_hi_all + 1), zd * m * t_hi_all, "signed_excess")
+            md.add(signed == excess)
+            md.add_max_equality(g, [signed, 0])
             expr += math.floor(con.mu * qc / unit) * g
         elif float(con.a).is_integer():
             k = int(con.a)
