@@ -24,6 +24,14 @@ A giant tour split by ``m - 1`` cut points (the GA's chromosome) becomes this
 form through :func:`labels_from_cuts`; a list of ``routes`` plans through
 :func:`encode_routes`.
 
+The RL vector environment (:class:`rl.env.DispatchVectorEnv`) steps many
+instances at once, one padded slot each; :func:`serve_slots` (one step of the
+recurrence, :func:`hybrid_sched.evaluator.serve` per slot) and
+:func:`slot_partial_objective` (the objective of each slot's partial plan
+without the unserved-task term) are the same twin in that layout
+(``tests/hybrid_sched/test_batch_eval.py`` holds them equal to the evaluator
+on random partial plans).
+
 Benchmark (throughput against the plain evaluator on a 50-task instance)::
 
     python -m hybrid_sched.batch_eval --bench
@@ -42,12 +50,10 @@ from typing import Sequence
 import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
-from hybrid_sched.evaluator import HARD_TOLERANCE
+from hybrid_sched.evaluator import HARD_TOLERANCE, balance_gap, range_overrun, tardiness
 from hybrid_sched.schema import METRIC_NAMES  # the figures of spec section 4, one array each
 
 logger = logging.getLogger(__name__)
-
-
 
 
 @dataclass(frozen=True)
@@ -298,10 +304,7 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
         mean_completion = np.divide(safe.sum(axis=1), num_served, out=np.zeros(B), where=num_served > 0)
 
     due = ci.due
-    has_due = served & np.isfinite(due)[None, :]
-    tard = np.zeros((B, n))
-    diff = np.where(has_due, np.where(served, completion, 0.0) - np.where(np.isfinite(due), due, 0.0), 0.0)
-    tard[has_due] = np.maximum(0.0, diff[has_due])
+    tard = tardiness(completion, due[None, :])
     mean_tardiness = tard.mean(axis=1) if n else np.zeros(B)
     if con.deadlines == "off":
         tardiness_penalty = np.zeros(B)
@@ -314,7 +317,7 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
 
     # Penalty degree P (spec section 4), terms added in the evaluator's order.
     penalty = np.zeros(B)
-    g_balance = t_max - con.zeta * t_avg
+    g_balance = balance_gap(t_max, t_avg, con.zeta)
     if con.balance == "soft":
         over_b = g_balance > 0
         penalty[over_b] = penalty[over_b] + g_balance[over_b] ** con.a
@@ -335,9 +338,9 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
         + tardiness_penalty
         + con.mu * penalty
     )
-    hours = t_max * ci.seconds_per_time_unit / 3600.0
+    seconds = t_max * ci.seconds_per_time_unit  # per second of T_max, as the evaluator (hours underflow)
     with np.errstate(divide="ignore", over="ignore"):
-        throughput = np.divide(num_served, hours, out=np.full(B, np.nan), where=hours > 0)
+        throughput = np.divide(num_served * 3600.0, seconds, out=np.full(B, np.nan), where=seconds > 0)
     throughput[~np.isfinite(throughput)] = np.nan  # null, as the evaluator: T_max 0 or rate overflowing
 
     # Hard violations, with the evaluator's tolerances.
@@ -375,6 +378,81 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
 def batch_objective(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> np.ndarray:
     """``(B,)`` objectives of a batch of plans (see :func:`batch_evaluate`)."""
     return batch_evaluate(ci, order, agv).objective
+
+
+# -- the vector environment's slots ----------------------------------------------
+# A slot holds one padded instance: static arrays ``st`` (rl.env.pack, stacked
+# along the batch axis) and the dynamic state ``dyn`` (per AGV: ``t_free``,
+# ``loc``, ``travelled``, ``ntask``; per task: ``served``, ``completion``).
+
+
+def serve_slots(st: dict, dyn: dict, rows: np.ndarray, agv: np.ndarray, task: np.ndarray):
+    """Timing of task ``task[i]`` by AGV ``agv[i]`` in slot ``rows[i]``.
+
+    The recurrence of :func:`hybrid_sched.evaluator.serve`, with the same
+    floating-point operations in the same order.
+
+    Returns
+    -------
+    tuple of arrays
+        ``(pickup_start, arrive_at_pickup, completion, distance)``.
+    """
+    speed = st["speed"][rows, agv]
+    empty = st["dp"][rows, dyn["loc"][rows, agv], task]
+    loaded = st["loaded"][rows, task]
+    arrive = dyn["t_free"][rows, agv] + empty / speed
+    release = st["release"][rows, task]
+    start = np.where(arrive > release, arrive, release)
+    pickup_end = start + st["ps"][rows, task]
+    delivery_start = pickup_end + loaded / speed
+    completion = delivery_start + st["ds"][rows, task]
+    return start, arrive, completion, empty + loaded
+
+
+def slot_partial_objective(st: dict, dyn: dict):
+    """Objective of every slot's partial plan, without the unserved-task term (spec section 4).
+
+    Equal to :func:`hybrid_sched.evaluator.partial_objective` of ``evaluate``
+    on each slot's routes so far.
+
+    Returns
+    -------
+    tuple of arrays
+        ``F`` (B,), the positive balance gap ``max(0, T_max - zeta T_avg)``
+        (B,; 0 with balance off), the range overrun per AGV (B, M) and the
+        tardiness per task (B, N; 0 for unserved tasks).
+    """
+    M = dyn["t_free"].shape[1]
+    B = dyn["t_free"].shape[0]
+    agv_real = np.arange(M)[None, :] < st["m"][:, None]
+    has_route = dyn["ntask"] > 0
+    back_own = st["dback"][np.arange(B)[:, None], dyn["loc"], np.arange(M)[None, :]]  # loc of a -> start of a
+    ret = has_route & (st["rts"][:, None] > 0)
+    finish = np.where(ret, dyn["t_free"] + back_own / st["speed"], dyn["t_free"])
+    finish = np.where(agv_real, finish, -np.inf)
+    dist_a = np.where(ret, dyn["travelled"] + back_own, dyn["travelled"])
+    dist_a = np.where(agv_real, dist_a, 0.0)
+    t_max = finish.max(axis=1)
+    t_avg = np.where(agv_real, finish, 0.0).sum(axis=1) / st["m"]
+
+    comp = dyn["completion"]
+    served = dyn["served"]
+    num_served = served.sum(axis=1)
+    mean_c = np.where(num_served > 0, np.where(served, comp, 0.0).sum(axis=1) / np.maximum(num_served, 1), 0.0)
+    tard = tardiness(np.where(served, comp, np.nan), st["due"])
+    k = st["k"][:, None]
+    j_pen = np.where(tard > 0, st["alpha"][:, None] * st["weight"] * np.where(tard > 0, tard, 1.0) ** k, 0.0)
+    j_pen = j_pen.sum(axis=1) * st["dl_on"]
+
+    gplus = np.maximum(0.0, balance_gap(t_max, t_avg, st["zeta"]))
+    a = st["a"]
+    penalty = np.where(st["bal_on"] > 0, gplus, 0.0) ** a
+    penalty = np.where(st["bal_on"] > 0, penalty, 0.0)
+    over = np.where(agv_real, range_overrun(dist_a, st["maxd"]), 0.0)
+    penalty = penalty + np.where(over > 0, np.where(over > 0, over, 1.0) ** a[:, None], 0.0).sum(axis=1)
+    f = (st["w_mk"] * t_max + st["w_mc"] * mean_c + st["w_d"] * dist_a.sum(axis=1) + j_pen + st["mu"] * penalty)
+    gplus_tracked = np.where(st["bal_track"] > 0, gplus, 0.0)
+    return f, gplus_tracked, over, tard
 
 
 # -- benchmark -----------------------------------------------------------------

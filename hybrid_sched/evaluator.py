@@ -93,6 +93,40 @@ class Evaluation:
         return not self.violations
 
 
+# -- the terms of spec section 4, one definition each ---------------------------------
+# Plain functions of numbers or numpy arrays, so that evaluate(), its batched twin
+# (hybrid_sched.batch_eval) and the RL environment's partial-plan rewards share them.
+
+
+def tardiness(completion, due):
+    """``max(0, C_j - d_j)`` per task; 0 where there is no due time (inf) or the task is unserved (NaN)."""
+    completion = np.asarray(completion, dtype=float)
+    due = np.asarray(due, dtype=float)
+    has = np.isfinite(due) & ~np.isnan(completion)
+    return np.where(has, np.maximum(0.0, np.where(has, completion, 0.0) - np.where(has, due, 0.0)), 0.0)
+
+
+def balance_gap(t_max, t_avg, zeta):
+    """``g = T_max - zeta * T_avg``: priced as ``max(0, g)^a`` when balance is soft, broken when hard and > 0."""
+    return t_max - zeta * t_avg
+
+
+def range_overrun(agv_distance, max_distance):
+    """``max(0, L_a - max_distance_a)`` per AGV (priced as ``overrun^a``)."""
+    return np.maximum(0.0, np.asarray(agv_distance, dtype=float) - max_distance)
+
+
+def unserved_term(num_unserved, b: float) -> float:
+    """The equality term ``|h|^b`` of the unserved tasks (``h`` = their count) in the penalty degree P."""
+    return float(num_unserved) ** b if num_unserved else 0.0
+
+
+def partial_objective(ci: CompiledInstance, ev: Evaluation) -> float:
+    """The objective of ``ev`` without the unserved-task term: the F of a partial plan (RL rewards)."""
+    con = ci.instance.constraints
+    return ev.objective - con.mu * unserved_term(ev.num_unserved, con.b)
+
+
 def _check_routes(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Routes:
     if len(routes) != ci.num_agvs:
         raise ValueError(f"routes has {len(routes)} entries, expected one per AGV ({ci.num_agvs})")
@@ -200,9 +234,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     mean_completion = float(completion[served].mean()) if num_served else 0.0
 
     due = ci.due
-    tard = np.zeros(n)
-    has_due = served & np.isfinite(due)
-    tard[has_due] = np.maximum(0.0, completion[has_due] - due[has_due])
+    tard = tardiness(completion, due)
     mean_tardiness = float(tard.mean())
     if con.deadlines == "off":
         tardiness_penalty = 0.0
@@ -212,7 +244,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
 
     # Penalty degree P (spec section 4): inequalities max(0, g)^a, equalities |h|^b.
     penalty = 0.0
-    g_balance = t_max - con.zeta * t_avg
+    g_balance = balance_gap(t_max, t_avg, con.zeta)
     if con.balance == "soft" and g_balance > 0:
         penalty += g_balance**con.a
     for a in range(m):
@@ -221,7 +253,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
             penalty += over**con.a
     unserved = n - num_served
     if unserved:
-        penalty += float(unserved) ** con.b
+        penalty += unserved_term(unserved, con.b)
 
     objective = (
         obj.makespan * t_max

@@ -36,8 +36,12 @@ Reward
 :class:`DispatchEnv` times every step with :func:`hybrid_sched.evaluator.serve`
 and scores partial plans with :func:`hybrid_sched.evaluator.evaluate`.
 :class:`DispatchVectorEnv` steps hundreds of instances at once with the same
-recurrence in numpy (:mod:`rl.batched`, held equal to the evaluator by a test)
-and scores every finished schedule with :func:`evaluate`; a test holds the two
+recurrence in numpy (:func:`hybrid_sched.batch_eval.serve_slots` and
+:func:`~hybrid_sched.batch_eval.slot_partial_objective`, the evaluator's
+batched twin, held equal to it by a test) and scores every finished schedule
+with :func:`evaluate`. Neither environment writes a formula of the objective:
+tardiness, the balance gap, the range overrun and the partial-plan objective
+come from :mod:`hybrid_sched.evaluator` (or its twin); a test holds the two
 environments equal action by action. Autoreset mode of the vector env:
 ``SAME_STEP`` (a finished slot is reset inside the same ``step``; the returned
 observation is the new episode's first one, the finished episode's figures are
@@ -57,8 +61,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from hybrid_sched.compiled import CompiledInstance
-from hybrid_sched.evaluator import evaluate, serve
-from rl import batched
+from hybrid_sched.batch_eval import serve_slots, slot_partial_objective
+from hybrid_sched.evaluator import balance_gap, evaluate, partial_objective, range_overrun, serve, tardiness
 
 ENV_ID = "hybrid_sched/Dispatch-v0"
 AGV_FEATURES = 10
@@ -230,7 +234,7 @@ def observe(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfi
     own = comp[rows, d]  # (B, N)
     due = st["due"]
     has_due = np.isfinite(due)
-    own_tard = np.where(has_due, np.maximum(0.0, own - np.where(has_due, due, 0.0)), 0.0)
+    own_tard = tardiness(own, due)
     others = active.copy()
     others[rows, d] = False
     other_comp = np.where(others[:, :, None], comp, np.inf).min(axis=1)
@@ -457,10 +461,11 @@ class DispatchEnv(_Multipliers, gym.Env):
         done = all(self.served)
         ev = evaluate(ci, self.routes)
         con = ci.instance.constraints
-        f_new = ev.objective - con.mu * float(ev.num_unserved) ** con.b
+        f_new = partial_objective(ci, ev)
         m = ev.metrics
-        gplus = max(0.0, m["makespan"] - con.zeta * m["mean_agv_completion"]) if con.balance != "off" else 0.0
-        over = np.maximum(0.0, ev.agv_distance - ci.max_distance).tolist()
+        gap = balance_gap(m["makespan"], m["mean_agv_completion"], con.zeta)
+        gplus = max(0.0, gap) if con.balance != "off" else 0.0
+        over = range_overrun(ev.agv_distance, ci.max_distance).tolist()
         if act != cfg.max_tasks:
             tard_c = float(ev.tardiness[act]) if con.deadlines != "off" else 0.0
         S = float(self.st["scale"][0])
@@ -636,8 +641,8 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         take = ~retire
         j = np.where(take, acts, 0)
 
-        # Serve the chosen task: the recurrence of evaluator.serve, batched (rl.batched).
-        start, arrive, comp, leg = batched.serve(st, d, rows, a, j)
+        # Serve the chosen task: the recurrence of evaluator.serve, batched (hybrid_sched.batch_eval).
+        start, arrive, comp, leg = serve_slots(st, d, rows, a, j)
         tr, ta, tj = rows[take], a[take], j[take]
         d["t_free"][tr, ta] = comp[take]
         d["loc"][tr, ta] = M + tj
@@ -650,7 +655,7 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
             self.routes[r][ag].append(jj)
 
         if self.rewards:
-            f_new, gplus, over, tard = batched.partial_objective(st, d)
+            f_new, gplus, over, tard = slot_partial_objective(st, d)
         else:
             f_new = np.full(B, np.nan)
         task_real = np.arange(cfg.max_tasks)[None, :] < st["n"][:, None]

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from hybrid_sched.batch_eval import slot_partial_objective
 from hybrid_sched.evaluator import evaluate, routes_from_ids
 from hybrid_sched.instance import load_instance
-from rl import batched
 from rl.env import ENV_ID, DispatchEnv, DispatchVectorEnv, EnvConfig, InvalidActionError
 from rl.sampling import SamplerSpec, sample_pool
 
@@ -160,13 +160,13 @@ def test_objective_return_is_minus_objective(pool, mode):
 
 
 def test_batched_twin_equals_evaluator(pool):
-    """rl.batched.partial_objective equals evaluate(...).objective minus the unserved term on partial plans."""
+    """batch_eval.slot_partial_objective equals evaluate(...).objective minus the unserved term on partial plans."""
     cfg = EnvConfig()
     venv = DispatchVectorEnv(pool, len(pool), config=cfg)
     _, info = venv.reset(options={"instances": np.arange(len(pool))})
     rng = np.random.default_rng(2)
     for _ in range(6):
-        f, *_ = batched.partial_objective(venv.st, venv.dyn)
+        f, *_ = slot_partial_objective(venv.st, venv.dyn)
         for i, ci in enumerate(pool):
             routes = venv.routes[i][:ci.num_agvs]
             ev = evaluate(ci, routes)
