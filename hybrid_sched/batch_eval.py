@@ -375,6 +375,11 @@ def batch_evaluate(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> 
     )
 
 
+def plan_keys(be: BatchEvaluation) -> list[tuple[int, float]]:
+    """:func:`hybrid_sched.evaluator.plan_key` of every plan of the batch (same ranking, same figures)."""
+    return list(zip(be.num_violations.tolist(), be.objective.tolist()))
+
+
 def batch_objective(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) -> np.ndarray:
     """``(B,)`` objectives of a batch of plans (see :func:`batch_evaluate`)."""
     return batch_evaluate(ci, order, agv).objective

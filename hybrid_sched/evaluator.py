@@ -300,6 +300,32 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     return Evaluation(plan, *arrays, metrics=metrics, violations=tuple(violations))
 
 
+# -- how plans rank ---------------------------------------------------------------------
+PLAN_RTOL = 1e-9
+"""Relative objective difference below which neither of two plans is better (float noise)."""
+
+
+def plan_key(ev: Evaluation) -> tuple[int, float]:
+    """The one ranking of plans (incumbents, local search, portfolios, LNS moves): lower is better.
+
+    ``(number of violations, objective)``: the violations are the evaluator's
+    (hard balance, hard deadlines, unserved tasks), so every valid plan ranks
+    above every invalid one, and among invalid plans fewer violations come first.
+    """
+    return (len(ev.violations), ev.objective)
+
+
+def is_better(key: tuple[int, float], than: tuple[int, float]) -> bool:
+    """Whether a plan of key ``key`` ranks strictly above one of key ``than`` (:func:`plan_key`).
+
+    Fewer violations, or as many and an objective lower by more than
+    :data:`PLAN_RTOL` relative to ``max(1, |objective of than|)``.
+    """
+    if key[0] != than[0]:
+        return key[0] < than[0]
+    return key[1] < than[1] - PLAN_RTOL * max(1.0, abs(than[1]))
+
+
 def routes_from_ids(ci: CompiledInstance, orders: Sequence[Sequence[str]]) -> Routes:
     """Translate task-id orders per AGV (in instance order) into index routes."""
     index = {t.id: i for i, t in enumerate(ci.instance.tasks)}

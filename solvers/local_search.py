@@ -7,7 +7,8 @@ Every neighbour is scored by :func:`hybrid_sched.batch_eval.batch_evaluate`
 by its tests), a whole batch of neighbours per numpy call; nothing here
 re-derives the objective.
 
-Plans are ranked by the key ``(number of violations, objective)``: the
+Plans are ranked by :func:`hybrid_sched.evaluator.plan_key`, the one ranking
+rule of the project: the key ``(number of violations, objective)``: the
 number of violations is the length of the evaluator's ``violations`` (hard
 balance, hard deadlines, unserved tasks), so a valid plan is never replaced
 by an invalid one, and an invalid plan may be traded for one with fewer
@@ -68,8 +69,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hybrid_sched.batch_eval import batch_evaluate
+from hybrid_sched.batch_eval import batch_evaluate, plan_keys
 from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.evaluator import is_better
 from hybrid_sched.solution import Solution, build_solution
 from solvers.base import Budget
 
@@ -314,9 +316,7 @@ class LocalSearch:
 
     @staticmethod
     def _better(key: tuple[float, float], than: tuple[float, float]) -> bool:
-        if key[0] != than[0]:
-            return key[0] < than[0]
-        return key[1] < than[1] - 1e-9 * max(1.0, abs(than[1]))
+        return is_better(key, than)  # the one ranking rule (hybrid_sched.evaluator.plan_key)
 
     def _set_current(self, plan: list[list[int]], key: tuple[float, float], ev: Any, b: int) -> None:
         self.cur = plan
@@ -527,10 +527,10 @@ class LocalSearch:
                 kinds.append(mv[0])
         if not cands:
             return False
-        nv, obj, ev = self._score(cands)
+        _, _, ev = self._score(cands)
         for kd in kinds:
             self.stats[f"tried_{MOVES[kd]}"] += 1
-        keys = list(zip(nv.tolist(), obj.tolist()))
+        keys = plan_keys(ev)
         good = [b for b in range(len(cands)) if self._better(keys[b], self.cur_key)]
         self.p_imp = 0.7 * self.p_imp + 0.3 * len(good) / len(cands)
         if not good:
@@ -552,8 +552,8 @@ class LocalSearch:
             for b in chosen[1:]:
                 merged = {**merged, **cands[b]}
                 combos.append(merged)
-            cnv, cobj, cev = self._score(combos)
-            ckeys = list(zip(cnv.tolist(), cobj.tolist()))
+            _, _, cev = self._score(combos)
+            ckeys = plan_keys(cev)
             c = min(range(len(combos)), key=lambda x: ckeys[x])
             if self._better(ckeys[c], keys[first]):
                 for b in chosen[1:c + 2]:
@@ -719,8 +719,8 @@ class LocalSearch:
                 positions = [positions[x] for x in pick]
             unserved = [x for x in self.cur[m] if x != t]
             cands = [{b: self.cur[b][:p] + [t] + self.cur[b][p:], m: unserved} for b, p in positions]
-            nv, obj, ev = self._score(cands)
-            keys = list(zip(nv.tolist(), obj.tolist()))
+            _, _, ev = self._score(cands)
+            keys = plan_keys(ev)
             row = min(range(len(cands)), key=lambda x: keys[x])
             key = keys[row]
             self.cur = self._apply(cands[row])

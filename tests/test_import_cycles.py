@@ -147,8 +147,8 @@ def test_no_import_circle():
     [
         # the knot of issue 9: train -> compare (lazy) -> train, train -> train_cli -> train
         ({"rl": ("", True),
-          "rl.train": ("from rl.checkpoint import x\ndef f():\n    from rl.compare import read_optima\n"
-                       "def g():\n    from rl.train_cli import cmd_train\n", False),
+          "rl.train": (("from rl.checkpoint import x\ndef f():\n    from rl.compare import read_optima\n"
+                        "def g():\n    from rl.train_cli import cmd_train\n"), False),
           "rl.compare": ("def h():\n    from rl.train import load_agent\n", False),
           "rl.train_cli": ("def k():\n    from rl.train import train\n", False),
           "rl.checkpoint": ("", False)},

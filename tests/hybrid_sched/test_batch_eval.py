@@ -15,9 +15,10 @@ from hybrid_sched.batch_eval import (
     decode_plan,
     encode_routes,
     labels_from_cuts,
+    plan_keys,
 )
 from hybrid_sched.compiled import compile_instance
-from hybrid_sched.evaluator import evaluate
+from hybrid_sched.evaluator import evaluate, is_better, plan_key
 from hybrid_sched.generate import GeneratorConfig, generate_instance
 from hybrid_sched.instance import parse_instance
 
@@ -158,6 +159,25 @@ def test_zero_makespan_figures():
     be = batch_evaluate(ci, np.array([[0, 1]]), np.array([[0, 1]]))
     assert be.metrics(0)["throughput_per_hour"] is None
     assert be.metrics(0)["balance_ratio"] == 1.0
+
+
+@pytest.mark.parametrize("setting_idx", [1, 4])  # hard balance / hard deadlines and unserved tasks
+def test_one_ranking_rule(setting_idx):
+    """plan_keys of the batch are plan_key of each plan; is_better puts fewer violations first, then the objective."""
+    ci = _generated("euclidean", setting_idx)
+    rng = np.random.default_rng(setting_idx)
+    order, agv = _random_plans(ci, rng, 40, unserved=True)
+    keys = plan_keys(batch_evaluate(ci, order, agv))
+    evs = [evaluate(ci, decode_plan(order[b], agv[b], ci.num_agvs)) for b in range(40)]
+    for key, ev in zip(keys, evs):
+        assert key[0] == plan_key(ev)[0] and key[1] == pytest.approx(plan_key(ev)[1], rel=REL)
+    assert len({len(ev.violations) for ev in evs}) >= 3
+    for a in evs:
+        for b in evs:
+            if len(a.violations) < len(b.violations):  # fewer violations first, whatever the objectives
+                assert is_better(plan_key(a), plan_key(b)) and not is_better(plan_key(b), plan_key(a))
+    assert not is_better((0, 100.0), (0, 100.0 + 1e-8))  # float noise is no improvement
+    assert is_better((0, 100.0), (0, 100.1)) and is_better((1, 1e9), (2, 0.0))
 
 
 def test_encode_decode_round_trip():

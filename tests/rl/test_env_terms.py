@@ -21,7 +21,6 @@ from hybrid_sched.instance import parse_instance
 from rl.env import DispatchEnv, DispatchVectorEnv, EnvConfig
 from rl.sampling import SamplerSpec, sample_pool
 
-
 SETTINGS = [  # every balance and deadline mode, ranges, the return leg, non-integer k, heterogeneous fleets
     dict(balance="soft", deadlines="soft", k=1.0, return_to_start=False),
     dict(balance="hard", deadlines="hard", k=1.7, return_to_start=True, max_distance=60.0),

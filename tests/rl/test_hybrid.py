@@ -10,11 +10,13 @@ import pytest
 from hybrid_sched.evaluator import evaluate
 from hybrid_sched.instance import load_instance
 from hybrid_sched.solution import check_solution, solution_to_dict
-from rl.hybrid import HybridSolver, sub_instance
+from rl.hybrid import HybridSolver
 from rl.repair_qp import repair_allocation, routes_from_allocation
 from rl.sampling import SamplerSpec, sample_pool
 from solvers import Budget, get_solver
 from solvers.brute import BruteForceSolver
+from solvers.incumbent import Incumbent
+from solvers.lns import lns_move, pick_neighbourhood, sub_instance
 from solvers.rule import dispatch_shortest_first
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -251,21 +253,18 @@ def test_lns_runs_on_larger_instances_and_never_loses():
 
 
 def test_lns_move_never_accepts_a_worse_plan(pool):
-    """One LNS move through the private API: the incumbent only improves."""
-    from rl.hybrid import _Best
-
+    """One LNS move (solvers.lns): the incumbent only improves."""
     ci = _medium_instance()
-    solver = HybridSolver()
-    best = _Best()
+    best = Incumbent()
     best.offer(ci, dispatch_shortest_first(ci), "rule")
     before = best.ev.objective
     rng = np.random.default_rng(0)
     for strategy in ("latest", "random"):
-        agvs, keep = solver._pick(strategy, ci, best, None, 2, 6, rng)
+        agvs, keep = pick_neighbourhood(strategy, ci, best, None, 2, 6, rng)
         assert len(agvs) == 2 and all(0 <= keep[a] <= len(best.routes[a]) for a in agvs)
         freed = sum(len(best.routes[a]) - keep[a] for a in agvs)
         assert freed <= 6 + 2
-        solver._lns_move(ci, agvs, keep, best, 1.0, Budget(time_limit_s=5.0), 0, strategy)
+        lns_move(ci, agvs, keep, best, 1.0, Budget(time_limit_s=5.0), 0, strategy)
         assert best.ev.objective <= before + 1e-9
         before = best.ev.objective
 
@@ -279,3 +278,38 @@ def test_multiplier_weights():
     bal, due = multiplier_weights({"multipliers": {"lambda": [10.0, 100.0, 0.0],
                                                    "constraints": ["balance", "tardiness", "range"]}})
     assert bal < 1.0 < due and bal + due == pytest.approx(2.0)
+
+
+# ------------------------------------------------------- the default command, end to end
+REPRO = ROOT / "tests" / "data" / "repro" / "hard-balance-8-tasks.json"
+_MEASURE = (
+    "import json, resource, subprocess, sys, time\n"
+    "t0 = time.monotonic()\n"
+    "p = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n"
+    "wall = time.monotonic() - t0\n"
+    "rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
+    "print(json.dumps({'rc': p.returncode, 'wall': wall, 'rss_kb': rss, 'out': p.stdout, 'err': p.stderr}))\n"
+)
+"""A wrapper process whose only child is the CLI, so RUSAGE_CHILDREN is that child's peak RSS (KiB on Linux)."""
+
+
+def test_default_solve_of_the_hard_balance_repro_keeps_the_clock_and_1gb():
+    """``hybrid-sched solve REPRO --time-limit 2`` (the default solver, hybrid, as the console script runs
+    it): exit 0 within 1.1 T + 1 = 3.2 s, under 1 GB, a valid schedule (issue 9: it ran past 60 s at 4.9 GB)."""
+    import json
+    import subprocess
+    import sys
+
+    script = Path(sys.executable).with_name("hybrid-sched")
+    cli = [str(script)] if script.is_file() else [sys.executable, "-c",
+                                                 "from hybrid_sched.cli import console_main; console_main()"]
+    cmd = [sys.executable, "-c", _MEASURE, *cli, "solve", str(REPRO), "--time-limit", "2"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    res = json.loads(done.stdout)
+    assert res["rc"] == 0, res["err"]
+    assert res["wall"] <= 1.1 * 2 + 1, res["wall"]
+    assert res["rss_kb"] < 1024 * 1024, res["rss_kb"]
+    doc = json.loads(res["out"])
+    assert doc["solver"] == "hybrid" and doc["status"] in ("optimal", "feasible")
+    assert doc["objective"] >= 244.277 - 1e-3  # the proven optimum (mip and cpsat agree)

@@ -1,0 +1,367 @@
+"""The search stages of the hybrid that need no policy: local-search portfolio, CP-SAT, LNS turns.
+
+:class:`SearchPortfolio` takes the starts a caller has (in the ``hybrid``
+solver, :mod:`rl.hybrid`: the rule, the policy's rollouts and the QP plan)
+and improves the incumbent (:class:`Incumbent`) within ``budget.remaining()``:
+
+1. **Local search** (switch ``ls``, :func:`solvers.local_search.improve`:
+   relocate / swap / 2-opt* / or-opt with a batched evaluator, never worse):
+   a portfolio of slices (:data:`PORTFOLIO_SHARE` of the time left in all,
+   at least :data:`PORTFOLIO_MIN_S` each, so only the best starts when time
+   is short) from the distinct starts, as its outcome varies with the start
+   and its random moves more than the starts' objectives say; then, taking
+   turns with CP-SAT, from the incumbent and from the portfolio's runner-up
+   (an elite start; when a turn from either yields a new incumbent, the
+   other plan becomes the elite).
+2. **CP-SAT** (switch ``mip``, :class:`solvers.cpsat.CpSatSolver`, always
+   hinted with the current plan through ``hint_routes``).
+
+   * Instances of at most :data:`FULL_MAX_TASKS` tasks (or one AGV): one
+     solve of the *whole* instance, hinted with the incumbent, with
+     :data:`FULL_SHARE` of the time left (all of it without local search;
+     local search takes the rest when it does not prove); ``optimal`` with
+     its bound is reported only from that proof on the full instance when
+     the incumbent is no worse than CP-SAT's plan.
+   * Larger ones: large-neighbourhood search (:mod:`solvers.lns`). A
+     (neighbourhood, sub-plan) pair already tried is not tried again; after
+     ``2 x len(strategies)`` failures in a row the neighbourhood grows (one
+     AGV more, two tasks more, up to :data:`solvers.lns.MAX_FREE_TASKS`).
+     LNS and local search take turns: a burst of LNS moves
+     (:data:`LNS_BURST_SHARE` of the time limit), then a local-search slice
+     :data:`LS_LNS_RATIO` times as long from the incumbent or the elite.
+     ``stats["lns"]`` counts tries, accepted moves and gain per strategy.
+   * above :data:`LNS_MAX_TASKS` tasks (with local search on) there is no
+     LNS: local search runs uninterrupted (measured on 1000 tasks at 10 s:
+     4-6x lower than with LNS turns);
+   * OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: with
+     at least :data:`BACKGROUND_IMPORT_MIN_S` seconds left, :meth:`start`
+     imports it in a background thread (call it before the caller's own
+     stages); otherwise CP-SAT is not started with less than
+     :data:`MIN_MIP_S` seconds left before the import (then local search
+     takes the time). ``stats["ortools_import_s"]`` /
+     ``["ortools_import_wait_s"]`` say what it cost.
+
+Every plan is ranked by :func:`hybrid_sched.evaluator.plan_key`, the one
+ranking rule. :meth:`SearchPortfolio.run` returns the proof it found:
+``("optimal", bound)``, ``("infeasible", None)`` (CP-SAT proved the *full*
+instance infeasible) or ``("", None)``; ``stats["stop_reason"]`` is set to
+``optimal``, ``infeasible``, ``iterations`` (``budget.iterations`` LNS
+moves) or ``exhausted`` when one of those ended the search.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import sys
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.evaluator import evaluate, plan_key
+from solvers.base import Budget
+from solvers.incumbent import Incumbent, Routes, as_plan
+from solvers.lns import MAX_FREE_TASKS, STRATEGIES, cpsat_solve, lns_move, pick_neighbourhood
+
+logger = logging.getLogger(__name__)
+
+RESERVE_S = 0.05
+"""Seconds kept back from the budget for building the solution."""
+MIN_SUBSOLVE_S = 0.1
+"""No CP-SAT sub-solve is started with less time than this left."""
+FULL_MAX_TASKS = 14
+"""Instances of at most this many tasks get one hinted CP-SAT solve of the whole instance
+(``solvers.cpsat.ROUTE_MAX_TASKS``: its route model proves most of them within a second or two)."""
+MIN_MIP_S = 1.0
+"""CP-SAT is not started with less than this many seconds left while OR-Tools is not yet imported."""
+BACKGROUND_IMPORT_MIN_S = 4.0
+"""OR-Tools is imported in a background thread only with at least this many seconds left."""
+PORTFOLIO_MIN_S = 0.4
+"""Shortest local-search slice of the portfolio: fewer starts (the best ones) when time is short."""
+PORTFOLIO_SHARE = 0.3
+"""Share of the time left for the local-search slices from the distinct starts."""
+FULL_SHARE = 0.6
+"""With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
+to local search when it does not prove optimality)."""
+CPSAT_MARGIN_S = 0.05
+"""Kept back from a CP-SAT solve's time (it can overrun its limit by its extraction)."""
+LNS_BURST_SHARE = 0.06
+"""Share of the time limit one burst of LNS moves takes before local search has its turn."""
+LS_LNS_RATIO = 1.5
+"""A local-search turn lasts this many times an LNS burst."""
+LNS_MAX_TASKS = 500
+"""Above this many tasks (with local search on) no LNS: local search runs uninterrupted."""
+MAX_SUBSOLVE_S = 1.0
+"""Longest time one LNS sub-solve may take."""
+TIMELINE_MAX = 12
+"""Most entries of ``stats["timeline"]``."""
+
+class Timeline:
+    """``stats["timeline"]``: (stage, seconds since ``t0``, incumbent objective) when the incumbent improved.
+
+    The first three marks are always kept, then only improvements, at most
+    :data:`TIMELINE_MAX` entries (the bench keeps a cell's stats only while their JSON is short).
+    """
+
+    def __init__(self, entries: list, best: Incumbent, t0: float) -> None:
+        self.entries, self.best, self.t0 = entries, best, t0
+
+    def __call__(self, stage: str) -> None:
+        timeline = self.entries
+        if not timeline or self.best.ev.objective < timeline[-1][2] or len(timeline) < 3:
+            if len(timeline) >= TIMELINE_MAX:
+                del timeline[1]
+            timeline.append((stage, round(time.perf_counter() - self.t0, 4), float(self.best.ev.objective)))
+
+
+def _import_cp_model() -> None:
+    try:
+        import ortools.sat.python.cp_model  # noqa: F401
+    except Exception:  # reported when CP-SAT is first used
+        logger.exception("portfolio: importing OR-Tools failed")
+
+
+def _local_search():
+    """``solvers.local_search.improve`` or None when that module is not there."""
+    if importlib.util.find_spec("solvers.local_search") is None:
+        return None
+    from solvers.local_search import improve
+
+    return improve
+
+
+class SearchPortfolio:
+    """Local-search portfolio, whole-instance CP-SAT and LNS turns (see the module docstring).
+
+    Parameters
+    ----------
+    ls, mip
+        The switches: local search, CP-SAT (whole instance or LNS).
+    neighbourhood
+        Initial number of AGVs in an LNS neighbourhood.
+    free_tasks
+        Initial number of tasks an LNS move frees (grows up to :data:`MAX_FREE_TASKS`).
+    strategies
+        LNS neighbourhood strategies taken in turn (a subset of :data:`STRATEGIES`).
+    """
+
+    def __init__(self, ls: bool = True, mip: bool = True, neighbourhood: int = 2, free_tasks: int = 8,
+                 strategies: tuple[str, ...] = STRATEGIES) -> None:
+        if neighbourhood < 1:
+            raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
+        if not 1 <= free_tasks <= MAX_FREE_TASKS:
+            raise ValueError(f"free_tasks: must be in [1, {MAX_FREE_TASKS}], got {free_tasks}")
+        strategies = tuple(strategies)
+        if not strategies or any(s not in STRATEGIES for s in strategies):
+            raise ValueError(f"strategies: must be a non-empty subset of {STRATEGIES}, got {strategies}")
+        self.use_ls, self.use_mip = bool(ls), bool(mip)
+        self.neighbourhood, self.free_tasks, self.strategies = int(neighbourhood), int(free_tasks), strategies
+        self._importer: threading.Thread | None = None
+        self._elite: Routes | None = None
+
+    def new_stats(self) -> dict:
+        """The counters :meth:`run` fills (``lns`` per strategy); merge them into the solver's stats."""
+        return {"lns": {s: {"tries": 0, "accepted": 0, "gain": 0.0} for s in self.strategies}}
+
+    def start(self, ci: CompiledInstance, budget: Budget) -> None:
+        """Start importing OR-Tools in the background when CP-SAT will run and there is ample time."""
+        self._importer = None
+        if (self.use_mip and not (self.use_ls and ci.num_tasks > LNS_MAX_TASKS)
+                and "ortools.sat.python.cp_model" not in sys.modules
+                and budget.remaining() > BACKGROUND_IMPORT_MIN_S):
+            # measured: the main thread keeps ~85 % of its speed beside the import. Not a daemon (an
+            # interpreter exiting mid-import can abort), so only with ample time left.
+            self._importer = threading.Thread(target=_import_cp_model, name="portfolio-ortools-import")
+            self._importer.start()
+
+    def run(self, ci: CompiledInstance, budget: Budget, seed: int, best: Incumbent, stats: dict,
+            mark: Callable[[str], None], starts: list, pref=None, rng=None) -> tuple[str, float | None]:
+        """Improve ``best`` from ``starts`` (plans; the incumbent among them) until the budget ends.
+
+        ``pref`` (``(n, m)`` AGV preferences per task, or None) guides the
+        ``confidence`` LNS strategy. Returns the proof (see the module docstring).
+        """
+        rng = np.random.default_rng(seed) if rng is None else rng
+        n = ci.num_tasks
+        self._elite = None
+        improve = _local_search() if self.use_ls else None
+        if self.use_ls and improve is None:
+            stats["errors"].append("local search: solvers.local_search is not available")
+        if improve is not None:
+            self._portfolio(ci, improve, starts, budget, rng, best, stats)
+            mark("ls")
+        if not self.use_mip:
+            if improve is not None:
+                self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                mark("ls")
+            return ("", None)
+        whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
+        if n > LNS_MAX_TASKS and improve is not None:
+            # measured (bench medium-large, 10 s): on 1000 tasks local search alone ended 4-6x lower
+            # than with LNS turns, which cut its runs short; CP-SAT moves of <= 12 tasks barely move
+            # such a plan
+            stats["mip"] = f"LNS off above {LNS_MAX_TASKS} tasks: local search takes the time"
+            self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+            mark("ls")
+            return ("", None)
+        if not self.ortools_ready(budget, stats):
+            if improve is not None:
+                self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                mark("ls")
+            return ("", None)
+        if whole:
+            proof = self.full(ci, budget, seed, best, stats, mark)
+            if not proof[0] and improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+                self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                mark("ls")
+            return proof
+        return self.lns(ci, budget, seed, best, stats, pref, rng, improve, mark)
+
+    def _portfolio(self, ci, improve, starts, budget: Budget, rng, best: Incumbent, stats: dict) -> None:
+        """A short local-search slice from each distinct start; the runner-up becomes the elite."""
+        starts = list(dict.fromkeys(as_plan(c) for c in starts))
+        total = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S)
+        # each slice at least PORTFOLIO_MIN_S (shorter ones gain less than one longer run): the best starts first
+        keep = max(1, min(len(starts), int(total / PORTFOLIO_MIN_S)))
+        starts = sorted(starts, key=lambda r: plan_key(evaluate(ci, r)))[:keep]
+        stats["portfolio_starts"] = len(starts)
+        per = total / len(starts)
+        results = []
+        for routes in starts:
+            left = budget.remaining() - RESERVE_S
+            if left <= 0:
+                break
+            out = self.ls(ci, improve, routes, budget, rng, best, stats, min(1.0, per / left))
+            if out is not None:
+                results.append(as_plan(out))
+        # the runner-up of the portfolio stays an elite start: later local-search turns alternate
+        # between the incumbent and it (a start that converges slower can end in a better basin)
+        others = sorted((r for r in set(results) if r != best.routes), key=lambda r: plan_key(evaluate(ci, r)))
+        self._elite = others[0] if others else None
+
+    def ortools_ready(self, budget: Budget, stats: dict) -> bool:
+        """Import OR-Tools' CP-SAT when there is time for it and a solve after it (timed in stats)."""
+        importer = self._importer
+        if importer is not None:
+            start = time.monotonic()
+            importer.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
+            stats["ortools_import_wait_s"] = round(time.monotonic() - start, 4)
+            if importer.is_alive():
+                stats["mip"] = "not started: OR-Tools was still importing"
+                return False
+        if "ortools.sat.python.cp_model" not in sys.modules:
+            if budget.remaining() < MIN_MIP_S + RESERVE_S:
+                stats["mip"] = f"not started: less than {MIN_MIP_S:g} s left before importing OR-Tools"
+                return False
+            start = time.monotonic()
+            import ortools.sat.python.cp_model  # noqa: F401  (0.5 s, more on a loaded machine)
+
+            stats["ortools_import_s"] = round(time.monotonic() - start, 4)
+        if budget.remaining() < RESERVE_S + 2 * MIN_SUBSOLVE_S:
+            stats["mip"] = "not started: no time left after importing OR-Tools"
+            return False
+        return True
+
+    def ls(self, ci, improve, routes, budget: Budget, rng, best: Incumbent, stats: dict, share: float):
+        """One local-search slice from ``routes`` (``share`` of the time left), offered to ``best``; its plan."""
+        left = budget.remaining() - RESERVE_S
+        if left <= 0:
+            return None
+        rec = stats.setdefault("ls", {"slices": 0, "accepted": 0, "seconds": 0.0})
+        start = time.monotonic()
+        out = improve(ci, routes, start + share * left, rng)
+        rec["slices"] += 1
+        rec["seconds"] = round(rec["seconds"] + time.monotonic() - start, 4)
+        if best.offer(ci, out, "ls"):
+            rec["accepted"] += 1
+        return out
+
+    def full(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, mark) -> tuple[str, float | None]:
+        """One CP-SAT solve of the whole instance, hinted with the incumbent; its proof if any."""
+        left = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
+        # local search goes on after an unproven solve (when CP-SAT proves, it proves fast)
+        time_s = left if not self.use_ls else max(min(left, 3 * MIN_SUBSOLVE_S), FULL_SHARE * left)
+        if time_s < MIN_SUBSOLVE_S:
+            return ("", None)
+        sol = cpsat_solve(ci, budget, time_s, seed, best.routes)
+        stats["full"] = {"status": sol.status, "objective": sol.objective, "bound": sol.bound,
+                         "schedule_from": sol.stats.get("schedule_from")}
+        if sol.routes is not None:
+            best.offer(ci, sol.routes, "cpsat")
+        mark("cpsat")
+        if sol.status == "infeasible":
+            stats["stop_reason"] = "infeasible"
+            return ("infeasible", None)
+        if (sol.status == "optimal" and sol.bound is not None and best.ev.is_valid
+                and best.ev.objective <= sol.objective + 1e-9 * max(1.0, abs(sol.objective))):
+            stats["stop_reason"] = "optimal"
+            return ("optimal", float(sol.bound))
+        return ("", None)
+
+    def lns(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, pref, rng, improve,
+            mark) -> tuple[str, float | None]:
+        """LNS moves in bursts, local-search turns between them, until the budget ends."""
+        m = ci.num_agvs
+        size, free = min(self.neighbourhood, m), self.free_tasks
+        tried: set = set()
+        fails = skips = turn = tries = ls_turns = 0
+        slice_s = max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, 0.1 * budget.time_limit_s))
+        # local search and CP-SAT take turns: a burst of LNS moves, then a local-search slice
+        # LS_LNS_RATIO times as long (measured: local search gains more per second on 50-1000 tasks)
+        lns_burst = max(2 * MIN_SUBSOLVE_S, LNS_BURST_SHARE * budget.time_limit_s)
+        burst_start = time.monotonic()
+        while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+            if improve is not None and time.monotonic() - burst_start >= lns_burst:
+                left = budget.remaining() - RESERVE_S
+                elite = self._elite
+                ls_turns += 1
+                from_elite = elite is not None and ls_turns % 2 == 0
+                before = best.routes
+                out = self.ls(ci, improve, elite if from_elite else best.routes, budget, rng, best, stats,
+                              min(1.0, LS_LNS_RATIO * lns_burst / left))
+                if out is not None:
+                    out = as_plan(out)
+                    if best.routes != before:  # a new incumbent: the old one becomes the elite
+                        self._elite = before if from_elite else elite
+                    elif from_elite:
+                        self._elite = out
+                mark("ls")
+                burst_start = time.monotonic()
+                continue
+            if budget.iterations is not None and tries >= budget.iterations:
+                stats["stop_reason"] = "iterations"
+                break
+            if skips > 8 * len(self.strategies):
+                if size >= m and free >= MAX_FREE_TASKS:
+                    stats["stop_reason"] = "exhausted"
+                    break
+                size, free, skips = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
+            strategy = self.strategies[turn % len(self.strategies)]
+            turn += 1
+            agvs, keep = pick_neighbourhood(strategy, ci, best, pref, size, free, rng)
+            key = (tuple(agvs), tuple(keep[a] for a in agvs), tuple(best.routes[a] for a in agvs))
+            if key in tried or not any(len(best.routes[a]) > keep[a] for a in agvs):
+                skips += 1
+                continue
+            tried.add(key)
+            skips = 0
+            tries += 1
+            gain = lns_move(ci, agvs, keep, best, min(slice_s, budget.remaining() - RESERVE_S), budget,
+                            seed + turn, strategy)
+            rec = stats["lns"][strategy]
+            rec["tries"] += 1
+            if gain > 0:
+                rec["accepted"] += 1
+                rec["gain"] += gain
+                fails = 0
+                mark(f"lns:{strategy}")
+            else:
+                fails += 1
+                if fails >= 2 * len(self.strategies):
+                    size, free, fails = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
+        stats["lns_final"] = {"agvs": size, "free_tasks": free, "tries": tries}
+        mark("lns")
+        return ("", None)
