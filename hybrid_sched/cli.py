@@ -19,7 +19,8 @@ import logging  # noqa: E402
 import sys  # noqa: E402
 from typing import Sequence  # noqa: E402
 
-from hybrid_sched.errors import HybridSchedError, InputError  # noqa: E402
+from hybrid_sched._platform import exit_now, process_age_s  # noqa: E402
+from hybrid_sched.errors import STDIN, HybridSchedError, InputError, error_line  # noqa: E402
 
 log = logging.getLogger("hybrid_sched")
 
@@ -27,9 +28,13 @@ OUTPUT_RESERVE_S = 0.25
 """Seconds kept back from ``--time-limit`` for writing the solution and exiting."""
 
 
+OPTIONAL_EXTRAS = {"torch": "train", "ray": "ray"}
+"""Module -> the extra of ``pyproject.toml`` that installs it (``pip install 'hybrid-sched[train]'``)."""
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2, no usage dump
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        self.exit(2, error_line(f"{message} (see {self.prog} --help)") + "\n")
 
 
 def _positive_float(text: str) -> float:
@@ -39,6 +44,20 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
     if not value > 0 or value != value or value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    from hybrid_sched.solution import MAX_SEED
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer from 0 to {MAX_SEED} (2**53 - 1: the solution file records the seed, "
+            f"and JSON readers keep integers exactly only up to there), got {text}")
     return value
 
 
@@ -53,7 +72,8 @@ def _nonneg_int(text: str) -> int:
 
 
 def _emit(doc: dict, output: str | None) -> None:
-    if output:
+    """The JSON document to ``output`` (written atomically) or, for None or ``-``, to stdout."""
+    if output and output != STDIN:
         from hybrid_sched.jsonio import write_json_atomic
 
         try:
@@ -65,7 +85,28 @@ def _emit(doc: dict, output: str | None) -> None:
         sys.stdout.flush()
 
 
+def _check_output(output: str | None) -> None:
+    """Refuse an unwritable ``--output`` before any work (``-`` is stdout)."""
+    if output and output != STDIN:
+        from hybrid_sched.jsonio import check_writable
+
+        check_writable(output)
+
+
+def _stdout_is_terminal() -> bool:
+    try:
+        return sys.stdout.isatty()
+    except (AttributeError, ValueError):  # a replaced or closed stdout
+        return False
+
+
+def _one_of_stdin(*paths: str) -> None:
+    if sum(p == STDIN for p in paths) > 1:
+        raise InputError("standard input (-) can be read only once; give the other argument as a file", STDIN)
+
+
 def _summary(ci, sol) -> str:
+    """One line for stderr: solver, status, objective, bound, makespan, tasks served, time, first violation."""
     ev = sol.evaluation
     head = f"{sol.solver}: {sol.status}"
     if ev is None:
@@ -83,40 +124,98 @@ def _summary(ci, sol) -> str:
     return line
 
 
+TERMINAL_AGV_LINES = 12
+"""AGVs listed one per line in the terminal summary (the rest are counted)."""
+TERMINAL_TASKS_PER_AGV = 10
+"""Task ids shown per AGV in the terminal summary (the rest are counted)."""
+
+
+def _human_summary(ci, sol, output: str | None) -> str:
+    """The terminal view of a solve: status, figures, each AGV's task order, where the JSON went."""
+    from hybrid_sched.schema import display_id
+
+    inst = ci.instance
+    ev = sol.evaluation
+    lines = [f"{display_id(inst.name)}: {inst.num_tasks} tasks, {inst.num_agvs} AGVs, {inst.map.kind} map",
+             f"solver {sol.solver}: {sol.status} in {sol.runtime_s:.2f} s"]
+    if ev is None:
+        lines.append("no schedule" + (" (proven: no schedule meets the hard constraints)"
+                                      if sol.status == "infeasible" else " found within the time limit"))
+    else:
+        m = ev.metrics
+        bound = "" if sol.bound is None else f" (bound {sol.bound:.6g})"
+        lines.append(f"objective {m['objective']:.6g}{bound}")
+        lines.append(f"makespan {m['makespan']:.6g}, mean completion {m['mean_completion']:.6g}, "
+                     f"mean tardiness {m['mean_tardiness']:.6g}, distance {m['distance']:.6g}, "
+                     f"balance ratio {m['balance_ratio']:.4g}")
+        for v in ev.violations[:3]:
+            lines.append(f"breaks {v.constraint}" + (f" ({display_id(v.task)})" if v.task else "")
+                         + (f" [{display_id(v.agv)}]" if v.agv else "") + f" by {v.amount:.6g}")
+        if len(ev.violations) > 3:
+            lines.append(f"... and {len(ev.violations) - 3} more violations")
+        for a, agv in enumerate(inst.agvs[:TERMINAL_AGV_LINES]):
+            order = [display_id(inst.tasks[j].id) for j in ev.routes[a]]
+            shown = " -> ".join(order[:TERMINAL_TASKS_PER_AGV])
+            more = f" (+{len(order) - TERMINAL_TASKS_PER_AGV} more)" if len(order) > TERMINAL_TASKS_PER_AGV else ""
+            lines.append(f"  {display_id(agv.id)}: {shown or '(idle)'}{more}")
+        if inst.num_agvs > TERMINAL_AGV_LINES:
+            lines.append(f"  ... and {inst.num_agvs - TERMINAL_AGV_LINES} more AGVs")
+        if ev.num_unserved:
+            lines.append(f"unserved: {ev.num_unserved} tasks")
+    lines.append(f"solution JSON written to {output}" if output else
+                 "solution JSON: add --output FILE (or pipe stdout: hybrid-sched solve ... > FILE)")
+    return "\n".join(lines)
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     from hybrid_sched.instance import load_instance
     from hybrid_sched.solution import solution_to_dict
     from solvers import Budget, get_solver
 
+    terminal = _stdout_is_terminal() and args.output != STDIN
+    _check_output(args.output)
     solver = get_solver(args.solver)
-    ci = load_instance(args.instance)
     deadline = _T0 + args.time_limit - OUTPUT_RESERVE_S
+    ci = load_instance(args.instance, deadline=deadline)
     budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
                     workers=args.workers, deterministic=args.deterministic)
-    sol = solver.solve(ci, budget, seed=args.seed)
+    from solvers.guard import solve_within
+
+    sol = solve_within(solver, ci, budget, seed=args.seed)  # distances bound to the deadline (exit 4 past it)
+    if terminal and not args.output:
+        print(_human_summary(ci, sol, None))
+        return sol.exit_code
     doc = solution_to_dict(ci, sol, paths=not args.no_paths, deadline=deadline + OUTPUT_RESERVE_S * 0.6)
     _emit(doc, args.output)
-    print(_summary(ci, sol), file=sys.stderr)
+    if terminal:
+        print(_human_summary(ci, sol, args.output))
+    else:
+        print(_summary(ci, sol), file=sys.stderr)
     return sol.exit_code
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from hybrid_sched.errors import display_source
     from hybrid_sched.instance import load_instance
     from hybrid_sched.schema import display_id
 
+    _one_of_stdin(*args.instances)
     for path in args.instances:
         ci = load_instance(path)
         inst = ci.instance
-        print(f"{path}: ok, {display_id(inst.name)}: {inst.num_tasks} tasks, {inst.num_agvs} AGVs, "
+        print(f"{display_source(path)}: ok, {display_id(inst.name)}: {inst.num_tasks} tasks, {inst.num_agvs} AGVs, "
               f"{inst.map.kind} map with {len(inst.map.nodes)} nodes", file=sys.stderr)
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from hybrid_sched.errors import display_source
     from hybrid_sched.instance import load_instance
     from hybrid_sched.jsonio import read_json_file
     from hybrid_sched.solution import check_solution
 
+    _one_of_stdin(args.instance, args.solution)
+    _check_output(args.output)
     ci = load_instance(args.instance)
     check = check_solution(ci, read_json_file(args.solution), args.solution)
     ev = check.evaluation
@@ -133,11 +232,35 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if check.problems:
         first = check.problems[0]
         more = f" (and {len(check.problems) - 1} more)" if len(check.problems) > 1 else ""
-        print(f"hybrid-sched: error: {args.solution}: {first}{more}", file=sys.stderr)
+        print(error_line(f"{first}{more}", args.solution), file=sys.stderr)
         return 2
     state = "valid" if ev.is_valid else f"breaks {len(ev.violations)} hard constraint(s)"
-    print(f"{args.solution}: consistent with the evaluator, {state}, objective {ev.objective:.6g}",
+    print(f"{display_source(args.solution)}: consistent with the evaluator, {state}, objective {ev.objective:.6g}",
           file=sys.stderr)
+    return 0
+
+
+def _plain(text: str) -> str:
+    """A docstring line without its reST markup (````x````, ``:func:`x```) and pointers to the module docstring."""
+    import re
+
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", text).replace("``", "")
+    return re.sub(r"[;,]? *\(?see the module docstring\)?", "", text).strip()
+
+
+def cmd_solvers(args: argparse.Namespace) -> int:
+    """One line per registered solver: its name and what it does (its ``description`` or docstring's first line)."""
+    from solvers.registry import available, describe, solver_class
+
+    names = available()
+    width = max(map(len, names), default=0)
+    for name in names:
+        try:
+            text = _plain(describe(solver_class(name)))
+        except ImportError as exc:
+            extra = OPTIONAL_EXTRAS.get((exc.name or "").split(".")[0])
+            text = f"(not available: needs {exc.name}" + (f"; pip install 'hybrid-sched[{extra}]')" if extra else ")")
+        print(f"{name:<{width}}  {text}")
     return 0
 
 
@@ -155,16 +278,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    s = sub.add_parser("solve", help="solve an instance, print the solution JSON",
-                       description="Solve INSTANCE and print the solution JSON (stdout or --output); "
-                       "a one-line summary goes to stderr. Exit 0 schedule, 2 bad input, 3 infeasible, "
-                       "4 unknown.")
-    s.add_argument("instance", help="instance file (hybrid-sched/instance@1)")
+    s = sub.add_parser("solve", help="solve an instance, print the solution JSON (a summary on a terminal)",
+                       description="Solve INSTANCE. When stdout is a terminal, print a short summary (status, "
+                       "figures, each AGV's task order) and write the solution JSON only with --output; when "
+                       "stdout is a pipe or a file, print the JSON there (or to --output) and a one-line summary "
+                       "to stderr. Exit 0 schedule, 2 bad input, 3 infeasible, 4 unknown.")
+    s.add_argument("instance", help="instance file (hybrid-sched/instance@1), or - for standard input")
     s.add_argument("--solver", default="hybrid", help="solver name (default hybrid); see `hybrid-sched solvers`")
     s.add_argument("--time-limit", type=_positive_float, default=10.0,
                    help="wall-clock seconds for the whole command (default 10)")
-    s.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
-    s.add_argument("--output", "-o", help="write the solution here instead of stdout")
+    s.add_argument("--seed", type=_seed, default=0, help="random seed, 0 to 2**53 - 1 (default 0)")
+    s.add_argument("--output", "-o", help="write the solution JSON here (checked before solving; - for stdout)")
     s.add_argument("--workers", type=_nonneg_int, default=2,
                    help="worker threads for solvers that use them (default 2; 0 = all cores)")
     s.add_argument("--deterministic", action="store_true",
@@ -174,19 +298,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="check instance files", description="Check instance files against "
                        "the format (spec section 2); exit 0 when all are valid, 2 at the first bad one.")
-    v.add_argument("instances", nargs="+", help="instance files")
+    v.add_argument("instances", nargs="+", help="instance files (- for standard input)")
     v.set_defaults(func=cmd_validate)
 
     e = sub.add_parser("evaluate", help="re-check a solution file against an instance",
                        description="Re-time the task orders of SOLUTION on INSTANCE with the evaluator and "
                        "compare every reported time, figure and violation; exit 0 when consistent, 2 when not.")
-    e.add_argument("instance")
-    e.add_argument("solution")
-    e.add_argument("--output", "-o", help="write the report here instead of stdout")
+    e.add_argument("instance", help="instance file (- for standard input)")
+    e.add_argument("solution", help="solution file (- for standard input)")
+    e.add_argument("--output", "-o", help="write the report here instead of stdout (checked first)")
     e.set_defaults(func=cmd_evaluate)
 
-    sv = sub.add_parser("solvers", help="list the registered solvers")
-    sv.set_defaults(func=lambda a: (print("\n".join(__import__("solvers").available())), 0)[1])
+    sv = sub.add_parser("solvers", help="list the registered solvers, one line each",
+                        description="List every solver of the registry (entry points hybrid_sched.solvers) "
+                        "with a one-line description.")
+    sv.set_defaults(func=cmd_solvers)
 
     try:
         from hybrid_sched.generate import add_generate_arguments
@@ -243,28 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _exit_now_if_threads_linger(code: int) -> None:
-    """End the console-script process at once, without interpreter teardown.
-
-    A solver's helper thread may still be running (the ``hybrid`` solver
-    imports OR-Tools in the background, older checkpoints load torch), and
-    waiting for it, or tearing down numpy, OR-Tools and HiGHS (measured
-    0.5-0.7 s on the loaded 2-core machine), would overrun ``--time-limit``.
-    Everything the command writes is closed or flushed before this point; an
-    in-process call (tests, notebooks) returns normally.
-    """
-    import os
-    import threading
-
-    if threading.current_thread() is threading.main_thread() and _IN_CONSOLE_SCRIPT:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        logging.shutdown()
-        os._exit(code)
-
-
 _IN_CONSOLE_SCRIPT = False
 """True only when ``main`` runs as the process entry point (never when called in-process, e.g. by tests)."""
+
+
+def _missing_extra(exc: ImportError) -> str | None:
+    """The extra that installs the module an ImportError names (torch: ``train``), or None."""
+    return OPTIONAL_EXTRAS.get((getattr(exc, "name", None) or "").split(".")[0])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -281,46 +392,47 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     try:
         code = int(args.func(args))
-        _exit_now_if_threads_linger(code)
-        return code
     except InputError as exc:
-        print(f"hybrid-sched: error: {exc}", file=sys.stderr)
-        return 2
+        print(error_line(exc.message, exc.source), file=sys.stderr)
+        code = 2
     except KeyboardInterrupt:
-        print("hybrid-sched: interrupted", file=sys.stderr)
-        return 130
+        print(error_line("interrupted"), file=sys.stderr)
+        code = 130
+    except ImportError as exc:
+        extra = _missing_extra(exc)
+        if extra is None:
+            if args.debug:
+                raise
+            print(error_line(f"{type(exc).__name__}: {exc} (rerun with --debug for a traceback)",
+                             kind="internal error"), file=sys.stderr)
+            code = 1
+        else:
+            print(error_line(f"{args.command}: needs {exc.name}, which is not installed: "
+                             f"pip install 'hybrid-sched[{extra}]'"), file=sys.stderr)
+            code = 2
     except (HybridSchedError, Exception) as exc:  # internal error: exit 1
         if args.debug:
             raise
-        print(f"hybrid-sched: internal error: {type(exc).__name__}: {exc} (rerun with --debug for a traceback)",
-              file=sys.stderr)
-        return 1
-
-
-def _process_age_s() -> float:
-    """Seconds since this process started (Linux ``/proc/self/stat``), 0 where unknown.
-
-    The interpreter's start-up and the ``hybrid_sched`` package import run
-    before this module's first line; ``--time-limit`` counts them too.
-    """
-    import os
-
-    try:
-        with open("/proc/self/stat", "rb") as f:
-            after_name = f.read().rsplit(b")", 1)[1].split()
-        start = int(after_name[19]) / os.sysconf("SC_CLK_TCK")  # field 22, starttime, in ticks since boot
-        age = time.clock_gettime(time.CLOCK_BOOTTIME) - start
-    except (OSError, ValueError, IndexError, AttributeError):
-        return 0.0
-    return age if 0.0 <= age < 60.0 else 0.0
+        print(error_line(f"{type(exc).__name__}: {exc} (rerun with --debug for a traceback)",
+                         kind="internal error"), file=sys.stderr)
+        code = 1
+    if _IN_CONSOLE_SCRIPT:
+        # No interpreter teardown (see hybrid_sched._platform.exit_now): a solver's helper thread or
+        # the teardown of numpy/OR-Tools/HiGHS would overrun --time-limit. Everything is written by now.
+        exit_now(code)
+    return code
 
 
 def console_main() -> int:
-    """The ``hybrid-sched`` console script: :func:`main` as the process entry point."""
+    """The ``hybrid-sched`` console script: :func:`main` as the process entry point.
+
+    ``--time-limit`` counts from the process start (:func:`hybrid_sched._platform.process_age_s`),
+    so the interpreter's start-up and the package import are inside the limit.
+    """
     global _IN_CONSOLE_SCRIPT, _T0
     _IN_CONSOLE_SCRIPT = True
     if not _CALLS:
-        _T0 = min(_T0, time.monotonic() - _process_age_s())
+        _T0 = min(_T0, time.monotonic() - process_age_s())
     return main()
 
 

@@ -26,6 +26,20 @@ EXIT_CODES = {"optimal": 0, "feasible": 0, "infeasible": 3, "unknown": 4}
 TIMETABLE_TOLERANCE = 1e-6
 """Relative tolerance when a solution file's times are checked against the earliest timetable."""
 
+OPTIMALITY_GAP = 1e-5
+"""Largest relative gap ``(objective - bound) / max(1, |objective|)`` an ``optimal`` claim may carry
+(spec section 5: optimal within the solver's stated gap of 0; CP-SAT's scaled model and HiGHS's
+tolerances leave a few 1e-6). A solver with a wider gap reports ``feasible`` with that bound;
+:func:`build_solution` refuses an ``optimal`` claim beyond it and ``evaluate`` a file with one."""
+
+MAX_SEED = 2**53 - 1
+"""Largest seed accepted: the solution file records it as a JSON integer, and JSON readers that
+hold numbers as IEEE doubles (JavaScript, many others) keep integers exactly only up to 2**53."""
+
+NO_PROOF = None
+"""The status a solver passes to :func:`build_solution` for a plan without a proof: the evaluator
+decides ``feasible`` (every hard constraint met, every task served) or ``unknown``."""
+
 
 @dataclass(frozen=True)
 class Solution:
@@ -61,14 +75,18 @@ def build_solution(
     ci: CompiledInstance,
     solver: str,
     routes: Sequence[Sequence[int]] | None,
-    status: str,
+    status: str | None,
     *,
     bound: float | None = None,
     runtime_s: float = 0.0,
     seed: int = 0,
     stats: dict[str, Any] | None = None,
 ) -> Solution:
-    """Evaluate a solver's plan and label it honestly.
+    """Evaluate a solver's plan and label it honestly: the one place that decides the status.
+
+    A solver states only what it has proven (``optimal``, ``infeasible``) or
+    :data:`NO_PROOF`; ``feasible`` versus ``unknown`` is decided here from the
+    evaluator's verdict, never by the solver.
 
     Parameters
     ----------
@@ -79,22 +97,29 @@ def build_solution(
     routes
         Task indices per AGV, or None when the solver has no plan.
     status
-        What the solver claims: ``optimal`` (proven), ``feasible``,
-        ``infeasible`` (proven) or ``unknown``.
+        What the solver claims: ``optimal`` (proven), ``infeasible``
+        (proven), :data:`NO_PROOF` (None: ``feasible`` when the evaluator
+        finds the plan valid, else ``unknown``), or, from older callers,
+        ``feasible`` (checked) or ``unknown``.
     bound
-        A proven lower bound on the optimal objective, or None.
+        A proven lower bound on the optimal objective, or None. An
+        ``optimal`` claim's bound must be within :data:`OPTIMALITY_GAP` of
+        the objective (None: the objective itself).
 
     Raises
     ------
     SolverBugError
         When the claim contradicts the evaluator: ``optimal``/``feasible``
         with a broken hard constraint or an unserved task, ``infeasible``
-        with a valid plan, or a bound above a valid plan's objective.
+        with a valid plan, a bound above a valid plan's objective, or an
+        ``optimal`` claim whose bound leaves a gap.
     """
-    if status not in STATUSES:
+    if status is not NO_PROOF and status not in STATUSES:
         raise ValueError(f"solver {solver!r}: unknown status {status!r}")
     stats = dict(stats or {})
     ev = None if routes is None else evaluate(ci, routes)
+    if status is NO_PROOF:
+        status = "feasible" if ev is not None and ev.is_valid else "unknown"
     if status in ("optimal", "feasible"):
         if ev is None:
             raise SolverBugError(f"solver {solver!r} claimed {status!r} without a plan")
@@ -114,7 +139,15 @@ def build_solution(
             raise SolverBugError(f"solver {solver!r}: bound {bound} exceeds the objective {ev.objective} of its plan")
     if status == "optimal" and bound is None:
         bound = ev.objective  # type: ignore[union-attr]
+    if status == "optimal" and not _within_gap(ev.objective, bound):  # type: ignore[union-attr]
+        raise SolverBugError(f"solver {solver!r} claimed 'optimal' with bound {bound} below its objective "
+                             f"{ev.objective} by more than the gap {OPTIMALITY_GAP:g}")  # type: ignore[union-attr]
     return Solution(ci.instance.name, solver, status, ev, bound, float(runtime_s), int(seed), stats)  # type: ignore[arg-type]
+
+
+def _within_gap(objective: float, bound: float | None) -> bool:
+    """``bound`` proves ``objective`` optimal within :data:`OPTIMALITY_GAP` (from either side)."""
+    return bound is not None and abs(objective - bound) <= OPTIMALITY_GAP * max(1.0, abs(objective))
 
 
 def solution_to_dict(
@@ -226,6 +259,8 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
         m = schema.SolutionModel.model_validate(data)
     except ValidationError as exc:
         raise InvalidSolutionError(schema.first_error_message(exc, data), source) from None
+    if not 0 <= m.seed <= MAX_SEED:
+        raise InvalidSolutionError(f"seed: must be from 0 to {MAX_SEED} (2**53 - 1), got {m.seed}", source)
     inst = ci.instance
     agv_index = {a.id: i for i, a in enumerate(inst.agvs)}
     task_index = {t.id: i for i, t in enumerate(inst.tasks)}
@@ -308,6 +343,12 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
         problems.append("status: 'infeasible' but the solution holds a valid schedule")
     if m.bound is not None and ev.is_valid and m.bound > ev.objective * (1 + tol) + tol:
         problems.append(f"bound: {m.bound} is above the objective {ev.objective} of a valid schedule")
+    if m.status == "optimal" and m.bound is None:
+        problems.append("bound: missing (null) although status is 'optimal' (a proven optimum has a bound "
+                        "equal to its objective)")
+    elif m.status == "optimal" and not _within_gap(ev.objective, m.bound):
+        problems.append(f"bound: {m.bound} differs from the objective {ev.objective} by more than the gap "
+                        f"{OPTIMALITY_GAP:g} although status is 'optimal'")
     return SolutionCheck(ev, tuple(problems), tuple(ev.violations) + tuple(extra))
 
 
@@ -318,14 +359,15 @@ def _path_problem(ci: CompiledInstance, path: list[str], source: str, pickup: st
     mp = ci.instance.map
     if mp.kind == "euclidean":
         return None if path == [source, pickup, delivery] else "on a euclidean map it must be [from, pickup, delivery]"
-    g, _pos, _ratio = ci._graph
+    g = ci.map_graph
     length = 0.0
     for u, v in zip(path, path[1:]):
         if u == v:
             continue
-        if not g.has_edge(u, v):
+        step = g.edge_length(u, v)
+        if step is None:
             return f"{u!r} -> {v!r} is not an edge of the map"
-        length += g[u][v]["length"]
+        length += step
     key = {k: i for i, k in enumerate(ci.key_nodes)}
     best = ci.dist[key[source], key[pickup]] + ci.dist[key[pickup], key[delivery]]
     if length > best * (1 + 1e-9) + 1e-9:

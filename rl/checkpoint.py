@@ -6,8 +6,9 @@ step, multipliers, RNG states). Both are written to a temporary file in the
 same folder and moved into place with :func:`os.replace`, so a crash never
 leaves a half-written checkpoint. Loading goes through
 :func:`safetensors.torch.load_file` (or :func:`safetensors.numpy.load_file`,
-:func:`load_checkpoint_arrays`, which never imports torch) and
-:func:`json.loads` only: a pickle payload is refused without being run.
+:func:`load_checkpoint_arrays`, which never imports torch) and the guarded
+JSON reader :func:`hybrid_sched.jsonio.read_json_file` only: a pickle
+payload is refused without being run.
 Torch is imported only by the functions that need it (writing, torch
 tensors, the optimizer state).
 """
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING, Any, Callable
 from safetensors import SafetensorError
 
 from hybrid_sched.errors import InputError
+from hybrid_sched.jsonio import read_json_file
 
 if TYPE_CHECKING:
     import numpy as np
@@ -128,9 +130,9 @@ def _load(stem: str | os.PathLike, load_file: Callable[[str], dict]) -> tuple[di
         raise CheckpointError(f"checkpoint: not a safetensors file ({exc}); "
                               "checkpoints are never unpickled", str(weights)) from None
     try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"checkpoint: not JSON ({exc})", str(meta_path)) from None
+        meta = read_json_file(meta_path)  # the guarded reader of every JSON file: caps, finite numbers, unique keys
+    except InputError as exc:
+        raise CheckpointError(f"checkpoint: {exc.message}", exc.source) from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint: format must be {FORMAT!r}", str(meta_path))
     return tensors, meta

@@ -30,22 +30,21 @@ the input's ``|q| |k|``).
 
 Threads: every forward runs its BLAS calls on one thread (numpy's OpenBLAS,
 ``openblas_set_num_threads_local``, restored afterwards, only for the calling
-thread). On the shared 2-core machine a two-thread BLAS call waits for both
-cores, which made one decision of a 1000-task instance take 0.6 s instead of
-a few ms; the torch solver set ``torch.set_num_threads(1)`` for the same reason.
+thread; :func:`hybrid_sched._platform.one_blas_thread`). On the shared 2-core
+machine a two-thread BLAS call waits for both cores, which made one decision
+of a 1000-task instance take 0.6 s instead of a few ms; the torch solver set
+``torch.set_num_threads(1)`` for the same reason.
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
+from hybrid_sched._platform import one_blas_thread
 from rl.checkpoint import CheckpointError, load_checkpoint_arrays, model_state
 from rl.config import PolicyConfig, args_from_dict
 from rl.env import AGV_FEATURES, GLOBAL_FEATURES, TASK_FEATURES, EnvConfig
@@ -82,24 +81,6 @@ def expected_shapes(cfg: PolicyConfig) -> dict[str, tuple[int, ...]]:
             p + "norm2.weight": (d,), p + "norm2.bias": (d,),
         })
     return shapes
-
-
-@lru_cache(maxsize=1)
-def _blas_set_threads_local() -> Callable[[int], int] | None:
-    """numpy's ``openblas_set_num_threads_local`` (returns the previous count), or None when not found."""
-    libdir = str(Path(np.__file__).resolve().parent.parent / "numpy.libs")
-    try:
-        with open("/proc/self/maps", encoding="utf-8") as fh:
-            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
-        for path in paths:
-            if path.startswith(libdir):
-                fn = getattr(ctypes.CDLL(path), "openblas_set_num_threads_local", None)
-                if fn is not None:
-                    fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
-                    return fn
-    except OSError:
-        pass
-    return None
 
 
 SAFE_EXP = 60.0
@@ -292,14 +273,8 @@ class NumpyAgent:
         ``task_mask`` (B, N), ``decider`` (B,)); ``mask`` (B, N + 1) is the
         action mask. Masked entries hold ``float32`` min.
         """
-        set_threads = _blas_set_threads_local()
-        if set_threads is None:
+        with one_blas_thread():
             return self._logits(obs, mask)
-        before = set_threads(1)
-        try:
-            return self._logits(obs, mask)
-        finally:
-            set_threads(before)
 
     def _logits(self, obs: dict[str, np.ndarray], mask: np.ndarray) -> np.ndarray:
         agv = np.asarray(obs["agv"], dtype=np.float32)

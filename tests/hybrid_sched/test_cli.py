@@ -17,7 +17,7 @@ import pytest
 
 from hybrid_sched import cli
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_IDS = sorted(p.name.split(".")[0] for p in EXAMPLES.glob("ex-*.expected.json"))
 
 
@@ -306,12 +306,17 @@ def test_unwritable_output_is_bad_input(capsys, tmp_path):
 
 
 def test_solvers_command_lists_the_registry(capsys):
-    """``hybrid-sched solvers`` prints every registered name."""
+    """``hybrid-sched solvers``: one line per registered solver, its name and a one-line description."""
     from solvers import available
 
     rc, out, _err = _run(capsys, "solvers")
     assert rc == 0
-    assert out.split() == available()
+    lines = out.splitlines()
+    assert [ln.split()[0] for ln in lines] == available()
+    for line in lines:
+        name, _, text = line.partition("  ")
+        assert len(text.strip()) > 10, line
+        assert "``" not in text and ":func:" not in text and "module docstring" not in text, line
 
 
 def test_time_limit_counts_from_each_in_process_call(capsys, monkeypatch):
@@ -352,12 +357,219 @@ def test_solve_cpsat_imports_neither_torch_nor_cvxpy(tmp_path):
     assert json.loads(out_file.read_text())["status"] == "optimal"
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 def test_process_age_counts_interpreter_start_up():
-    """The console script times --time-limit from the process start, read from /proc (seconds, plausible)."""
-    age = cli._process_age_s()
-    assert 0.0 < age < 60.0 or age == 0.0  # 0.0 only when the test process is older than the 60 s guard
-    proc = subprocess.run([sys.executable, "-c", "import time; time.sleep(0.3); import hybrid_sched.cli as c; "
-                           "print(c._process_age_s())"], capture_output=True, text=True, timeout=60)
+    """The console script times --time-limit from the process start, read from /proc (0 where there is none)."""
+    from hybrid_sched import _platform
+
+    age = _platform.process_age_s()
+    assert 0.0 <= age < _platform.MAX_PLAUSIBLE_AGE_S
+    proc = subprocess.run([sys.executable, "-c", "import time; time.sleep(0.3); from hybrid_sched import _platform; "
+                           "print(_platform.process_age_s())"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
-    assert 0.3 <= float(proc.stdout) < 60.0
+    if Path("/proc/self/stat").exists():
+        assert 0.3 <= float(proc.stdout) < _platform.MAX_PLAUSIBLE_AGE_S
+    else:
+        assert float(proc.stdout) == 0.0
+
+
+# -- the terminal view ---------------------------------------------------------------------
+
+def test_terminal_solve_prints_a_summary_and_no_json(capsys, monkeypatch):
+    """stdout a terminal, no --output: a short human summary on stdout, no JSON, nothing on stderr."""
+    monkeypatch.setattr(cli, "_stdout_is_terminal", lambda: True)
+    rc, out, err = _run(capsys, "solve", str(EXAMPLES / "ex-001-grid.json"), "--solver", "brute",
+                        "--time-limit", "30")
+    assert rc == 0 and err == []
+    assert not out.lstrip().startswith("{")
+    lines = out.splitlines()
+    assert lines[0] == "ex-001-grid: 5 tasks, 3 AGVs, grid map"
+    assert lines[1].startswith("solver brute: optimal in ")
+    exp = _expected("ex-001-grid")
+    assert lines[2] == f"objective {exp['optimal_objective']:.6g} (bound {exp['optimal_objective']:.6g})"
+    assert lines[3].startswith("makespan ") and "mean tardiness" in lines[3]
+    orders = [ln for ln in lines if ln.startswith("  agv")]
+    assert [ln.split(":")[0].strip() for ln in orders] == ["agv0", "agv1", "agv2"]
+    served = [t for ln in orders for t in ln.split(": ", 1)[1].split(" -> ") if t != "(idle)"]
+    assert sorted(served) == sorted(t["id"] for t in json.loads((EXAMPLES / "ex-001-grid.json").read_text())["tasks"])
+    assert "--output" in lines[-1]
+
+
+def test_terminal_solve_with_output_writes_the_json_and_says_where(capsys, monkeypatch, tmp_path):
+    """stdout a terminal with --output: the JSON goes to the file, the summary names it; ``-o -`` forces JSON."""
+    monkeypatch.setattr(cli, "_stdout_is_terminal", lambda: True)
+    target = tmp_path / "sol.json"
+    rc, out, err = _run(capsys, "solve", str(EXAMPLES / "ex-014-infeasible.json"), "--solver", "rule",
+                        "-o", str(target))
+    assert rc == 4 and err == []
+    assert json.loads(target.read_text())["status"] == "unknown"
+    assert out.splitlines()[-1] == f"solution JSON written to {target}"
+    assert any(ln.startswith("breaks balance") for ln in out.splitlines())
+    rc, out, err = _run(capsys, "solve", str(EXAMPLES / "ex-001-grid.json"), "--solver", "rule", "-o", "-")
+    assert rc == 0 and json.loads(out)["solver"] == "rule" and len(err) == 1
+
+
+def test_terminal_detection_on_a_real_pty(tmp_path):
+    """The console script on a pseudo-terminal prints the summary; the same command piped prints JSON."""
+    import os
+    import pty
+
+    cmd = [sys.executable, "-m", "hybrid_sched.cli", "solve", str(EXAMPLES / "ex-005-graph.json"), "--solver",
+           "brute", "--time-limit", "30"]
+    leader, follower = pty.openpty()
+    try:
+        proc = subprocess.run(cmd, stdout=follower, stderr=subprocess.PIPE, timeout=120)
+        os.close(follower)
+        follower = -1
+        chunks = []
+        while True:
+            try:
+                chunk = os.read(leader, 65536)
+            except OSError:  # EIO: the terminal's other end is closed and drained
+                break
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(leader)
+        if follower >= 0:
+            os.close(follower)
+    text = b"".join(chunks).decode().replace("\r\n", "\n")
+    assert proc.returncode == 0, proc.stderr
+    assert text.startswith("ex-005-graph: ") and "solver brute: optimal" in text and "{" not in text
+    piped = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert json.loads(piped.stdout)["status"] == "optimal"
+
+
+# -- hostile command lines -------------------------------------------------------------------
+
+@pytest.mark.parametrize(
+    ("make", "must_contain"),
+    [
+        (lambda d: d / "missing" / "sol.json", "does not exist"),
+        (lambda d: d, "is a directory"),
+        (lambda d: (d / "file").write_text("x") and d / "file" / "sol.json", "is not a folder"),
+        (lambda d: Path("/proc/hybrid-sched-sol.json"), "cannot write in folder '/proc'"),
+    ],
+    ids=["missing-folder", "directory", "parent-is-a-file", "read-only-proc"],
+)
+def test_unwritable_output_is_refused_before_solving(capsys, tmp_path, make, must_contain):
+    """An --output that cannot be written: exit 2 naming it, before the instance is read or a solver chosen."""
+    target = make(tmp_path)
+    rc, out, err = _run(capsys, "solve", str(tmp_path / "no-such-instance.json"), "--solver", "no-such-solver",
+                        "-o", str(target))
+    assert rc == 2 and out == "" and len(err) == 1, err
+    assert err[0].startswith(f"hybrid-sched: error: {target}: --output: ") and must_contain in err[0], err
+
+
+def test_read_only_output_file_is_refused(capsys, tmp_path):
+    """An existing file that is not writable (mode 0444, and not root) or in a read-only folder."""
+    import os
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        target = folder / "sol.json"
+        rc, _out, err = _run(capsys, "solve", str(EXAMPLES / "ex-000-grid.json"), "--solver", "rule",
+                             "-o", str(target))
+        if os.geteuid() == 0:  # the superuser may write there: then the solve succeeds and writes the file
+            assert rc == 0 and json.loads(target.read_text())["solver"] == "rule"
+        else:
+            assert rc == 2 and len(err) == 1 and "cannot write in folder" in err[0]
+    finally:
+        folder.chmod(0o755)
+
+
+def test_seed_range_is_what_the_solution_file_round_trips(capsys, tmp_path):
+    """--seed above 2**53 - 1 is a usage error stating the range; 2**53 - 1 is written and read back exactly."""
+    from hybrid_sched.solution import MAX_SEED
+
+    with pytest.raises(SystemExit) as info:
+        cli.main(["solve", str(EXAMPLES / "ex-001-grid.json"), "--seed", str(MAX_SEED + 1)])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "--seed" in err[0] and f"from 0 to {MAX_SEED}" in err[0]
+    target = tmp_path / "sol.json"
+    rc, _out, _err = _run(capsys, "solve", str(EXAMPLES / "ex-001-grid.json"), "--solver", "ga", "--seed",
+                          str(MAX_SEED), "--time-limit", "3", "-o", str(target))
+    assert rc == 0
+    assert json.loads(target.read_text())["seed"] == MAX_SEED
+    assert float(MAX_SEED) == MAX_SEED  # exact as an IEEE double: every JSON reader keeps it
+    rc, _out, err = _run(capsys, "evaluate", str(EXAMPLES / "ex-001-grid.json"), str(target))
+    assert rc == 0, err
+
+
+def test_solve_reads_standard_input():
+    """``solve -``: the instance from standard input, JSON on stdout."""
+    proc = subprocess.run([sys.executable, "-m", "hybrid_sched.cli", "solve", "-", "--solver", "brute",
+                           "--time-limit", "30"], input=(EXAMPLES / "ex-001-grid.json").read_text(),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["instance"] == "ex-001-grid"
+
+
+def test_evaluate_reads_the_solution_from_standard_input(tmp_path, capsys):
+    """``evaluate INSTANCE -``: the solution from standard input."""
+    inst, sol = _solve_to_file(capsys, tmp_path, "ex-000-grid")
+    proc = subprocess.run([sys.executable, "-m", "hybrid_sched.cli", "evaluate", str(inst), "-"],
+                          input=sol.read_text(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["consistent"] is True
+    assert proc.stderr.startswith("(standard input): consistent")
+
+
+def test_standard_input_that_never_ends_is_cut_by_the_time_limit():
+    """``solve -`` with a pipe left open: exit 2 naming standard input, within the time limit (not a hang)."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "hybrid_sched.cli", "solve", "-", "--time-limit", "2"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        proc.stdin.write('{"format": "hybrid-sched/instance@1", ')
+        proc.stdin.flush()
+        t0 = time.monotonic()
+        rc = proc.wait(timeout=60)
+        waited = time.monotonic() - t0
+        err = proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.stdin.close()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert rc == 2, err
+    assert err.splitlines() == ["hybrid-sched: error: (standard input): standard input did not end within the "
+                                "time limit"]
+    assert waited < 30  # generous: the limit is 2 s; a hang would run to the 60 s timeout
+
+
+def test_train_without_torch_names_the_extra(tmp_path):
+    """Without torch, ``train`` is exit 2 with one line naming the extra to install, not a traceback."""
+    code = ("import sys\nsys.modules['torch'] = None  # as if torch were not installed\n"
+            "from hybrid_sched.cli import main\n"
+            f"sys.exit(main(['train', '--config', 'rl/configs/default.json', '--out', {str(tmp_path / 'run')!r}]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.splitlines() == ["hybrid-sched: error: train: needs torch, which is not installed: "
+                                        "pip install 'hybrid-sched[train]'"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["solve", "x.json", "--time-limit", "soon"],
+        ["validate", str(Path(__file__).resolve().parents[1] / "data" / "malformed" / "nan-speed.json")],
+        ["solve", str(EXAMPLES / "ex-000-grid.json"), "--solver", "nope"],
+        ["evaluate", str(EXAMPLES / "ex-000-grid.json"), str(EXAMPLES / "ex-000-grid.expected.json")],
+    ],
+    ids=["usage", "bad-file", "bad-flag-value", "bad-solution"],
+)
+def test_every_error_path_has_one_style(capsys, argv):
+    """Usage errors, bad files, bad flags, bad solutions: one line ``hybrid-sched: error: [FILE: ]FIELD: ...``."""
+    try:
+        rc = cli.main(argv)
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("hybrid-sched: error: "), err[0]

@@ -24,7 +24,7 @@ from hybrid_sched.errors import InputError, InvalidInstanceError
 from hybrid_sched.instance import load_instance, parse_instance
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "malformed"
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 
 
 def _expected() -> dict[str, str]:
@@ -173,12 +173,14 @@ def test_huge_exponent_float(capsys, tmp_path):
 
 
 def test_oversize_file_with_the_real_cap(capsys, tmp_path):
-    """A (sparse) file above MAX_FILE_BYTES is refused before it is read."""
+    """A (sparse) file above MAX_FILE_BYTES is refused before it is read (validate: by the instance cap, lower)."""
     path = tmp_path / "big.json"
     with path.open("wb") as fh:
         fh.truncate(jsonio.MAX_FILE_BYTES + 1)
+    with pytest.raises(InputError, match="larger than the cap"):
+        jsonio.read_json_file(path)
     rc, lines = _validate(capsys, path)
-    _assert_one_line_error(rc, lines, path, "larger than the cap")
+    _assert_one_line_error(rc, lines, path, "the cap")
 
 
 def test_oversize_file_with_a_small_cap(capsys, tmp_path, monkeypatch):
@@ -191,9 +193,136 @@ def test_oversize_file_with_a_small_cap(capsys, tmp_path, monkeypatch):
 
 
 def test_duplicate_json_key_is_rejected():
-    """A key given twice in one object would silently drop a value."""
-    with pytest.raises(InputError, match="'due' appears twice"):
+    """A key given twice in one object would silently drop a value; the message names the object's path."""
+    with pytest.raises(InputError, match=r"^x\.json: \(top level\): key 'due' appears twice"):
         jsonio.load_json_text('{"due": 1, "due": 2}', "x.json")
+    with pytest.raises(InputError, match=r"^x\.json: a\[1\] \(q\)\.b: key 'c' appears twice"):
+        jsonio.load_json_text('{"a": [{}, {"id": "q", "b": {"c": 1, "c": 2}}]}', "x.json")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('{"a": [1, {"b": NaN}]}', "a[1].b: NaN is not a finite number"),
+        ('{"t": [{"id": "x", "due": -Infinity}]}', "t[0] (x).due: -Infinity is not a finite number"),
+        ('{"a b": 1e999}', '"a b": number 1e999 overflows a float'),
+        ("[1, " + "9" * 41 + "]", "[1]: integer literal with 41 digits"),
+        ("NaN", "(top level): NaN is not a finite number"),
+        ('{"x": 1,\n "y": nan}', "not valid JSON: Expecting value (line 2, column 7)"),
+    ],
+)
+def test_refused_numbers_name_the_field_path(text, message):
+    """NaN, Infinity, overflowing floats and giant integers name their field path (JSON syntax errors: line and column)."""
+    with pytest.raises(InputError) as info:
+        jsonio.load_json_text(text, "x.json")
+    assert info.value.message.startswith(message), info.value.message
+
+
+def test_depth_scan_skips_strings_and_escapes():
+    """Brackets inside strings (escaped quotes included) are not nesting; an unterminated string hides the rest."""
+    assert jsonio._max_depth('["[[[\\"[[", {"a": []}]') == 2 + 0 + 1 - 1 + 1
+    assert jsonio._max_depth('["a\\\\", [[]]]') == 3  # an escaped backslash ends the string
+    assert jsonio._max_depth('["abc [[[[') == 1
+    assert jsonio._max_depth("[" * 40 + "]" * 40) == 40
+    assert jsonio._max_depth("") == 0
+
+
+SOLUTIONS = DATA / "solutions"
+
+
+def _expected_solutions() -> dict[str, tuple[str, str]]:
+    with (SOLUTIONS / "expected.csv").open(newline="", encoding="utf-8") as fh:
+        return {row["file"]: (row["instance"], row["message_contains"]) for row in csv.DictReader(fh)}
+
+
+EXPECTED_SOLUTIONS = _expected_solutions()
+
+
+def test_solution_corpus_and_expected_table_agree():
+    """Every malformed solution file has a row (instance, message) and every row a file."""
+    assert {p.name for p in SOLUTIONS.glob("*.json")} == set(EXPECTED_SOLUTIONS)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_SOLUTIONS))
+def test_malformed_solution_file_is_refused_by_evaluate(capsys, name):
+    """``evaluate`` exits 2 with one line naming the solution file and the field (or line and column)."""
+    instance, message = EXPECTED_SOLUTIONS[name]
+    path = SOLUTIONS / name
+    rc = cli.main(["evaluate", str(DATA.parent / instance), str(path)])
+    lines = capsys.readouterr().err.splitlines()
+    _assert_one_line_error(rc, lines, path, message)
+    assert lines[0].startswith("hybrid-sched: error: ")
+
+
+def _subprocess_cli(*argv: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hybrid_sched.cli", *argv], capture_output=True, text=True,
+                          timeout=kwargs.pop("timeout", 60), **kwargs)
+
+
+def test_fifo_is_refused_without_blocking(tmp_path):
+    """A FIFO (no writer) is refused at once: exit 2 naming the file, instead of waiting for a writer."""
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    proc = _subprocess_cli("validate", str(fifo))
+    _assert_one_line_error(proc.returncode, proc.stderr.splitlines(), fifo, "not a regular file")
+
+
+def test_character_device_is_refused(capsys):
+    """/dev/zero would never end: a device is not a regular file."""
+    rc, lines = _validate(capsys, "/dev/zero")
+    _assert_one_line_error(rc, lines, "/dev/zero", "not a regular file")
+
+
+def test_standard_input_is_read_with_dash():
+    """``validate -`` reads the instance from standard input; errors name it as standard input."""
+    proc = _subprocess_cli("validate", "-", input=json.dumps(VALID))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.startswith("(standard input): ok, valid-base")
+    proc = _subprocess_cli("validate", "-", input=(DATA / "nan-speed.json").read_text())
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.splitlines() == [
+        "hybrid-sched: error: (standard input): agvs[1] (agv2).speed: NaN is not a finite number "
+        "(JSON has no NaN or Infinity)"]
+
+
+def test_standard_input_over_the_cap(capsys, monkeypatch):
+    """Standard input is read up to the size cap, not without end."""
+    import io
+
+    class _Stdin:
+        buffer = io.BytesIO(json.dumps(VALID).encode())
+
+    monkeypatch.setattr(sys, "stdin", _Stdin())
+    monkeypatch.setattr(jsonio, "MAX_FILE_BYTES", 100)
+    rc, lines = _validate(capsys, "-")
+    _assert_one_line_error(rc, lines, "(standard input)", "larger than the cap of 100 bytes")
+
+
+def test_standard_input_given_twice_is_refused(capsys):
+    """``-`` can be read once: two arguments of ``-`` are a usage error naming standard input."""
+    rc = cli.main(["evaluate", "-", "-"])
+    lines = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(lines) == 1 and "(standard input)" in lines[0] and "only once" in lines[0]
+
+
+def test_checkpoint_json_goes_through_the_guarded_reader(tmp_path):
+    """A checkpoint's .json metadata with NaN or a duplicate key is a CheckpointError naming the field."""
+    import numpy as np
+    from safetensors.numpy import save_file
+
+    from rl.checkpoint import FORMAT, CheckpointError, load_checkpoint_arrays
+
+    stem = tmp_path / "model"
+    save_file({"model/w": np.zeros(2, dtype=np.float32)}, str(stem.with_suffix(".safetensors")))
+    stem.with_suffix(".json").write_text('{"format": "%s", "config": {"lr": NaN}}' % FORMAT)
+    with pytest.raises(CheckpointError, match=r"model\.json: checkpoint: config\.lr: NaN is not a finite number"):
+        load_checkpoint_arrays(stem)
+    stem.with_suffix(".json").write_text('{"format": "%s", "step": 1, "step": 2}' % FORMAT)
+    with pytest.raises(CheckpointError, match=r"\(top level\): key 'step' appears twice"):
+        load_checkpoint_arrays(stem)
+    big_state = 2**128 - 1  # a PCG64 state: 39 digits, within the integer cap
+    stem.with_suffix(".json").write_text(json.dumps({"format": FORMAT, "rng": {"state": big_state}}))
+    assert load_checkpoint_arrays(stem)[1]["rng"]["state"] == big_state
 
 
 def test_parse_instance_rejects_non_objects_and_names_the_source():
