@@ -7,7 +7,7 @@ import y``, relative imports, ``__import__("x")`` and
 rule:
 
 - nothing in ``hybrid_sched`` imports ``solvers`` or ``rl``, except the CLI
-  (``hybrid_sched/cli.py``) and the bench harness (``hybrid_sched/bench*.py``);
+  (``hybrid_sched/cli.py``) and the bench harness (``hybrid_sched/bench/``, ``hybrid_sched/bench*.py``);
 - ``solvers`` never imports ``rl``;
 - the solver registry is data (entry points in ``pyproject.toml``): the registry module names no
   solver module, every target is a source file here, and the ``solvers`` targets import no ``rl``.
@@ -28,8 +28,8 @@ FORBIDDEN = {"hybrid_sched": {"solvers", "rl"}, "solvers": {"rl"}, "rl": set()}
 
 def _allowed_anything(path: Path) -> bool:
     rel = path.relative_to(ROOT).as_posix()
-    return rel == "hybrid_sched/cli.py" or (rel.startswith("hybrid_sched/") and path.name.startswith("bench")
-                                              and path.parent.name == "hybrid_sched")
+    return rel == "hybrid_sched/cli.py" or rel.startswith("hybrid_sched/bench/") or (
+        rel.startswith("hybrid_sched/") and path.name.startswith("bench") and path.parent.name == "hybrid_sched")
 
 
 def _module_name(path: Path) -> str:
