@@ -70,10 +70,10 @@ def validation_set(args: Args) -> tuple[list, list[float | None], list[float]]:
     instances, optima = [], []
     if folder.is_dir() and any(folder.glob("*.json")):
         from hybrid_sched.instance import load_instance
+        from hybrid_sched.references import read_optima  # the one reader of optima tables
 
-        from rl.compare import read_optima
-
-        known = read_optima(folder)
+        table = folder / "optima.csv"
+        known = read_optima(table) if table.is_file() else {}
         for path in sorted(folder.glob("*.json")):
             try:
                 ci = load_instance(path)
