@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from hybrid_sched.compiled import CompiledInstance
-from hybrid_sched.solution import Solution, build_solution
+from hybrid_sched.solution import NO_PROOF, Solution, build_solution
 from solvers.base import Budget
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
@@ -67,26 +67,27 @@ class RlSolver:
             self._load_error = exc
 
     def _fallback(self, ci: CompiledInstance, routes, t0: float, seed: int, stats: dict, why: str) -> Solution:
-        from hybrid_sched.evaluator import evaluate
-
-        status = "feasible" if evaluate(ci, routes).is_valid else "unknown"
         stats = {**stats, "fallback": "rule", "fallback_reason": why, "stop_reason": "time_limit"}
-        return build_solution(ci, self.name, routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
+        return build_solution(ci, self.name, routes, NO_PROOF, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         from solvers.rule import dispatch_shortest_first
 
         t0 = time.perf_counter()
+        from solvers.rule import fallback_solution, oversize
+
+        too_big = oversize(ci, budget)  # the policy's padded state is n x n
+        if too_big:
+            return fallback_solution(ci, budget, self.name, too_big, seed=seed, t0=t0)
         # The fallback first: on 1000 tasks it takes 0.2 s, which must not come after the time limit.
-        rule_routes = dispatch_shortest_first(ci)
+        rule_routes = dispatch_shortest_first(ci, deadline=budget.deadline)
         self._loader.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
         if self._load_error is not None:
             raise self._load_error
         if self._loaded is None:
             return self._fallback(ci, rule_routes, t0, seed, {"checkpoint": str(self.checkpoint)},
                                   "the model was still loading when the time limit came")
-        from hybrid_sched.evaluator import evaluate
         from rl.decode import decode
 
         agent, cfg = self._loaded
@@ -118,6 +119,5 @@ class RlSolver:
                  "stop_reason": "complete" if finished == 1 + self.samples else "time_limit"}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
-        status = "feasible" if evaluate(ci, best.routes).is_valid else "unknown"
-        return build_solution(ci, self.name, best.routes, status, runtime_s=time.perf_counter() - t0, seed=seed,
+        return build_solution(ci, self.name, best.routes, NO_PROOF, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)

@@ -59,8 +59,7 @@ import numpy as np
 
 from hybrid_sched.batch_eval import batch_evaluate, decode_plan, labels_from_cuts
 from hybrid_sched.compiled import CompiledInstance
-from hybrid_sched.evaluator import evaluate
-from hybrid_sched.solution import Solution, build_solution
+from hybrid_sched.solution import NO_PROOF, Solution, build_solution
 from solvers.base import Budget
 from solvers.rule import dispatch_shortest_first
 
@@ -266,6 +265,9 @@ class GeneticSolver:
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         """Evolve plans until the generation cap or the time budget; return the best one.
 
+        Above :data:`solvers.rule.MAX_FULL_TASKS` tasks, or when the dense distance matrix the
+        batched evaluator reads would not fit the time left, the rule plan (``stats.fallback``).
+
         Parameters
         ----------
         ci
@@ -284,6 +286,11 @@ class GeneticSolver:
             ``generations``, ``evaluations``, ``stop_reason`` and
             ``ga_objective`` (the batched fitness of the returned plan).
         """
+        from solvers.rule import fallback_solution, oversize
+
+        too_big = oversize(ci, budget)
+        if too_big:
+            return fallback_solution(ci, budget, self.name, too_big, seed=seed)
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         n, m = ci.num_tasks, ci.num_agvs
@@ -327,7 +334,6 @@ class GeneticSolver:
                            "the result may differ from run to run", generation)
 
         routes = decode_plan(tours[best_i], labels_from_cuts(cuts[best_i : best_i + 1], n)[0], m)
-        status = "feasible" if evaluate(ci, routes).is_valid else "unknown"
         stats = {
             "generations": generation,
             "evaluations": evaluations,
@@ -346,6 +352,6 @@ class GeneticSolver:
         }
         logger.info("ga: %d generations, %d evaluations, best objective %.6g (%s)",
                     generation, evaluations, best_curve[-1], stop_reason)
-        return build_solution(ci, self.name, routes, status, runtime_s=time.perf_counter() - t0,
+        return build_solution(ci, self.name, routes, NO_PROOF, runtime_s=time.perf_counter() - t0,
                               seed=seed, stats=stats)
 

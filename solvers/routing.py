@@ -53,7 +53,7 @@ import numpy as np
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.errors import SolverBugError
 from hybrid_sched.evaluator import Evaluation, evaluate
-from hybrid_sched.solution import Solution, build_solution
+from hybrid_sched.solution import NO_PROOF, Solution, build_solution
 from solvers.base import Budget
 from solvers.rule import dispatch_shortest_first
 
@@ -107,6 +107,11 @@ class RoutingSolver:
         from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
         t0 = time.perf_counter()
+        from solvers.rule import fallback_solution, oversize
+
+        too_big = oversize(ci, budget)  # OR-Tools routing holds a (2n + 2m)^2 callback matrix
+        if too_big:
+            return fallback_solution(ci, budget, self.name, too_big, seed=seed, t0=t0)
         inst = ci.instance
         obj, con = inst.objective, inst.constraints
         n, m = ci.num_tasks, ci.num_agvs
@@ -256,14 +261,9 @@ class RoutingSolver:
         # The better valid plan of the routing search and its seed; else the best attempt.
         candidates = [(ev, src) for ev, src in ((found, "routing"), (rule_ev, "rule")) if ev is not None]
         valid = [(ev, src) for ev, src in candidates if ev.is_valid]
-        if valid:
-            ev, src = min(valid, key=lambda c: c[0].objective)
-            status = "feasible"
-        else:
-            ev, src = candidates[0]
-            status = "unknown"
+        ev, src = min(valid, key=lambda c: c[0].objective) if valid else candidates[0]
         stats["plan_from"] = src
-        return build_solution(ci, self.name, ev.routes, status, runtime_s=time.perf_counter() - t0,
+        return build_solution(ci, self.name, ev.routes, NO_PROOF, runtime_s=time.perf_counter() - t0,
                               seed=seed, stats=stats)
 
 
