@@ -133,7 +133,7 @@ from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE, evaluate
 from hybrid_sched.solution import Solution, build_solution
 from solvers.base import Budget
-from solvers.cpsat_routes import TooManyLabels, enumerate_columns, solve_master
+from solvers.cpsat_routes import MAX_COLUMNS, MAX_LABELS, TooManyLabels, enumerate_columns, solve_master
 from solvers.rule import dispatch_shortest_first
 
 logger = logging.getLogger(__name__)
@@ -160,13 +160,19 @@ QUICK_SHARE, QUICK_S = 0.15, 1.5
 """Before the route model: the circuit model runs this share of the budget, at most this many seconds."""
 
 EXTRACT_MARGIN_S = 0.05
+"""Seconds kept from the budget for reading the solution and building the result."""
 
 MIN_SOLVE_S = 0.05
 """A circuit-model solve is not even built with less search time than this left."""
 
 BUILD_S_PER_ARC, IMPORT_S = 6e-5, 0.4
 """Estimated model-building seconds per arc literal, and seconds to import OR-Tools (2-core machine)."""
-"""Seconds kept from the budget for reading the solution and building the result."""
+
+MAX_CIRCUIT_ARCS = 400_000
+"""Largest circuit model built (``num_agvs * (num_tasks + 1)**2`` arc literals): building takes
+about 2.8 kB of Python memory per arc (measured on instances/medium), CP-SAT as much again, so
+this keeps a solve near 1-2 GB; above it the best plan (the rule's, or the hint) is returned
+as ``feasible`` (``stats["cp_status"] = "NOT_RUN"``, ``stats["circuit_skipped"]``)."""
 
 _TANGENTS = 24
 """Tangent lines per term when a non-integer exponent is relaxed."""
@@ -320,6 +326,10 @@ class CpSatSolver:
     routes
         Use the route-enumeration (set-partitioning) model on instances of at most
         :data:`ROUTE_MAX_TASKS` tasks.
+    max_route_labels, max_route_columns
+        Caps of the route enumeration (labels made, routes kept per AGV; see
+        :mod:`solvers.cpsat_routes`): past either the enumeration stops, its memory is freed,
+        and the circuit model goes on with the time left (``stats["route_enumeration"]``).
     log_search
         Let CP-SAT log its search to stderr.
     parameters
@@ -329,8 +339,14 @@ class CpSatSolver:
     name = "cpsat"
 
     def __init__(self, no_overlap: bool = True, symmetry: bool = True, exact_timetable: bool | None = None,
-                 routes: bool = True, log_search: bool = False, parameters: dict | None = None):
+                 routes: bool = True, log_search: bool = False, parameters: dict | None = None,
+                 max_route_labels: int = MAX_LABELS, max_route_columns: int = MAX_COLUMNS):
+        if max_route_labels < 1 or max_route_columns < 1:
+            raise ValueError(f"cpsat: max_route_labels={max_route_labels!r}, max_route_columns="
+                             f"{max_route_columns!r}, expected >= 1")
         self.routes = routes
+        self.max_route_labels = int(max_route_labels)
+        self.max_route_columns = int(max_route_columns)
         self.parameters = dict(parameters or {})
         self.exact_timetable = exact_timetable
         self.no_overlap = no_overlap
@@ -445,14 +461,26 @@ class CpSatSolver:
         t0 = time.perf_counter()
         # not worth starting when loading OR-Tools and building the model would use up what is
         # left (measured: about 6e-5 s per arc literal on the 2-core test machine)
-        overhead = BUILD_S_PER_ARC * ci.num_agvs * (ci.num_tasks + 1) ** 2
+        arcs = ci.num_agvs * (ci.num_tasks + 1) ** 2
+        if arcs > MAX_CIRCUIT_ARCS:
+            stats["cp_status"] = "NOT_RUN"
+            stats["circuit_skipped"] = f"{arcs:,} arc literals, above the cap of {MAX_CIRCUIT_ARCS:,}"
+            return _CircuitResult(False, None, True)
+        overhead = BUILD_S_PER_ARC * arcs
         if "ortools.sat.python.cp_model" not in sys.modules:
             overhead += IMPORT_S
         if min(limit, budget.remaining() - EXTRACT_MARGIN_S) <= MIN_SOLVE_S + overhead:
             stats["cp_status"] = "NOT_RUN"  # no time left to build and search: keep the best plan
             return _CircuitResult(False, None, True)
         incumbent = best.objective if best.valid else math.inf
-        built = _Model(ci, incumbent, self.no_overlap, self.symmetry, self.exact_timetable)
+        try:
+            # the estimate can be wrong (a loaded machine): the build itself checks the deadline
+            built = _Model(ci, incumbent, self.no_overlap, self.symmetry, self.exact_timetable,
+                           deadline=budget.deadline - EXTRACT_MARGIN_S - MIN_SOLVE_S)
+        except _BuildStopped:
+            stats["cp_status"] = "NOT_RUN"
+            stats["circuit_skipped"] = f"the deadline came during the build ({time.perf_counter() - t0:.2f} s)"
+            return _CircuitResult(False, None, True)
         built.hint(best.routes)
         stats.update(built.stats())
         stats["build_s"] = round(time.perf_counter() - t0, 4)
@@ -508,7 +536,8 @@ class CpSatSolver:
         try:
             for members in groups.values():
                 cols = enumerate_columns(ci, members[0], incumbent, lambda: budget.remaining() < reserve,
-                                         balance_exact=balance_exact)
+                                         max_labels=self.max_route_labels, balance_exact=balance_exact,
+                                         max_columns=self.max_route_columns)
                 for a in members:
                     columns[a] = cols
         except TooManyLabels as exc:
@@ -559,12 +588,17 @@ class _Incumbent:
         return self.valid and (self.objective - lower) <= CERTIFIED_GAP * max(1.0, abs(self.objective))
 
 
+class _BuildStopped(Exception):
+    """The circuit model's build passed its deadline."""
+
+
 class _Model:
     """The CP-SAT model of one instance (see the module docstring)."""
 
     def __init__(self, ci: CompiledInstance, incumbent: float, no_overlap: bool, symmetry: bool,
-                 exact: bool | None):
+                 exact: bool | None, deadline: float | None = None):
         self.ci = ci
+        self.deadline = math.inf if deadline is None else deadline
         inst = ci.instance
         obj, con = inst.objective, inst.constraints
         n, m = ci.num_tasks, ci.num_agvs
@@ -608,6 +642,7 @@ class _Model:
         x: dict[tuple[int, int, int], cp_model.IntVar] = {}
         y = [[None] * n for _ in range(m)]
         for a in range(m):
+            self._check_deadline()
             arcs = []
             used = md.new_bool_var(f"used[{a}]")
             arcs.append((0, 0, ~used))
@@ -654,6 +689,7 @@ class _Model:
         if not self.exact_timetable and con.balance in ("soft", "hard") and m > 1:
             self.approximations.append("timetable allows idling although the balance term could reward it")
         for j in range(n):
+            self._check_deadline()
             if self.exact_timetable:
                 md.add_max_equality(S[j], [A[j], int(sc.release[j])])
             else:
@@ -817,6 +853,10 @@ class _Model:
         if terms:
             md.minimize(sum(ic * t[1] for ic, t in zip(coefs, terms)))
         self.terms = [(t[3], ic) for ic, t in zip(coefs, terms)]
+
+    def _check_deadline(self) -> None:
+        if time.monotonic() > self.deadline:
+            raise _BuildStopped
 
     def _power(self, v, cap: int, p: float, name: str):
         """``v^p`` as a model expression and its upper bound (exact for integer p; tangents otherwise)."""

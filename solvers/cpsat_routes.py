@@ -43,14 +43,17 @@ from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE
 
 MAX_LABELS = 200_000
-"""Give up the enumeration (and fall back to the circuit model) beyond this many kept prefixes."""
+"""Give up the enumeration (and fall back to the circuit model) beyond this many prefixes made.
+
+Each label is a short list with its task order (about 0.3 kB), so the cap also bounds the
+enumeration's memory (about 60 MB at the default); it is checked as every label is added."""
 
 MAX_COLUMNS = 60_000
 """Give up beyond this many routes per AGV (the set-partitioning model would build too slowly)."""
 
 
 class TooManyLabels(Exception):
-    """The enumeration outgrew :data:`MAX_LABELS` or its deadline."""
+    """The enumeration outgrew its label or route cap, or its deadline."""
 
 
 @dataclass(frozen=True)
@@ -89,7 +92,8 @@ def _task_min_cost(ci: CompiledInstance) -> np.ndarray:
 
 
 def enumerate_columns(ci: CompiledInstance, agv: int, incumbent: float, deadline_check,
-                      max_labels: int = MAX_LABELS, balance_exact: bool = False) -> list[Column]:
+                      max_labels: int = MAX_LABELS, balance_exact: bool = False,
+                      max_columns: int = MAX_COLUMNS) -> list[Column]:
     """Non-dominated routes of AGV ``agv`` that could belong to a plan better than ``incumbent``.
 
     With ``balance_exact`` (soft balance, finite incumbent), a prefix dominates a later one
@@ -103,7 +107,8 @@ def enumerate_columns(ci: CompiledInstance, agv: int, incumbent: float, deadline
     Raises
     ------
     TooManyLabels
-        When more than ``max_labels`` prefixes are kept or ``deadline_check()`` says stop.
+        When more than ``max_labels`` prefixes are made, more than ``max_columns`` routes are
+        kept, or ``deadline_check()`` says stop (checked before every label is extended).
     """
     inst = ci.instance
     obj, con = inst.objective, inst.constraints
@@ -194,6 +199,8 @@ def enumerate_columns(ci: CompiledInstance, agv: int, incumbent: float, deadline
             continue
         if add((mask, j), [comp, c, leg, (j,), 0.0]):
             count += 1
+            if count > max_labels:
+                raise TooManyLabels(f"{count} labels")
     frontier = sorted(labels.keys(), key=lambda kv: bin(kv[0]).count("1"))
     # breadth by set size: every prefix of size s is final before size s + 1 is built
     by_size: dict[int, list] = {1: list(labels.keys())}
@@ -206,6 +213,8 @@ def enumerate_columns(ci: CompiledInstance, agv: int, incumbent: float, deadline
             mask, last = key
             pos = delivery[last]
             for lab in labels.get(key, ()):
+                if deadline_check():
+                    raise TooManyLabels("deadline")
                 t, c, d, order, slack = lab
                 for j in range(n):
                     if mask >> j & 1:
@@ -260,8 +269,8 @@ def enumerate_columns(ci: CompiledInstance, agv: int, incumbent: float, deadline
         up = _latest_finish(ci, agv, mask)
         for fin, cost, order, slack in front:
             out.append(Column(order, fin, cost, fin if balance_exact else max(fin, min(up, fin + slack))))
-        if len(out) > MAX_COLUMNS:
-            raise TooManyLabels(f"more than {MAX_COLUMNS} routes")
+        if len(out) > max_columns:
+            raise TooManyLabels(f"more than {max_columns} routes")
         if deadline_check():
             raise TooManyLabels("deadline")
     return out

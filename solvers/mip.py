@@ -40,9 +40,9 @@ excluded by Miller-Tucker-Zemlin order variables (along any other arc the
 completion time strictly grows).
 
 Strengthening, none of which cuts off a plan at most as costly as the
-incumbent: the incumbent is the rule plan improved by an iterated local search
-(relocate/swap descent with random kicks, :func:`_improve`) scored by the
-evaluator, put in the symmetry rows' AGV order (:func:`_canonical`) so that
+incumbent: the incumbent is the rule plan improved by the project's local search
+(:func:`solvers.local_search.improve`, the ``ls`` solver's search, capped at
+:data:`DESCENT_BATCHES` batches so it ends by itself), put in the symmetry rows' AGV order (:func:`_canonical`) so that
 HiGHS accepts it as a start; since every term of ``F`` is
 non-negative, no term of a plan at most as costly can exceed ``F_inc`` minus
 the lower bounds of the other terms, which caps ``T_max``, every ``C_j``
@@ -98,6 +98,7 @@ from hybrid_sched.errors import SolverRefusedError
 from hybrid_sched.evaluator import HARD_TOLERANCE, Evaluation, evaluate, serve
 from hybrid_sched.solution import Solution, build_solution
 from solvers.base import Budget
+from solvers.local_search import improve
 from solvers.rule import dispatch_shortest_first
 
 log = logging.getLogger(__name__)
@@ -140,14 +141,13 @@ building the model alone outlasts any sensible budget; use cpsat or routing)."""
 
 MAX_DESCENT_S = 5.0
 DESCENT_SHARE = 0.05
-"""The incumbent search (:func:`_improve`) gets at most MAX_DESCENT_S seconds and DESCENT_SHARE
-of the budget."""
+DESCENT_BATCHES = 200
+"""The incumbent search (:func:`solvers.local_search.improve`) gets at most MAX_DESCENT_S seconds,
+DESCENT_SHARE of the budget and DESCENT_BATCHES scored batches of moves (so that, with a huge
+time limit, it still ends by itself and the same seed gives the same incumbent)."""
 
 CAPACITY_ROUNDS = 20
 """Rounds of capacity-cut separation on the LP relaxation before the MILP search (0: none)."""
-
-KICK_MOVES = 3
-"""Random relocations per perturbation of the iterated local search."""
 
 
 @contextlib.contextmanager
@@ -844,6 +844,7 @@ class _RouteModel:
         level = [((), float(ci.available_at[a]), home, 0.0, 0.0, 0.0, 0)]
         while level:
             buckets: dict[tuple[int, int], list] = {}
+            made = 0  # labels of the next length before dominance: bounded too (memory)
             for route, t, pos, dist, cost, lb_in, mask in level:
                 if time.monotonic() > deadline:
                     raise _TooManyRoutes("route enumeration ran out of time")
@@ -864,6 +865,9 @@ class _RouteModel:
                         continue
                     label = (route + (j,), c, int(ci.delivery[j]), dist_j, cost_j, lb_j, mask | 1 << j)
                     buckets.setdefault((label[6], j), []).append(label)
+                    made += 1
+                    if made > 2 * max_columns:
+                        raise _TooManyRoutes(f"more than {2 * max_columns} route extensions of one length")
             level = []
             for labels in buckets.values():
                 kept = _undominated(labels, kappa, ranged)
@@ -877,6 +881,8 @@ class _RouteModel:
                         if len(out) > max_columns:
                             raise _TooManyRoutes(f"more than {max_columns} routes")
                     level.append(label)
+                    if len(level) > max_columns:  # labels kept in memory, checked as they grow
+                        raise _TooManyRoutes(f"more than {max_columns} labels of {len(route)} tasks")
         return out
 
     @property
@@ -978,12 +984,16 @@ class MipSolver:
         ``"arc"`` (the arc phases only) or one of :data:`TIMINGS` (that model only).
     capacity_rounds
         Separation rounds of capacity cuts at the arc model's root LP (0: none).
+    max_route_columns
+        Cap on the route model's enumeration (routes kept, and labels of one length): past it
+        the enumeration stops, its memory is freed and the arc model goes on with the time left
+        (``stats["phases"]`` records the skip).
     """
 
     name = "mip"
 
     def __init__(self, log_to_console: bool = False, timing: str = "auto",
-                 capacity_rounds: int = CAPACITY_ROUNDS):
+                 capacity_rounds: int = CAPACITY_ROUNDS, max_route_columns: int = MAX_ROUTE_COLUMNS):
         if timing not in TIMINGS + ("auto", "arc"):
             raise ValueError(f"mip: timing={timing!r}, expected auto, arc or one of {TIMINGS}")
         if capacity_rounds < 0:
@@ -991,6 +1001,9 @@ class MipSolver:
         self.log_to_console = log_to_console
         self.timing = timing
         self.capacity_rounds = int(capacity_rounds)
+        if max_route_columns < 1:
+            raise ValueError(f"mip: max_route_columns={max_route_columns!r}, expected >= 1")
+        self.max_route_columns = int(max_route_columns)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         arcs = ci.num_agvs * ci.num_tasks**2
@@ -1002,8 +1015,9 @@ class MipSolver:
         rule_ev = evaluate(ci, dispatch_shortest_first(ci))
         # Incumbent: the rule plan improved by a short descent (it prunes the MILP search).
         search_s = min(MAX_DESCENT_S, DESCENT_SHARE * budget.remaining())
-        improved = _improve(ci, rule_ev, time.monotonic() + search_s, seed)
-        source = "rule" if improved.routes == rule_ev.routes else "rule+descent"
+        improved = evaluate(ci, improve(ci, rule_ev.routes, time.monotonic() + search_s, np.random.default_rng(seed),
+                                        max_iters=DESCENT_BATCHES))
+        source = "rule" if improved.routes == rule_ev.routes else "rule+ls"
         improved = _canonical(ci, improved)
         run = _Run(best=improved if improved.is_valid else None, source=source)
         phases = [(self.timing, 1.0)] if self.timing in ARC_TIMINGS else list(AUTO_PHASES)
@@ -1071,7 +1085,7 @@ class MipSolver:
         best = run.best
         f_cap = math.inf if best is None else best.objective + _tol(best.objective)
         if timing == "routes":
-            model = _RouteModel(ci, f_cap, MAX_ROUTE_COLUMNS,
+            model = _RouteModel(ci, f_cap, self.max_route_columns,
                                 deadline if enumeration_deadline is None else enumeration_deadline)
         else:
             model = _Model(ci, f_cap, timing)
@@ -1206,68 +1220,6 @@ def _canonical(ci: CompiledInstance, ev: Evaluation) -> Evaluation:
             routes[b] = r
     routes_t = tuple(tuple(r) for r in routes)
     return ev if routes_t == tuple(tuple(r) for r in ev.routes) else evaluate(ci, routes_t)
-
-
-def _better(a: Evaluation, b: Evaluation) -> bool:
-    """Fewer broken constraints, or as many and a lower objective."""
-    if len(a.violations) != len(b.violations):
-        return len(a.violations) < len(b.violations)
-    return a.objective < b.objective - 1e-9 * max(1.0, abs(b.objective))
-
-
-def _descend(ci: CompiledInstance, ev: Evaluation, deadline: float) -> Evaluation:
-    """First-improvement descent over task relocations and swaps, scored by the evaluator."""
-    best = ev
-    improved = True
-    while improved and time.monotonic() < deadline:
-        improved = False
-        routes = [list(r) for r in best.routes]
-        moves = []
-        for a, r in enumerate(routes):
-            for p, j in enumerate(r):
-                for b in range(len(routes)):
-                    for q in range(len(routes[b]) + (0 if a == b else 1)):
-                        if (a, p) != (b, q):
-                            moves.append(("move", a, p, b, q))
-                for b in range(a, len(routes)):
-                    for q in range(p + 1 if a == b else 0, len(routes[b])):
-                        moves.append(("swap", a, p, b, q))
-        for kind, a, p, b, q in moves:
-            if time.monotonic() >= deadline:
-                break
-            cand = [list(r) for r in routes]
-            if kind == "move":
-                j = cand[a].pop(p)
-                cand[b].insert(q, j)
-            else:
-                cand[a][p], cand[b][q] = cand[b][q], cand[a][p]
-            trial = evaluate(ci, cand)
-            if _better(trial, best):
-                best, improved = trial, True
-                break
-    return best
-
-
-def _improve(ci: CompiledInstance, ev: Evaluation, deadline: float, seed: int) -> Evaluation:
-    """Iterated local search: :func:`_descend`, then perturb the best plan and descend again.
-
-    A perturbation moves :data:`KICK_MOVES` random tasks to random positions; the result is kept
-    when the evaluator scores it better. Deterministic for a seed (up to the deadline).
-    """
-    rng = np.random.default_rng(seed)
-    best = _descend(ci, ev, deadline)
-    n, m = ci.num_tasks, ci.num_agvs
-    while time.monotonic() < deadline and n > 1:
-        routes = [list(r) for r in best.routes]
-        for _ in range(KICK_MOVES):
-            a = int(rng.choice([k for k in range(m) if routes[k]]))
-            j = routes[a].pop(int(rng.integers(len(routes[a]))))
-            b = int(rng.integers(m))
-            routes[b].insert(int(rng.integers(len(routes[b]) + 1)), j)
-        trial = _descend(ci, evaluate(ci, routes), deadline)
-        if _better(trial, best):
-            best = trial
-    return best
 
 
 def _root_capacity_cuts(h, model: _Model, rounds: int) -> int:

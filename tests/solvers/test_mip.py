@@ -24,7 +24,7 @@ from solvers.base import Budget
 from solvers.brute import BruteForceSolver
 from solvers.mip import MAX_ARCS, MipSolver
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 
 
@@ -228,20 +228,23 @@ def test_canonical_warm_start_satisfies_every_row(seed):
         assert row_violation(model, model.values_of(canon)) <= 1e-6
 
 
-def test_improve_never_worsens_and_respects_its_deadline():
-    """The iterated local search returns a plan at most as costly, soon after its deadline."""
+def test_incumbent_search_is_the_project_local_search():
+    """The incumbent comes from ``solvers.local_search.improve`` (no private copy): same plan, same seed."""
+    from solvers.local_search import improve
+
     rng = random.Random(3)
     doc = tiny_instance(rng, 7, 2)
     doc["constraints"].update(deadlines="soft", balance="soft")
     ci = compile_instance(parse_instance(doc))
-    start = evaluate(ci, random_routes(rng, 7, 2))
-    t0 = time.monotonic()
-    best = mip._improve(ci, start, t0 + 0.3, seed=0)
-    assert time.monotonic() - t0 < 5.0
-    assert len(best.violations) <= len(start.violations)
-    if len(best.violations) == len(start.violations):
-        assert best.objective <= start.objective + 1e-9
-    assert best.objective == pytest.approx(evaluate(ci, best.routes).objective)
+    rule_routes = evaluate(ci, mip.dispatch_shortest_first(ci)).routes
+    expected = improve(ci, rule_routes, time.monotonic() + 60.0, np.random.default_rng(0),
+                       max_iters=mip.DESCENT_BATCHES)
+    sol = mip.MipSolver().solve(ci, Budget(time_limit_s=60.0, deterministic=True), seed=0)
+    first = evaluate(ci, expected)
+    assert sol.stats["plan_from"] in ("rule", "rule+ls") or sol.stats["plan_from"].startswith("mip")
+    assert not hasattr(mip, "_improve") and not hasattr(mip, "_descend")
+    # the MILP starts from that incumbent: its plan is at most as costly
+    assert sol.objective <= first.objective + 1e-9 * max(1.0, first.objective)
 
 
 def test_capacity_cuts_keep_brute_force_optima():
