@@ -41,8 +41,9 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    the shares of time, the LNS strategies and turns and the OR-Tools import
    (started in the background before the policy stage).
 
-Status through :func:`hybrid_sched.solution.build_solution`: ``feasible``
-when the evaluator finds the plan valid, else ``unknown``; ``optimal`` (with
+Status through :func:`hybrid_sched.solution.build_solution` (given
+:data:`~hybrid_sched.solution.NO_PROOF` without a proof): ``feasible`` when the
+evaluator finds the plan valid, else ``unknown``; ``optimal`` (with
 CP-SAT's bound) only as said above; ``infeasible`` only when CP-SAT proved
 the *full* instance infeasible. ``stats["stop_reason"]`` is ``optimal``,
 ``infeasible``, ``iterations`` (``budget.iterations`` LNS moves),
@@ -72,7 +73,7 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate
-from hybrid_sched.solution import Solution, build_solution
+from hybrid_sched.solution import NO_PROOF, Solution, build_solution
 from solvers.base import Budget
 from solvers.incumbent import Incumbent
 from solvers.lns import MAX_FREE_TASKS, STRATEGIES  # noqa: F401  (re-exported: the constructor's limits)
@@ -276,11 +277,17 @@ class HybridSolver:
     # ---------------------------------------------------------------- solve
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         t0 = time.perf_counter()
-        from solvers.rule import dispatch_shortest_first
+        from solvers.rule import dispatch_shortest_first, fallback_solution, oversize
 
+        rule_stats: dict = {}
+        rule_routes = dispatch_shortest_first(ci, deadline=budget.deadline, stats=rule_stats)
+        too_big = oversize(ci, budget)  # large inputs: the rule plan (n x n state, full distance matrix)
+        if too_big or rule_stats:
+            return fallback_solution(ci, budget, self.name, too_big or "the time limit cut the rule plan",
+                                     seed=seed, t0=t0, routes=rule_routes, stats=rule_stats)
         search = self.search()
         best = Incumbent()
-        best.offer(ci, dispatch_shortest_first(ci), "rule")
+        best.offer(ci, rule_routes, "rule")
         stats: dict = {"rule_objective": best.ev.objective, "checkpoint": str(self.checkpoint), "errors": [],
                        "switches": {"policy": self.use_policy, "qp": self.use_qp, "ls": self.use_ls,
                                     "mip": self.use_mip},
@@ -298,7 +305,7 @@ class HybridSolver:
             return build_solution(ci, self.name, None, "infeasible", runtime_s=time.perf_counter() - t0,
                                   seed=seed, stats=stats)
         if status != "optimal" or bound is None:
-            status, bound = ("feasible" if best.ev.is_valid else "unknown"), None
+            status, bound = NO_PROOF, None  # build_solution decides feasible / unknown
         return build_solution(ci, self.name, best.routes, status, bound=bound, runtime_s=time.perf_counter() - t0,
                               seed=seed, stats=stats)
 
