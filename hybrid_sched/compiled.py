@@ -1,22 +1,53 @@
-"""The compiled instance: shortest travel distances between the nodes that matter.
+"""The compiled instance: travel distances between the nodes that matter, made as needed.
 
 Solvers and the evaluator never look at the map again: they read the
-distance matrix between *key nodes* (every AGV start, pickup and delivery),
-computed once with ``scipy.sparse.csgraph.dijkstra`` (euclidean maps: the
-straight-line distances). Node paths for solution files come from networkx A*
-with an admissible heuristic, cached per pair.
+distances between *key nodes* (every AGV start, pickup and delivery) through
+``ci.dist``, a :class:`KeyDistances` indexed like a read-only (K, K) numpy
+array (``ci.dist[i, j]``, ``ci.dist[I, J]`` with broadcasting, ``np.ix_``).
+
+Nothing is computed when an instance is compiled. Euclidean distances are
+computed on demand from the coordinates. Graph and grid distances come in
+*rows*: one shortest-path search from a key node over the sparse map
+(``scipy.sparse.csgraph``: breadth-first on unit-length maps such as grids,
+Dijkstra otherwise), of which only the K key columns are kept; a row is made
+the first time it is read and cached up to :data:`ROW_CACHE_BYTES`. On an
+undirected map a row also serves as a column. No matrix over all map nodes is
+ever built, and a full (K, K) matrix only by ``np.asarray(ci.dist)``; a solver
+that wants one asks :meth:`KeyDistances.dense_seconds` first. When
+``ci.dist.deadline`` (a ``time.monotonic()`` value) has passed, reading a row
+not yet made raises :class:`DistanceDeadline` instead of searching.
+
+Reachability (spec section 2: starts, pickups and deliveries mutually
+reachable) is checked at compile time with one or two breadth-first
+searches and the strong components, without distances. Node paths for
+solution files come from one search with predecessors per leg.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
-from hybrid_sched.errors import InvalidInstanceError
-from hybrid_sched.instance import TIME_UNIT_SECONDS, Instance
+from hybrid_sched.errors import HybridSchedError, InvalidInstanceError
+from hybrid_sched.model import TIME_UNIT_SECONDS, Instance
+
+ROW_CACHE_BYTES = 1 << 30
+"""Most bytes of distance rows kept (1 GiB); older rows are dropped and made again if read again."""
+FAST_DENSE_KEYS = 1024
+"""Up to this many key nodes the evaluator reads plain nested lists (a dense matrix); above, rows as needed."""
+SECONDS_PER_NODE_BFS = 1.0e-7
+"""Estimated CPU seconds per map node of one breadth-first row (scipy, quiet machine: 12 ms on 150k nodes)."""
+SECONDS_PER_NODE_DIJKSTRA = 4.0e-7
+"""Estimated CPU seconds per map node of one Dijkstra row (scipy: 37 ms on 100k nodes)."""
+
+
+class DistanceDeadline(HybridSchedError):
+    """A distance row was needed after :attr:`KeyDistances.deadline`; the caller reports ``unknown``."""
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -24,9 +55,408 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+# --- the sparse map ------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class MapGraph:
+    """A graph or grid map as a sparse adjacency matrix (shortest parallel edge kept).
+
+    Grid cell ``r{r}c{c}`` is node ``r * width + c`` (blocked cells are isolated
+    nodes); graph node ``i`` is ``map.nodes[i]``.
+    """
+
+    csr: Any
+    unit: bool
+    symmetric: bool
+    width: int = 0
+    ids: tuple[str, ...] | None = None
+    _index: dict[str, int] | None = None
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.csr.shape[0])
+
+    def index(self, node: str) -> int:
+        if self._index is not None:
+            return self._index[node]
+        r, c = node[1:].split("c")
+        return int(r) * self.width + int(c)
+
+    def node_id(self, i: int) -> str:
+        if self.ids is not None:
+            return self.ids[i]
+        r, c = divmod(int(i), self.width)
+        return f"r{r}c{c}"
+
+    def edge_length(self, u: str, v: str) -> float | None:
+        """Length of the (shortest) edge ``u -> v``, None when there is none."""
+        try:
+            iu, iv = self.index(u), self.index(v)
+        except (KeyError, ValueError):
+            return None
+        if not (0 <= iu < self.num_nodes and 0 <= iv < self.num_nodes):
+            return None
+        lo, hi = self.csr.indptr[iu], self.csr.indptr[iu + 1]
+        hit = np.flatnonzero(self.csr.indices[lo:hi] == iv)
+        return float(self.csr.data[lo + hit[0]]) if len(hit) else None
+
+    def search(self, source: int, predecessors: bool = False):
+        """One search from ``source``: ``(order, pred)`` on unit maps, ``(dist, pred)`` otherwise."""
+        from scipy.sparse.csgraph import breadth_first_order, dijkstra
+
+        if self.unit:
+            return breadth_first_order(self.csr, int(source), directed=True, return_predecessors=True)
+        return dijkstra(self.csr, directed=True, indices=int(source), return_predecessors=predecessors)
+
+    def reached(self, source: int) -> np.ndarray:
+        """Boolean mask of the nodes reachable from ``source``."""
+        from scipy.sparse.csgraph import breadth_first_order
+
+        mask = np.zeros(self.num_nodes, dtype=bool)
+        mask[breadth_first_order(self.csr, int(source), directed=True, return_predecessors=False)] = True
+        return mask
+
+
+def build_map_graph(inst: Instance) -> MapGraph:
+    """The sparse adjacency of a graph or grid map (linear in its size)."""
+    from scipy.sparse import csr_matrix
+
+    mp = inst.map
+    if mp.kind == "grid":
+        rows = mp.grid or ()
+        h, w = len(rows), len(rows[0])
+        free = (np.frombuffer("".join(rows).encode("ascii"), dtype=np.uint8) == ord(".")).reshape(h, w)
+        idx = np.arange(h * w, dtype=np.int64).reshape(h, w)
+        right = free[:, :-1] & free[:, 1:]
+        down = free[:-1, :] & free[1:, :]
+        u = np.concatenate([idx[:, :-1][right], idx[:-1, :][down]])
+        v = np.concatenate([idx[:, 1:][right], idx[1:, :][down]])
+        uu, vv = np.concatenate([u, v]), np.concatenate([v, u])
+        csr = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(h * w, h * w))
+        return MapGraph(csr, unit=True, symmetric=True, width=w)
+    if mp.kind != "graph":
+        raise ValueError("a euclidean map has no sparse graph")
+    ids = tuple(nd.id for nd in mp.nodes)
+    index = {k: i for i, k in enumerate(ids)}
+    n = len(ids)
+    x = np.array([nd.x for nd in mp.nodes], dtype=float)
+    y = np.array([nd.y for nd in mp.nodes], dtype=float)
+    src = np.array([index[e.source] for e in mp.edges], dtype=np.int64)
+    dst = np.array([index[e.target] for e in mp.edges], dtype=np.int64)
+    length = np.array([math.nan if e.length is None else e.length for e in mp.edges], dtype=float)
+    missing = np.isnan(length)
+    if missing.any():  # the Euclidean distance of the ends (math.dist, as the format says)
+        length[missing] = [math.dist((x[a], y[a]), (x[b], y[b])) for a, b in zip(src[missing], dst[missing])]
+    both = np.array([e.bidirectional for e in mp.edges], dtype=bool)
+    u = np.concatenate([src, dst[both]])
+    v = np.concatenate([dst, src[both]])
+    w = np.concatenate([length, length[both]])
+    keep = u != v
+    u, v, w = u[keep], v[keep], w[keep]
+    order = np.lexsort((w, v, u))  # by (u, v), the shortest parallel edge first
+    u, v, w = u[order], v[order], w[order]
+    first = np.ones(len(u), dtype=bool)
+    first[1:] = (u[1:] != u[:-1]) | (v[1:] != v[:-1])
+    u, v, w = u[first], v[first], w[first]
+    csr = csr_matrix((w, (u, v)), shape=(n, n))
+    symmetric = (csr != csr.T).nnz == 0
+    return MapGraph(csr, unit=bool(len(w) == 0 or np.all(w == 1.0)), symmetric=bool(symmetric), ids=ids,
+                    _index=index)
+
+
+def _edge_list(inst: Instance) -> list[tuple[str, str, float]]:
+    """Directed edges ``(u, v, length)`` of a graph map as written (both ways for two-way edges; for drawing)."""
+    mp = inst.map
+    pos = {n.id: (n.x, n.y) for n in mp.nodes}
+    out: list[tuple[str, str, float]] = []
+    for e in mp.edges:
+        length = e.length if e.length is not None else math.dist(pos[e.source], pos[e.target])
+        out.append((e.source, e.target, length))
+        if e.bidirectional:
+            out.append((e.target, e.source, length))
+    return out
+
+
+# --- key-node distances --------------------------------------------------------
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
+class KeyDistances:
+    """Shortest-path lengths between the key nodes, indexed like a read-only (K, K) array.
+
+    Parameters
+    ----------
+    num_keys
+        K.
+    xy
+        Euclidean maps: (K, 2) coordinates of the key nodes; distances on demand.
+    graph, key_index
+        Graph and grid maps: the sparse map and the map index of every key node.
+    prefer
+        Key nodes whose rows serve best on an undirected map (pickups, starts):
+        when neither end of a pair has a row yet, the preferred end gets one.
+    """
+
+    ndim = 2
+    dtype = np.dtype(float)
+
+    def __init__(self, num_keys: int, *, xy: np.ndarray | None = None, graph: MapGraph | None = None,
+                 key_index: np.ndarray | None = None, prefer: np.ndarray | None = None):
+        self.shape = (num_keys, num_keys)
+        self.size = num_keys * num_keys
+        self.deadline: float | None = None
+        self.rows_made = 0
+        self._graph = graph
+        self._key_index = key_index
+        self._prefer = np.zeros(num_keys, dtype=bool) if prefer is None else prefer
+        self._rows: dict[int, np.ndarray] = {}
+        self._max_rows = max(16, ROW_CACHE_BYTES // max(1, 8 * num_keys))
+        if xy is not None:
+            self._x = np.ascontiguousarray(xy[:, 0], dtype=float)
+            self._y = np.ascontiguousarray(xy[:, 1], dtype=float)
+            self._xl, self._yl = self._x.tolist(), self._y.tolist()
+        else:
+            self._x = self._y = None
+
+    # -- what it costs ---------------------------------------------------------
+    @property
+    def euclidean(self) -> bool:
+        return self._x is not None
+
+    @property
+    def symmetric(self) -> bool:
+        return self.euclidean or bool(self._graph is not None and self._graph.symmetric)
+
+    def row_seconds(self) -> float:
+        """Estimated CPU seconds of one row (0 on euclidean maps)."""
+        if self._graph is None:
+            return 0.0
+        per = SECONDS_PER_NODE_BFS if self._graph.unit else SECONDS_PER_NODE_DIJKSTRA
+        return per * self._graph.num_nodes
+
+    def dense_seconds(self) -> float:
+        """Estimated CPU seconds to make the full (K, K) matrix from what is cached now."""
+        k = self.shape[0]
+        if self.euclidean:
+            return 2e-8 * k * k
+        missing = k - len(self._rows)
+        if self.symmetric:
+            missing = max(0, missing - len(self._rows))  # rows double as columns
+        return missing * self.row_seconds() + 1e-9 * k * k
+
+    def dense_bytes(self) -> int:
+        return 8 * self.size
+
+    # -- rows -------------------------------------------------------------------
+    def _check_deadline(self) -> None:
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            raise DistanceDeadline("the time limit passed while shortest-path distances were still being computed")
+
+    def _make_rows(self, keys: list[int]) -> None:
+        """Compute the rows of ``keys`` (not cached yet) in blocks, checking the deadline before each."""
+        from scipy.sparse.csgraph import dijkstra
+
+        g, cols = self._graph, self._key_index
+        assert g is not None and cols is not None
+        if g.unit:
+            for k in keys:
+                self._check_deadline()
+                self._store(k, self._bfs_row(int(cols[k])))
+            return
+        block = max(1, int((1 << 27) // (8 * g.num_nodes)))  # at most 128 MiB of full rows at a time
+        for s in range(0, len(keys), block):
+            self._check_deadline()
+            chunk = keys[s:s + block]
+            full = dijkstra(g.csr, directed=True, indices=cols[chunk])
+            full = np.atleast_2d(full)
+            for k, r in zip(chunk, full[:, cols]):
+                self._store(k, np.ascontiguousarray(r))
+
+    def _bfs_row(self, source: int) -> np.ndarray:
+        """Hop counts from ``source`` to every key node (breadth-first order and predecessors)."""
+        g, cols = self._graph, self._key_index
+        assert g is not None and cols is not None
+        order, pred = g.search(source)
+        n = g.num_nodes
+        if len(cols) * 64 <= len(order):  # few targets: walk their predecessor chains together
+            cur = cols.copy()
+            d = np.zeros(len(cols))
+            active = np.flatnonzero(cur != source)
+            while len(active):
+                cur[active] = pred[cur[active]]
+                d[active] += 1.0
+                active = active[cur[active] != source]
+            return d
+        # many targets: depth of every node by pointer doubling (about log2(depth) passes)
+        p = pred.astype(np.int64, copy=True)
+        ar = np.arange(n, dtype=np.int64)
+        p[source] = source
+        p[p < 0] = ar[p < 0]
+        depth = (p != ar).astype(float)
+        while True:
+            pp = p[p]
+            if np.array_equal(pp, p):
+                break
+            depth = depth + depth[p]
+            p = pp
+        return depth[cols]
+
+    def prefetch(self, keys) -> None:
+        """Make the rows of ``keys`` now (one batch; graph and grid maps only)."""
+        if self.euclidean:
+            return
+        todo = [k for k in dict.fromkeys(int(k) for k in np.asarray(keys).ravel()) if k not in self._rows]
+        if todo:
+            self._make_rows(todo[: self._max_rows])
+
+    def _store(self, k: int, row: np.ndarray) -> None:
+        if len(self._rows) >= self._max_rows:
+            self._rows.pop(next(iter(self._rows)))  # the oldest row goes
+        self._rows[k] = _readonly(row)
+        self.rows_made += 1
+
+    def row(self, i: int) -> np.ndarray:
+        """Distances from key node ``i`` to every key node (read-only, float64)."""
+        i = int(i)
+        if self.euclidean:
+            dx = self._x[i] - self._x
+            dy = self._y[i] - self._y
+            return _readonly(np.sqrt(dx * dx + dy * dy))
+        r = self._rows.get(i)
+        if r is None:
+            self._make_rows([i])
+            r = self._rows[i]
+        return r
+
+    def pair(self, i: int, j: int) -> float:
+        """``dist[i, j]`` as a Python float."""
+        if self._x is not None:
+            dx = self._xl[i] - self._xl[j]
+            dy = self._yl[i] - self._yl[j]
+            return math.sqrt(dx * dx + dy * dy)
+        r = self._rows.get(i)
+        if r is not None:
+            return float(r[j])
+        if self.symmetric:
+            c = self._rows.get(j)
+            if c is not None:
+                return float(c[i])
+            if self._prefer[j] and not self._prefer[i]:
+                return float(self.row(j)[i])
+        return float(self.row(i)[j])
+
+    # -- the array interface ----------------------------------------------------
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, key):
+        if not isinstance(key, tuple):
+            key = (key, slice(None))
+        if len(key) != 2:
+            raise IndexError("KeyDistances takes two indices")
+        i, j = key
+        if _is_int(i) and _is_int(j):
+            k = self.shape[0]
+            return np.float64(self.pair(int(i) % k, int(j) % k))
+        k = self.shape[0]
+        ii = np.arange(k)[i] if isinstance(i, slice) else np.asarray(i, dtype=np.int64)
+        jj = np.arange(k)[j] if isinstance(j, slice) else np.asarray(j, dtype=np.int64)
+        if isinstance(i, slice) and isinstance(j, slice):
+            ii = ii[:, None]
+        elif isinstance(i, slice):
+            ii = ii.reshape((-1,) + (1,) * jj.ndim)
+        elif isinstance(j, slice):
+            ii = ii[..., None]
+        ii = np.where(ii < 0, ii + k, ii)
+        jj = np.where(jj < 0, jj + k, jj)
+        if ((ii >= k) | (ii < 0)).any() or ((jj >= k) | (jj < 0)).any():
+            raise IndexError("key node index out of range")
+        ii, jj = np.broadcast_arrays(ii, jj)
+        if self._x is not None:
+            dx = self._x[ii] - self._x[jj]
+            dy = self._y[ii] - self._y[jj]
+            return np.sqrt(dx * dx + dy * dy)
+        return self._gather(ii, jj)
+
+    def _gather(self, ii: np.ndarray, jj: np.ndarray) -> np.ndarray:
+        shape = ii.shape
+        fi, fj = ii.ravel(), jj.ravel()
+        out = np.empty(fi.shape)
+        if not len(fi):
+            return out.reshape(shape)
+        if self.symmetric:  # read along whichever side needs fewer new rows
+            ui, uj = np.unique(fi), np.unique(fj)
+            miss_i = sum(1 for k in ui.tolist() if k not in self._rows)
+            miss_j = sum(1 for k in uj.tolist() if k not in self._rows)
+            if miss_j < miss_i:
+                fi, fj = fj, fi
+        order = np.argsort(fi, kind="stable")
+        sorted_i = fi[order]
+        starts = np.flatnonzero(np.r_[True, sorted_i[1:] != sorted_i[:-1]])
+        ends = np.r_[starts[1:], len(sorted_i)]
+        keys = sorted_i[starts].tolist()
+        chunk = max(1, self._max_rows // 2)
+        for c in range(0, len(keys), chunk):
+            part = keys[c:c + chunk]
+            todo = [k for k in part if k not in self._rows]
+            if todo:
+                self._make_rows(todo)
+            for k, s, e in zip(part, starts[c:c + chunk].tolist(), ends[c:c + chunk].tolist()):
+                sel = order[s:e]
+                out[sel] = self.row(k)[fj[sel]]
+        return out.reshape(shape)
+
+    def __array__(self, dtype=None, copy=None):
+        k = self.shape[0]
+        full = self[np.arange(k)[:, None], np.arange(k)[None, :]]
+        return full if dtype is None else full.astype(dtype)
+
+    def tolist(self) -> list:
+        return np.asarray(self).tolist()
+
+    def astype(self, dtype, copy: bool = True) -> np.ndarray:
+        return np.asarray(self).astype(dtype)
+
+    def __repr__(self) -> str:
+        kind = "euclidean" if self.euclidean else f"{len(self._rows)} rows made of {self.shape[0]}"
+        return f"KeyDistances({self.shape[0]} key nodes, {kind})"
+
+
+class _LazyRows:
+    """``rows[i][j]`` over a :class:`KeyDistances` (the evaluator's scalar loop above FAST_DENSE_KEYS)."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, d: KeyDistances):
+        self._d = d
+
+    def __getitem__(self, i: int) -> _LazyRow:
+        return _LazyRow(self._d, i)
+
+    def __len__(self) -> int:
+        return self._d.shape[0]
+
+
+class _LazyRow:
+    __slots__ = ("_d", "_i")
+
+    def __init__(self, d: KeyDistances, i: int):
+        self._d, self._i = d, i
+
+    def __getitem__(self, j: int) -> float:
+        return self._d.pair(self._i, j)
+
+
+# --- the compiled instance ------------------------------------------------------
+
+
 @dataclass(frozen=True, eq=False)
 class CompiledInstance:
-    """An :class:`Instance` with its key-node distance matrix and task arrays.
+    """An :class:`Instance` with its key-node distances and task arrays.
 
     Attributes
     ----------
@@ -35,13 +465,15 @@ class CompiledInstance:
     key_nodes
         Node ids of the key nodes; ``dist[i, j]`` is the shortest path length
         from ``key_nodes[i]`` to ``key_nodes[j]``.
+    dist
+        A :class:`KeyDistances` (or, built by hand, any (K, K) array).
     agv_start, pickup, delivery
         Key-node index of every AGV start, task pickup and task delivery.
     """
 
     instance: Instance
     key_nodes: tuple[str, ...]
-    dist: np.ndarray
+    dist: Any
     agv_start: np.ndarray
     pickup: np.ndarray
     delivery: np.ndarray
@@ -86,14 +518,25 @@ class CompiledInstance:
     @cached_property
     def loaded_dist(self) -> np.ndarray:
         """Length of every task's loaded leg, pickup to delivery."""
-        return _readonly(self.dist[self.pickup, self.delivery].copy())
+        return _readonly(np.array(self.dist[self.pickup, self.delivery], dtype=float))
 
     @cached_property
-    def fast(self) -> "_FastData":
-        """Plain-Python copies of the arrays, for the evaluator's scalar loop."""
+    def fast(self) -> _FastData:
+        """Plain-Python copies of the arrays, for the evaluator's scalar loop.
+
+        ``fast.dist[i][j]`` is a nested list up to :data:`FAST_DENSE_KEYS` key nodes
+        when the full matrix is cheap; otherwise rows on demand (same indexing).
+        """
         inst = self.instance
+        d = self.dist
+        if not isinstance(d, KeyDistances):
+            dist = np.asarray(d, dtype=float).tolist()
+        elif d.shape[0] <= FAST_DENSE_KEYS and d.dense_seconds() <= 0.05:
+            dist = np.asarray(d).tolist()
+        else:
+            dist = _LazyRows(d)
         return _FastData(
-            dist=self.dist.tolist(),
+            dist=dist,
             pickup=self.pickup.tolist(),
             delivery=self.delivery.tolist(),
             release=[t.release for t in inst.tasks],
@@ -114,31 +557,25 @@ class CompiledInstance:
     def seconds_per_time_unit(self) -> float:
         return TIME_UNIT_SECONDS[self.instance.time_unit]
 
+    def dense_ok(self, seconds: float, max_bytes: int = 1 << 28) -> bool:
+        """Whether the full key-node matrix costs at most ``seconds`` (estimated) and ``max_bytes``."""
+        d = self.dist
+        if not isinstance(d, KeyDistances):
+            return True
+        return d.dense_bytes() <= max_bytes and d.dense_seconds() <= max(seconds, 0.05)
+
     # -- node paths -------------------------------------------------------------
     @cached_property
-    def _graph(self):
-        import networkx as nx
-
-        mp = self.instance.map
-        g = nx.DiGraph()
-        pos = {n.id: (n.x, n.y) for n in mp.nodes}
-        for n in mp.nodes:
-            g.add_node(n.id)
-        for u, v, length in _edge_list(self.instance):
-            if not g.has_edge(u, v) or g[u][v]["length"] > length:
-                g.add_edge(u, v, length=length)
-        # Admissible heuristic: Euclidean distance times the smallest ratio of
-        # edge length to straight-line distance (1 on grids).
-        ratio = math.inf
-        for u, v, d in g.edges(data=True):
-            e = math.dist(pos[u], pos[v])
-            if e > 0:
-                ratio = min(ratio, d["length"] / e)
-        ratio = 0.0 if not math.isfinite(ratio) else min(ratio, 1.0) if mp.kind == "grid" else ratio
-        return g, pos, ratio
+    def map_graph(self) -> MapGraph | None:
+        """The sparse map (None on euclidean maps)."""
+        if self.instance.map.kind == "euclidean":
+            return None
+        d = self.dist
+        g = getattr(d, "_graph", None)
+        return g if g is not None else build_map_graph(self.instance)
 
     def path(self, source: str, target: str) -> list[str]:
-        """A shortest node path from ``source`` to ``target`` (A*, cached)."""
+        """A shortest node path from ``source`` to ``target`` (one search with predecessors, cached)."""
         key = (source, target)
         cached = self._paths.get(key)
         if cached is not None:
@@ -146,22 +583,19 @@ class CompiledInstance:
         if self.instance.map.kind == "euclidean" or source == target:
             result = [source] if source == target else [source, target]
         else:
-            import networkx as nx
-
-            g, pos, ratio = self._graph
-            tx, ty = pos[target]
-            if self.instance.map.kind == "grid":
-
-                def h(u: str, _v: str) -> float:  # Manhattan: exact lower bound on a 4-connected grid
-                    ux, uy = pos[u]
-                    return abs(ux - tx) + abs(uy - ty)
+            g = self.map_graph
+            assert g is not None
+            s, t = g.index(source), g.index(target)
+            last = self._paths.get(None)
+            if last is not None and last[0] == s:
+                pred = last[1]
             else:
-
-                def h(u: str, _v: str) -> float:
-                    ux, uy = pos[u]
-                    return ratio * math.hypot(ux - tx, uy - ty)
-
-            result = nx.astar_path(g, source, target, heuristic=h, weight="length")
+                pred = g.search(s, predecessors=True)[1]
+                self._paths[None] = (s, pred)
+            nodes = [t]
+            while nodes[-1] != s:
+                nodes.append(int(pred[nodes[-1]]))
+            result = [g.node_id(k) for k in reversed(nodes)]
         self._paths[key] = result
         return result
 
@@ -174,7 +608,7 @@ class CompiledInstance:
 
 @dataclass(frozen=True)
 class _FastData:
-    dist: list
+    dist: Any
     pickup: list
     delivery: list
     release: list
@@ -183,80 +617,48 @@ class _FastData:
     speed: list
 
 
-def _edge_list(inst: Instance) -> list[tuple[str, str, float]]:
-    """Directed edges ``(u, v, length)`` of a graph or grid map."""
-    mp = inst.map
-    out: list[tuple[str, str, float]] = []
-    if mp.kind == "grid":
-        rows = mp.grid or ()
-        h, w = len(rows), len(rows[0])
-        for r in range(h):
-            for c in range(w):
-                if rows[r][c] != ".":
-                    continue
-                for dr, dc in ((0, 1), (1, 0)):
-                    rr, cc = r + dr, c + dc
-                    if rr < h and cc < w and rows[rr][cc] == ".":
-                        out.append((f"r{r}c{c}", f"r{rr}c{cc}", 1.0))
-                        out.append((f"r{rr}c{cc}", f"r{r}c{c}", 1.0))
-        return out
-    pos = {n.id: (n.x, n.y) for n in mp.nodes}
-    for e in mp.edges:
-        length = e.length if e.length is not None else math.dist(pos[e.source], pos[e.target])
-        out.append((e.source, e.target, length))
-        if e.bidirectional:
-            out.append((e.target, e.source, length))
-    return out
+def _unreachable(inst: Instance, g: MapGraph, key_nodes: list[str], cols: np.ndarray, source: str | None):
+    """The reachability error naming the first key pair (in key order) with no path, or None.
 
+    One breadth-first search from key node 0; on a directed map also the strong
+    components and one search from the first key node outside key 0's component.
+    """
+    from scipy.sparse.csgraph import connected_components
 
-def _key_distances(inst: Instance, key_nodes: list[str]) -> np.ndarray:
-    mp = inst.map
-    if mp.kind == "euclidean":
-        pos = {n.id: (n.x, n.y) for n in mp.nodes}
-        xy = np.array([pos[k] for k in key_nodes], dtype=float)
-        diff = xy[:, None, :] - xy[None, :, :]
-        return np.sqrt((diff**2).sum(axis=2))
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
+    def first_missing(i: int) -> int | None:
+        reach = g.reached(int(cols[i]))[cols]
+        bad = np.flatnonzero(~reach)
+        return int(bad[0]) if len(bad) else None
 
-    if mp.kind == "grid":
-        rows = mp.grid or ()
-        h, w = len(rows), len(rows[0])
-        free = np.array([[ch == "." for ch in row] for row in rows], dtype=bool)
-        idx = np.arange(h * w).reshape(h, w)
-        us, vs = [], []
-        right = free[:, :-1] & free[:, 1:]
-        us.append(idx[:, :-1][right]); vs.append(idx[:, 1:][right])
-        down = free[:-1, :] & free[1:, :]
-        us.append(idx[:-1, :][down]); vs.append(idx[1:, :][down])
-        u = np.concatenate(us + vs)
-        v = np.concatenate(vs + us)
-        graph = csr_matrix((np.ones(len(u)), (u, v)), shape=(h * w, h * w))
-        index = {}
-        for k in key_nodes:
-            r, c = k[1:].split("c")
-            index[k] = int(r) * w + int(c)
-    else:
-        index = {n.id: i for i, n in enumerate(mp.nodes)}
-        best: dict[tuple[int, int], float] = {}
-        for a, b, length in _edge_list(inst):
-            key = (index[a], index[b])
-            if a != b and (key not in best or best[key] > length):
-                best[key] = length  # parallel edges: the shortest one counts
-        n = len(mp.nodes)
-        if best:
-            u, v = zip(*best.keys())
-            data = list(best.values())
-            graph = csr_matrix((np.array(data), (np.array(u), np.array(v))), shape=(n, n))
-        else:
-            graph = csr_matrix((n, n))
-    src = np.array([index[k] for k in key_nodes])
-    full = dijkstra(graph, directed=True, indices=src)
-    return full[:, src]
+    pair = None
+    j = first_missing(0)
+    if j is not None:
+        pair = (0, j)
+    elif not g.symmetric:
+        _, label = connected_components(g.csr, directed=True, connection="strong")
+        outside = np.flatnonzero(label[cols] != label[cols[0]])
+        if len(outside):
+            i = int(outside[0])
+            j = first_missing(i)
+            pair = (i, j if j is not None else 0)
+    if pair is None:
+        return None
+    where: dict[str, str] = {}
+    for ai, a in enumerate(inst.agvs):
+        where.setdefault(a.start, f"agvs[{ai}].start")
+    for ti, t in enumerate(inst.tasks):
+        where.setdefault(t.pickup, f"tasks[{ti}].pickup")
+        where.setdefault(t.delivery, f"tasks[{ti}].delivery")
+    a, b = key_nodes[pair[0]], key_nodes[pair[1]]
+    return InvalidInstanceError(
+        f"map: node {b!r} ({where[b]}) is unreachable from node {a!r} ({where[a]}); "
+        "all starts, pickups and deliveries must be mutually reachable",
+        source,
+    )
 
 
 def compile_instance(inst: Instance, source: str | None = None) -> CompiledInstance:
-    """Compute the key-node distance matrix and check reachability (spec section 2).
+    """Index the key nodes and check reachability (spec section 2); no distance is computed yet.
 
     Raises
     ------
@@ -275,27 +677,24 @@ def compile_instance(inst: Instance, source: str | None = None) -> CompiledInsta
     agv_start = np.array([key(a.start) for a in inst.agvs], dtype=np.int64)
     pickup = np.array([key(t.pickup) for t in inst.tasks], dtype=np.int64)
     delivery = np.array([key(t.delivery) for t in inst.tasks], dtype=np.int64)
-    dist = _key_distances(inst, key_nodes)
-    bad = np.argwhere(~np.isfinite(dist))
-    if len(bad):
-        i, j = bad[0]
-        where = {}
-        for ai, a in enumerate(inst.agvs):
-            where.setdefault(a.start, f"agvs[{ai}].start")
-        for ti, t in enumerate(inst.tasks):
-            where.setdefault(t.pickup, f"tasks[{ti}].pickup")
-            where.setdefault(t.delivery, f"tasks[{ti}].delivery")
-        a, b = key_nodes[i], key_nodes[j]
-        raise InvalidInstanceError(
-            f"map: node {b!r} ({where[b]}) is unreachable from node {a!r} ({where[a]}); "
-            "all starts, pickups and deliveries must be mutually reachable",
-            source,
-        )
-    dist = np.ascontiguousarray(dist, dtype=float)
+    k = len(key_nodes)
+    prefer = np.zeros(k, dtype=bool)
+    prefer[pickup] = True
+    prefer[agv_start] = True
+    if inst.map.kind == "euclidean":
+        pos = {n.id: (n.x, n.y) for n in inst.map.nodes}
+        dist = KeyDistances(k, xy=np.array([pos[n] for n in key_nodes], dtype=float).reshape(k, 2))
+    else:
+        g = build_map_graph(inst)
+        cols = np.array([g.index(n) for n in key_nodes], dtype=np.int64)
+        err = _unreachable(inst, g, key_nodes, cols, source)
+        if err is not None:
+            raise err
+        dist = KeyDistances(k, graph=g, key_index=cols, prefer=prefer)
     return CompiledInstance(
         instance=inst,
         key_nodes=tuple(key_nodes),
-        dist=_readonly(dist),
+        dist=dist,
         agv_start=_readonly(agv_start),
         pickup=_readonly(pickup),
         delivery=_readonly(delivery),

@@ -1,4 +1,4 @@
-"""The instance: immutable domain objects, parsed and checked from a dict.
+"""The instance: files and dicts parsed and checked into the domain objects.
 
 Reading, parsing and writing are separate (as in vrplib): :func:`read_instance`
 reads a file into a dict (guarded, see :mod:`hybrid_sched.jsonio`),
@@ -8,9 +8,12 @@ reads a file into a dict (guarded, see :mod:`hybrid_sched.jsonio`),
 Types, ranges, defaults and unknown keys are checked by the pydantic models of
 :mod:`hybrid_sched.schema`; this module adds the semantic rules of spec
 section 2 (unique ids, node references, ``due >= release``, equal grid rows).
-Reachability needs shortest paths and is checked when the instance is compiled
-(:func:`hybrid_sched.compiled.compile_instance`); :func:`load_instance` does
-both.
+Reachability is checked when the instance is compiled
+(:func:`hybrid_sched.compiled.compile_instance`, connected components, no
+distances); :func:`load_instance` does both. The size caps
+(:func:`hybrid_sched.schema.first_cap_exceeded`, docs/limits.md) are checked
+first, on counts only. The dataclasses live in :mod:`hybrid_sched.model` and
+are re-exported here.
 """
 
 from __future__ import annotations
@@ -18,127 +21,32 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import ValidationError
 
 from hybrid_sched import schema
+from hybrid_sched.compiled import CompiledInstance, compile_instance
 from hybrid_sched.errors import InvalidInstanceError
 from hybrid_sched.jsonio import read_json_file
+from hybrid_sched.model import (  # noqa: F401  (the domain objects, re-exported from here as before)
+    TIME_UNIT_SECONDS,
+    Agv,
+    Constraints,
+    Edge,
+    GridNodes,
+    Instance,
+    MapSpec,
+    Mode,
+    Node,
+    Objective,
+    Task,
+)
 
-Mode = Literal["hard", "soft", "off"]
-TIME_UNIT_SECONDS = {"s": 1.0, "min": 60.0, "h": 3600.0}
 _GRID_ID = re.compile(r"^r(0|[1-9][0-9]*)c(0|[1-9][0-9]*)$")
 _GRID_FREE_OR_BLOCKED = str.maketrans("", "", ".@")  # translate() deletes the two legal characters
 
-MAX_GRID_CELLS = 1_000_000
-"""Largest grid map accepted (rows x columns). Every free cell becomes a node, so a
-64 MiB file of dots would otherwise need tens of GiB; the paper's warehouse is 20 x 20."""
-
-
-@dataclass(frozen=True)
-class Node:
-    """A map node with its coordinates."""
-
-    id: str
-    x: float
-    y: float
-
-
-@dataclass(frozen=True)
-class Edge:
-    """A map edge; ``length`` None means the Euclidean distance of its ends."""
-
-    source: str
-    target: str
-    length: float | None
-    bidirectional: bool
-
-
-@dataclass(frozen=True)
-class MapSpec:
-    """The map in one of three forms: ``graph``, ``grid`` or ``euclidean``.
-
-    For a grid, ``grid`` holds the rows and ``nodes`` the free cells
-    (id ``r{row}c{col}``, x = col, y = row); ``edges`` is empty for grid and
-    euclidean maps, whose connections are implied.
-    """
-
-    kind: Literal["graph", "grid", "euclidean"]
-    nodes: tuple[Node, ...]
-    edges: tuple[Edge, ...] = ()
-    grid: tuple[str, ...] | None = None
-
-
-@dataclass(frozen=True)
-class Agv:
-    """A vehicle: start node, speed (length per time unit), availability, range."""
-
-    id: str
-    start: str
-    speed: float = 1.0
-    available_at: float = 0.0
-    max_distance: float | None = None
-
-
-@dataclass(frozen=True)
-class Task:
-    """A transport task from ``pickup`` to ``delivery``."""
-
-    id: str
-    pickup: str
-    delivery: str
-    release: float = 0.0
-    due: float | None = None
-    pickup_service: float = 0.0
-    delivery_service: float = 0.0
-    weight: float = 1.0
-
-
-@dataclass(frozen=True)
-class Objective:
-    """Weights of ``F`` (spec section 4) and the tardiness price ``alpha * T^k``."""
-
-    makespan: float = 1.0
-    mean_completion: float = 0.0
-    distance: float = 0.0
-    alpha: float = 1.0
-    k: float = 1.0
-
-
-@dataclass(frozen=True)
-class Constraints:
-    """Balance, deadlines, return to start, and the penalty-degree settings."""
-
-    zeta: float = 1.5
-    balance: Mode = "soft"
-    deadlines: Mode = "soft"
-    return_to_start: bool = False
-    mu: float = 100.0
-    a: float = 1.0
-    b: float = 1.0
-
-
-@dataclass(frozen=True)
-class Instance:
-    """A validated instance (spec section 2). Immutable: vary with ``dataclasses.replace``."""
-
-    name: str
-    map: MapSpec
-    agvs: tuple[Agv, ...]
-    tasks: tuple[Task, ...]
-    objective: Objective = Objective()
-    constraints: Constraints = Constraints()
-    time_unit: Literal["s", "min", "h"] = "s"
-
-    @property
-    def num_agvs(self) -> int:
-        return len(self.agvs)
-
-    @property
-    def num_tasks(self) -> int:
-        return len(self.tasks)
+MAX_GRID_CELLS = schema.MAX_GRID_CELLS  # the caps live in schema.py (docs/limits.md states them)
 
 
 def _fail(message: str, source: str | None) -> InvalidInstanceError:
@@ -146,21 +54,17 @@ def _fail(message: str, source: str | None) -> InvalidInstanceError:
 
 
 def _grid_map(rows: list[str], source: str | None) -> MapSpec:
-    cells = sum(len(row) for row in rows)
-    if cells > MAX_GRID_CELLS:
-        raise _fail(f"map.grid: {cells:,} cells, above the cap of {MAX_GRID_CELLS:,} (rows x columns)", source)
     width = len(rows[0])
-    nodes = []
     for r, row in enumerate(rows):
         if len(row) != width:
             raise _fail(f"map.grid[{r}]: row has width {len(row)}, expected {width} like row 0 (rows must be equal)", source)
         if row.translate(_GRID_FREE_OR_BLOCKED):
             c, ch = next((c, ch) for c, ch in enumerate(row) if ch not in ".@")
             raise _fail(f"map.grid[{r}]: character {ch!r} at column {c} is not '.' (free) or '@' (blocked)", source)
-        nodes.extend([Node(f"r{r}c{c}", float(c), float(r)) for c, ch in enumerate(row) if ch == "."])
-    if not nodes:
+    nodes = GridNodes(tuple(rows))
+    if not len(nodes):
         raise _fail("map.grid: has no free cell", source)
-    return MapSpec("grid", tuple(nodes), (), tuple(rows))
+    return MapSpec("grid", nodes, (), tuple(rows))
 
 
 def _node_list(models: list[schema.NodeModel], source: str | None) -> tuple[Node, ...]:
@@ -236,6 +140,9 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
     """
     if not isinstance(data, dict):
         raise _fail(f"(top level): expected a JSON object, got {type(data).__name__}", source)
+    over = schema.first_cap_exceeded(data)  # counts only: before the per-field checks (linear, seconds)
+    if over:
+        raise _fail(over, source)
     try:
         m = schema.InstanceModel.model_validate(data)
     except ValidationError as exc:
@@ -328,18 +235,32 @@ def instance_to_dict(inst: Instance) -> dict[str, Any]:
     }
 
 
-def read_instance(path: str | os.PathLike[str]) -> Instance:
-    """Read and parse an instance file (not yet compiled; see :func:`load_instance`)."""
-    return parse_instance(read_json_file(path), str(path))
+def read_instance(path: str | os.PathLike[str], *, deadline: float | None = None) -> Instance:
+    """Read and parse an instance file (``-``: standard input, ended by ``deadline``); see :func:`load_instance`."""
+    _check_file_size(path)
+    return parse_instance(read_json_file(path, deadline=deadline), str(path))
 
 
-def load_instance(path: str | os.PathLike[str]):
+def _check_file_size(path: str | os.PathLike[str]) -> None:
+    """Refuse a regular file above :data:`schema.MAX_INSTANCE_BYTES` before reading it."""
+    if str(path) == "-":
+        return
+    try:
+        st = os.stat(path)
+    except OSError:
+        return  # the reader names the problem
+    import stat
+
+    if stat.S_ISREG(st.st_mode) and st.st_size > schema.MAX_INSTANCE_BYTES:
+        raise _fail(f"file is {st.st_size:,} bytes, larger than the cap of {schema.MAX_INSTANCE_BYTES:,} bytes "
+                    f"({schema.MAX_INSTANCE_BYTES // 2**20} MiB) for instance files (docs/limits.md)", str(path))
+
+
+def load_instance(path: str | os.PathLike[str], *, deadline: float | None = None) -> CompiledInstance:
     """Read, parse and compile an instance file: the full check of spec section 2.
 
     Returns
     -------
     CompiledInstance
     """
-    from hybrid_sched.compiled import compile_instance
-
-    return compile_instance(read_instance(path), source=str(path))
+    return compile_instance(read_instance(path, deadline=deadline), source=str(path))

@@ -40,6 +40,52 @@ MIN_SPEED = 1e-6
 MAX_EXPONENT = 8.0
 """Largest tardiness exponent ``k`` and penalty exponents ``a``, ``b`` (the paper uses 2)."""
 
+
+# --- size caps (docs/limits.md) ------------------------------------------------
+# Chosen so that every file within them is read, checked and given a schedule (or
+# "unknown") within --time-limit 2 (the 1.1 T + 1 s bound) and 4 GB; the figures
+# behind them are in benchmarks/large-inputs/results.md.
+MAX_INSTANCE_BYTES = 12 * 1024 * 1024
+"""Largest instance file (12 MiB): reading and checking a 12 MiB file takes about 1 s of CPU."""
+MAX_TASKS = 20_000
+"""Most tasks: parsing, the rule plan, the evaluation and the solution file of 20,000 tasks take
+about 1.5 s of CPU; the issue's 50,000-task files took 2.5-3 s (over the 3.2 s of ``--time-limit 2``
+as soon as the machine is shared)."""
+MAX_AGVS = 1_000
+"""Most AGVs."""
+MAX_NODES = 20_000
+"""Most nodes of a graph or euclidean map (about 10 us of parsing per node or edge)."""
+MAX_EDGES = 100_000
+"""Most edges of a graph map."""
+MAX_GRID_CELLS = 1_000_000
+"""Largest grid map (rows x columns); its free cells are nodes, built as needed."""
+
+
+def first_cap_exceeded(data: dict[str, Any]) -> str | None:
+    """The first size cap a parsed document exceeds, as a one-line message, or None.
+
+    Counts only (list lengths, grid rows times row 0's width), so it runs before
+    the per-field checks, whose time grows with the file.
+    """
+    mp = data.get("map")
+    counts: list[tuple[str, Any, int, str]] = [
+        ("tasks", data.get("tasks"), MAX_TASKS, "tasks"), ("agvs", data.get("agvs"), MAX_AGVS, "AGVs")]
+    if isinstance(mp, dict):
+        counts += [("map.nodes", mp.get("nodes"), MAX_NODES, "nodes"), ("map.edges", mp.get("edges"), MAX_EDGES, "edges")]
+        grid = mp.get("grid")
+        if isinstance(grid, list) and grid and isinstance(grid[0], str):
+            cells = len(grid) * len(grid[0])
+            if cells > MAX_GRID_CELLS:
+                return (f"map.grid: {len(grid):,} rows x {len(grid[0]):,} columns = {cells:,} cells, above the "
+                        f"cap of {MAX_GRID_CELLS:,} grid cells (docs/limits.md)")
+            if len(grid) > MAX_GRID_CELLS:
+                return f"map.grid: {len(grid):,} rows, above the cap of {MAX_GRID_CELLS:,} grid cells (docs/limits.md)"
+    for field, value, cap, what in counts:
+        if isinstance(value, list) and len(value) > cap:
+            return f"{field}: {len(value):,} {what}, above the cap of {cap:,} {what} (docs/limits.md)"
+    return None
+
+
 Coordinate = Annotated[float, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
 NonNeg = Annotated[float, Field(ge=0, le=MAX_MAGNITUDE)]
 Positive = Annotated[float, Field(gt=0, le=MAX_MAGNITUDE)]

@@ -277,11 +277,17 @@ class HybridSolver:
     # ---------------------------------------------------------------- solve
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         t0 = time.perf_counter()
-        from solvers.rule import dispatch_shortest_first
+        from solvers.rule import dispatch_shortest_first, fallback_solution, oversize
 
+        rule_stats: dict = {}
+        rule_routes = dispatch_shortest_first(ci, deadline=budget.deadline, stats=rule_stats)
+        too_big = oversize(ci, budget)  # large inputs: the rule plan (n x n state, full distance matrix)
+        if too_big or rule_stats:
+            return fallback_solution(ci, budget, self.name, too_big or "the time limit cut the rule plan",
+                                     seed=seed, t0=t0, routes=rule_routes, stats=rule_stats)
         search = self.search()
         best = Incumbent()
-        best.offer(ci, dispatch_shortest_first(ci), "rule")
+        best.offer(ci, rule_routes, "rule")
         stats: dict = {"rule_objective": best.ev.objective, "checkpoint": str(self.checkpoint), "errors": [],
                        "switches": {"policy": self.use_policy, "qp": self.use_qp, "ls": self.use_ls,
                                     "mip": self.use_mip},

@@ -817,10 +817,13 @@ class LocalSearchSolver:
         self.options = options
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
-        from solvers.rule import dispatch_shortest_first
+        from solvers.rule import dispatch_shortest_first, fallback_solution, oversize
 
         t0 = time.perf_counter()
-        routes = dispatch_shortest_first(ci)
+        too_big = oversize(ci, budget)  # the n x n link matrix and the full distance matrix
+        if too_big:
+            return fallback_solution(ci, budget, self.name, too_big, seed=seed, t0=t0)
+        routes = dispatch_shortest_first(ci, deadline=budget.deadline)
         iters = budget.iterations
         if iters is None and budget.deterministic:
             iters = self.deterministic_iters
