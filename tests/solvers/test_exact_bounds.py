@@ -32,6 +32,7 @@ from solvers import cpsat
 from solvers.base import Budget
 from solvers.brute import BruteForceSolver
 from solvers.cpsat import CpSatSolver
+from solvers.cpsat_circuit import BuildStopped, CircuitModel
 from solvers.cpsat_routes import TooManyLabels, enumerate_columns
 from solvers.mip import MipSolver
 
@@ -47,10 +48,10 @@ def _instance(seed: int, num_tasks: int, num_agvs: int, **kw):
 
 # hard balance with ranges (the repro's shape), soft balance with hard deadlines, squared tardiness
 CASES = [
-    dict(seed=11, num_tasks=5, num_agvs=3, map="euclidean", balance="hard", zeta=2.0, deadlines="off",
-         max_distance=120.0, mu=1.0, w_distance=0.5),
-    dict(seed=12, num_tasks=5, num_agvs=2, balance="soft", deadlines="hard", tightness=(2.0, 4.0)),
-    dict(seed=13, num_tasks=4, num_agvs=2, map="graph", balance="soft", deadlines="soft", k=2.0),
+    {"seed": 11, "num_tasks": 5, "num_agvs": 3, "map": "euclidean", "balance": "hard", "zeta": 2.0,
+     "deadlines": "off", "max_distance": 120.0, "mu": 1.0, "w_distance": 0.5},
+    {"seed": 12, "num_tasks": 5, "num_agvs": 2, "balance": "soft", "deadlines": "hard", "tightness": (2.0, 4.0)},
+    {"seed": 13, "num_tasks": 4, "num_agvs": 2, "map": "graph", "balance": "soft", "deadlines": "soft", "k": 2.0},
 ]
 
 
@@ -135,8 +136,8 @@ def test_cpsat_refuses_a_circuit_model_above_its_arc_cap(monkeypatch):
 def test_cpsat_build_checks_its_deadline():
     """A deadline already past stops the circuit model's build (no model, no search, the rule plan)."""
     ci = _instance(seed=6, num_tasks=6, num_agvs=2)
-    with pytest.raises(cpsat._BuildStopped):
-        cpsat._Model(ci, math.inf, True, True, None, deadline=time.monotonic() - 1.0)
+    with pytest.raises(BuildStopped):
+        CircuitModel(ci, math.inf, True, True, None, deadline=time.monotonic() - 1.0)
 
 
 _MEASURE = (
@@ -153,7 +154,7 @@ _MEASURE = (
 def _measured_solve(path: Path, solver: str, limit: str, guard_s: float) -> dict:
     cmd = [sys.executable, "-c", _MEASURE, sys.executable, "-m", "hybrid_sched.cli", "solve", str(path),
            "--solver", solver, "--time-limit", limit, "--seed", "0"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=guard_s)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=guard_s, check=False)
     assert done.returncode == 0, done.stderr
     res = json.loads(done.stdout)
     res["doc"] = json.loads(res["out"]) if res["out"].strip() else {}
