@@ -12,13 +12,13 @@ The top level imports only the standard library.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hybrid_sched._platform import exit_now
 from hybrid_sched.bench.cells import (BACKSTOP_S, Cell, cell_in_worker, failed_record, log_path_for, read_log,
                                       tail_of_log, timeout_record, watchdog_limit_s)
 from hybrid_sched.bench.results import Record
@@ -35,9 +35,7 @@ def _cell_main(cell: Cell, conn, log_path: str, workers: int, deterministic: boo
     rec = cell_in_worker(cell, log_path, workers, deterministic, backstop_s)
     conn.send(rec)
     conn.close()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)  # a thread a solver left behind must not keep the worker alive
+    exit_now(0)  # a thread a solver left behind must not keep the worker alive
 
 
 @dataclass

@@ -18,6 +18,7 @@ import os
 import pickle
 import sys
 
+from hybrid_sched._platform import exit_now
 from hybrid_sched.bench.cells import Cell, cell_in_worker
 
 PR_SET_PDEATHSIG = 1
@@ -51,9 +52,7 @@ def main(spec_path: str) -> None:
     with open(tmp, "wb") as fh:
         pickle.dump(rec, fh)
     os.replace(tmp, spec["result_path"])  # the parent reads a complete record or none
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)  # a thread a solver left behind must not keep the worker alive
+    exit_now(0)  # a thread a solver left behind must not keep the worker alive
 
 
 if __name__ == "__main__":
