@@ -561,7 +561,7 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
 
     def _load(self, rows: np.ndarray, idx: np.ndarray) -> None:
         """Put instances ``idx`` of the pool into slots ``rows`` and reset their state."""
-        M, N = self.cfg.max_agvs, self.cfg.max_tasks
+        M = self.cfg.max_agvs
         for k, v in self.pool.items():
             self.st[k][rows] = v[idx]
         self.slot_instance[rows] = idx
