@@ -173,6 +173,9 @@ OPTION_NAMES = {
 }
 """CLI option of every :class:`GeneratorConfig` field, for error messages."""
 
+GRAPH_MAX_NODES = 5_000
+"""Most nodes ``--map graph`` generates: its spanning tree reads a dense n x n matrix (600 MB at 5,000)."""
+
 _RANGE_FIELDS = ("detour", "service", "weight", "tightness", "speed", "available_at")
 
 
@@ -240,8 +243,10 @@ def validate_config(cfg: GeneratorConfig) -> None:
     for name in ("balance", "deadlines"):
         if getattr(cfg, name) not in MODES:
             raise _bad(name, f"must be one of {', '.join(MODES)} (got {getattr(cfg, name)!r})")
-    for name in ("num_tasks", "num_agvs"):
-        num(name, 1)
+    from hybrid_sched import schema
+
+    num("num_tasks", 1, schema.MAX_TASKS)  # the instance caps (docs/limits.md): a generated file is a legal one
+    num("num_agvs", 1, schema.MAX_AGVS)
     num("seed", 0)
     if cfg.name is not None and not (1 <= len(cfg.name) <= 200):
         raise _bad("name", "must have 1 to 200 characters")
@@ -253,8 +258,12 @@ def validate_config(cfg: GeneratorConfig) -> None:
         num("block_len", 1)
         num("num_stations", 1, optional=True)
         num("storage_fraction", 0.0, 1.0)
+        if isinstance(cfg.rows, int) and isinstance(cfg.cols, int) and cfg.rows * cfg.cols > schema.MAX_GRID_CELLS:
+            raise _bad("rows", f"rows x cols = {cfg.rows * cfg.cols:,} is above the cap of "
+                       f"{schema.MAX_GRID_CELLS:,} grid cells (docs/limits.md)")
     else:
-        num("num_nodes", 2)
+        # graph maps: the spanning tree is taken over the dense n x n distance matrix (3 x 8 n^2 bytes)
+        num("num_nodes", 2, GRAPH_MAX_NODES if cfg.map == "graph" else schema.MAX_NODES)
         num("extent", 0.0, strict=True)
         num("radius", 0.0, strict=True, optional=True)
         num("one_way", 0.0, 1.0)
