@@ -4,15 +4,22 @@ from __future__ import annotations
 
 import csv
 import glob
-from pathlib import Path
 import json
+from pathlib import Path
 
 import pytest
 
 from hybrid_sched.errors import InputError
 from hybrid_sched.instance import load_instance
-from hybrid_sched.references import (Reference, main, read_optima, read_records, read_reference_table,
-                                     reference_rows, single_task_bound)
+from hybrid_sched.references import (
+    Reference,
+    main,
+    read_optima,
+    read_records,
+    read_reference_table,
+    reference_rows,
+    single_task_bound,
+)
 
 INSTANCE = {"format": "hybrid-sched/instance@1", "name": "{name}", "map": {"grid": ["..."]},
             "agvs": [{"id": "a", "start": "r0c0"}],
@@ -87,7 +94,7 @@ def test_command_writes_a_bench_reference_table(layout, tmp_path, capsys):
     assert ref["i1"].best_known == 100.0 and ref["i1"].optimal is None
     assert ref["i2"].optimal == 50.0 and ref["i3"].best_known is None
     with open(out, newline="") as fh:
-        i3 = [r for r in csv.DictReader(fh) if r["instance"] == "i3"][0]
+        i3 = next(r for r in csv.DictReader(fh) if r["instance"] == "i3")
     assert float(i3["single_task_bound"]) == 4.0 and i3["lower_bound_by"] == "single-task bound"
 
 
