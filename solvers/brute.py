@@ -51,8 +51,10 @@ class BruteForceSolver:
         n, m = ci.num_tasks, ci.num_agvs
         total = num_plans(n, m)
         if total > self.max_plans:
+            # a count past 4,300 digits cannot be formatted (int/str conversion limit): then its magnitude
+            shown = f"{total:,}" if total < 10**30 else f"about 10^{int(total.bit_length() * math.log10(2))}"
             raise SolverRefusedError(
-                f"--solver brute: {n} tasks x {m} AGVs is {total:,} plans, above the cap of "
+                f"--solver brute: {n} tasks x {m} AGVs is {shown} plans, above the cap of "
                 f"{self.max_plans:,}; use cpsat"
             )
         splits = list(_splits(n, m))
