@@ -545,6 +545,11 @@ class CompiledInstance:
             speed=[a.speed for a in inst.agvs],
         )
 
+    @cached_property
+    def key_index(self) -> dict[str, int]:
+        """Key-node index of every key node id."""
+        return {k: i for i, k in enumerate(self.key_nodes)}
+
     @property
     def num_agvs(self) -> int:
         return len(self.instance.agvs)

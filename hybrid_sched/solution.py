@@ -8,6 +8,7 @@ a solver labels a broken schedule ``optimal`` or ``feasible``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, Sequence
@@ -361,14 +362,14 @@ def _path_problem(ci: CompiledInstance, path: list[str], source: str, pickup: st
         return None if path == [source, pickup, delivery] else "on a euclidean map it must be [from, pickup, delivery]"
     g = ci.map_graph
     length = 0.0
-    for u, v in zip(path, path[1:]):
+    for u, v in itertools.pairwise(path):
         if u == v:
             continue
         step = g.edge_length(u, v)
         if step is None:
             return f"{u!r} -> {v!r} is not an edge of the map"
         length += step
-    key = {k: i for i, k in enumerate(ci.key_nodes)}
+    key = ci.key_index
     best = ci.dist[key[source], key[pickup]] + ci.dist[key[pickup], key[delivery]]
     if length > best * (1 + 1e-9) + 1e-9:
         return f"length {length:g} is longer than the shortest {best:g}"

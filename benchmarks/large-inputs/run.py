@@ -47,7 +47,8 @@ def run_one(cmd: list[str], cap_bytes: int, kill_after: float) -> dict:
     wall = time.monotonic() - t0
     err = p.stderr.read().decode("utf-8", "replace").strip().splitlines() if p.stderr else []
     code = os.waitstatus_to_exitcode(status)
-    return {"wall_s": round(wall, 3), "peak_rss_mb": round(ru.ru_maxrss / 1024, 1), "exit": code,
+    return {"wall_s": round(wall, 3), "cpu_s": round(ru.ru_utime + ru.ru_stime, 3),
+            "peak_rss_mb": round(ru.ru_maxrss / 1024, 1), "exit": code,
             "killed": killed, "stderr_last": (err[-1] if err else "")[:160]}
 
 
@@ -57,10 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(HERE))
     ap.add_argument("--solvers", default="hybrid")
     ap.add_argument("--limits", default="2")
-    ap.add_argument("--ten", default="grid-200k-2k", help="files also solved at --time-limit 10 (comma list)")
+    ap.add_argument("--ten", default="grid-200k-2k", help="files also solved at --time-limit 10 (comma list; 'all')")
     ap.add_argument("--only", default="", help="only these files (comma list)")
     ap.add_argument("--cap-gb", type=float, default=8.0)
     ap.add_argument("--tag", default="", help="label of this run in results.md")
+    ap.add_argument("--name", default="results", help="basename of the .csv and .md written into --out")
     args = ap.parse_args(argv)
     names = [n for n in FILES if not args.only or n in args.only.split(",")]
     cap = int(args.cap_gb * 2**30)
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [(["validate", str(path)], None, "-")]
         for solver in args.solvers.split(","):
             limits = [float(x) for x in args.limits.split(",")]
-            if name in args.ten.split(","):
+            if args.ten == "all" or name in args.ten.split(","):
                 limits = sorted(set(limits) | {10.0})
             for t in limits:
                 jobs.append((["solve", str(path), "--solver", solver, "--time-limit", f"{t:g}"], t, solver))
@@ -94,9 +96,10 @@ def main(argv: list[str] | None = None) -> int:
                    "bound_s": "" if bound is None else round(bound, 2), **res, "load1": round(load, 2),
                    "within": "" if bound is None else res["wall_s"] <= bound}
             rows.append(row)
-            print(f"{name:16s} {' '.join(sub[:1] + sub[2:]):40s} {res['wall_s']:8.2f} s {res['peak_rss_mb']:9.1f} MB "
+            print(f"{name:16s} {' '.join(sub[:1] + sub[2:]):40s} {res['wall_s']:8.2f} s cpu {res['cpu_s']:6.2f} "
+                  f"{res['peak_rss_mb']:9.1f} MB "
                   f"exit {res['exit']:3d} load {load:.2f}  {res['stderr_last'][:90]}", file=sys.stderr, flush=True)
-    csv_path = out / "results.csv"
+    csv_path = out / f"{args.name}.csv"
     with csv_path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -107,14 +110,14 @@ def main(argv: list[str] | None = None) -> int:
              f"- started {started}, commit `{commit}`" + (" (+ uncommitted changes)" if dirty else ""),
              f"- machine: {os.cpu_count()} cores; load average at the start of each command in the table",
              f"- safety cap: address space {args.cap_gb:g} GiB per command", "",
-             "| file | command | wall s | bound s | peak RSS MB | exit | load | stderr (last line) |",
-             "|---|---|---:|---:|---:|---:|---:|---|"]
+             "| file | command | wall s | CPU s | bound s | peak RSS MB | exit | load | stderr (last line) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         lines.append(f"| {r['file']} | `{r['command'].replace(str(Path(args.files)) + '/', '')}` | {r['wall_s']:.2f} | "
-                     f"{r['bound_s']} | {r['peak_rss_mb']:.0f} | {r['exit']}{' (killed)' if r['killed'] else ''} | "
+                     f"{r['cpu_s']:.2f} | {r['bound_s']} | {r['peak_rss_mb']:.0f} | {r['exit']}{' (killed)' if r['killed'] else ''} | "
                      f"{r['load1']:.2f} | {r['stderr_last'].replace('|', '/')[:120]} |")
-    (out / "results.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {csv_path} and {out / 'results.md'}", file=sys.stderr)
+    (out / f"{args.name}.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print(f"wrote {csv_path} and {out / (args.name + '.md')}", file=sys.stderr)
     return 0
 
 

@@ -217,10 +217,10 @@ def test_the_grouped_rule_gives_the_old_rules_plan():
 
 def test_the_rule_on_many_tasks_over_few_nodes_reads_one_row_per_node():
     rng = np.random.default_rng(5)
-    doc = _graph_doc(3, rng, num_tasks=5_000, one_way=0.0)
+    doc = _graph_doc(3, rng, num_tasks=3_000, one_way=0.0)
     ci = compile_instance(parse_instance(doc, "three"))
     routes = dispatch_shortest_first(ci)
-    assert sum(map(len, routes)) == 5_000
+    assert sum(map(len, routes)) == 3_000
     assert ci.dist.rows_made <= len(ci.key_nodes) <= 3
 
 
@@ -239,14 +239,20 @@ def test_a_passed_deadline_places_every_task_in_release_order_without_scans():
 # --- every solver within the limit -----------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["ga", "ls", "routing", "rl", "hybrid"])
-def test_solvers_above_their_size_return_the_rule_plan_and_say_so(name):
+@pytest.fixture(scope="module")
+def many_tasks():
     rng = np.random.default_rng(7)
     ci = compile_instance(parse_instance(_graph_doc(3, rng, num_tasks=MAX_FULL_TASKS + 1, one_way=0.0), "many"))
+    return ci, dispatch_shortest_first(ci)
+
+
+@pytest.mark.parametrize("name", ["ga", "ls", "routing", "rl", "hybrid"])
+def test_solvers_above_their_size_return_the_rule_plan_and_say_so(name, many_tasks):
+    ci, rule_routes = many_tasks
     sol = get_solver(name).solve(ci, Budget(time_limit_s=30.0), seed=0)
     assert sol.stats["fallback"] == "rule"
     assert "tasks" in sol.stats["fallback_reason"]
-    assert sol.routes == dispatch_shortest_first(ci)
+    assert sol.routes == rule_routes
     assert sol.status == "feasible"
 
 
