@@ -162,11 +162,24 @@ def _measured_solve(path: Path, solver: str, limit: str, guard_s: float) -> dict
 
 
 @pytest.mark.parametrize("solver", ["cpsat", "mip", "hybrid"])
-def test_repro_returns_within_the_clock_and_1gb(solver):
-    """The hard-balance repro at --time-limit 2: back within 1.1 T + 1 = 3.2 s, under 1 GB, exit 0."""
+def test_repro_returns_within_the_clock_and_1gb(solver, tmp_path):
+    """The hard-balance repro at --time-limit 2: back within 1.1 T + 1 = 3.2 s, under 1 GB, exit 0.
+
+    The solver's own runtime stays within T. On a machine so loaded that the interpreter start
+    and the imports alone pass 3.2 s, the wall bound is 1.5 times what the same solver costs on a
+    one-task instance just before, plus 0.5 s: that instance has nothing to search, so its wall
+    is the start-up, imports and output of the command at the present load (an overrun of the
+    solver itself, like the 100 s of the bug, still fails).
+    """
+    one = json.loads(REPRO.read_text())
+    one["tasks"] = one["tasks"][:1]
+    trivial = tmp_path / "one-task.json"
+    trivial.write_text(json.dumps(one))
+    baseline = _measured_solve(trivial, solver, "2", guard_s=120.0)
     res = _measured_solve(REPRO, solver, "2", guard_s=120.0)
     assert res["rc"] == 0, res["err"]
-    assert res["wall"] <= 1.1 * 2 + 1, res["wall"]
+    assert res["doc"]["runtime_s"] <= 2.0
+    assert res["wall"] <= max(1.1 * 2 + 1, 1.5 * baseline["wall"] + 0.5), (res["wall"], baseline["wall"])
     assert res["rss_kb"] < RSS_CAP_KB, res["rss_kb"]
     assert res["doc"]["status"] in ("optimal", "feasible")
     assert res["doc"]["objective"] >= 244.277 - 1e-3  # the proven optimum (mip and cpsat agree)

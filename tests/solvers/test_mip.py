@@ -19,7 +19,7 @@ from hybrid_sched.errors import SolverRefusedError
 from hybrid_sched.evaluator import evaluate
 from hybrid_sched.instance import load_instance, parse_instance
 from hybrid_sched.solution import check_solution, solution_to_dict
-from solvers import mip
+from solvers import mip, mip_arc, mip_routes
 from solvers.base import Budget
 from solvers.brute import BruteForceSolver
 from solvers.mip import MAX_ARCS, MipSolver
@@ -159,7 +159,7 @@ def random_routes(rng: random.Random, n: int, m: int) -> list[list[int]]:
     return routes
 
 
-def row_violation(model: mip._Model, val: np.ndarray) -> float:
+def row_violation(model: mip_arc.ArcModel, val: np.ndarray) -> float:
     """Largest violation of any row or column bound of the model at ``val``."""
     R = model.R
     worst = float(np.max(np.maximum(np.asarray(R.lower) - val, val - np.asarray(R.upper))))
@@ -176,7 +176,7 @@ def test_capacity_cuts_hold_for_every_plan(seed):
     rng = random.Random(500 + seed)
     n, m = rng.choice([(4, 1), (5, 2), (6, 2), (6, 3)])
     ci = compile_instance(parse_instance(tiny_instance(rng, n, m)))
-    model = mip._Model(ci, math.inf, "bigm")
+    model = mip_arc.ArcModel(ci, math.inf, "bigm")
     subsets = [S for size in range(1, n + 1) for S in itertools.combinations(range(n), size)]
     for _ in range(40):
         ev = evaluate(ci, random_routes(rng, n, m))
@@ -195,7 +195,7 @@ def test_violated_capacity_cuts_are_violated_and_not_repeated():
         "tasks": [{"id": f"t{j}", "pickup": "A", "delivery": "B", "pickup_service": 1.0} for j in range(5)],
     }
     ci = compile_instance(parse_instance(doc))
-    model = mip._Model(ci, math.inf, "bigm")
+    model = mip_arc.ArcModel(ci, math.inf, "bigm")
     val = np.zeros(len(model.R.lower))
     for j in range(ci.num_tasks):  # every task at its earliest completion: capacity ignored
         val[model.c[j]] = model.R.lower[model.c[j]]
@@ -219,7 +219,7 @@ def test_canonical_warm_start_satisfies_every_row(seed):
     doc["constraints"]["deadlines"] = "soft"
     doc["constraints"]["balance"] = "soft"
     ci = compile_instance(parse_instance(doc))
-    model = mip._Model(ci, math.inf, "both")
+    model = mip_arc.ArcModel(ci, math.inf, "both")
     assert model.twins == 1
     for _ in range(10):
         ev = evaluate(ci, random_routes(rng, 5, 3))
@@ -322,12 +322,12 @@ def test_undominated_keeps_the_cheaper_of_equal_finishes():
     late_cheap = ((1, 0), 12.0, 0, 5.0, 19.0, 0.0, 3)
     late_dear = ((1, 0), 12.0, 0, 5.0, 45.0, 0.0, 3)
     same_dear = ((1, 0), 10.0, 0, 5.0, 21.0, 0.0, 3)
-    assert mip._undominated([early, same_dear], math.inf, False) == [early]
-    assert mip._undominated([early, late_cheap], math.inf, False) == [early, late_cheap]
-    assert mip._undominated([early, late_cheap], 0.0, False) == [early, late_cheap]
-    assert mip._undominated([early, late_dear], 10.0, False) == [early]  # 45 >= 20 + 10 * 2
-    assert mip._undominated([early, late_dear], 20.0, False) == [early, late_dear]
+    assert mip_routes.undominated([early, same_dear], math.inf, False) == [early]
+    assert mip_routes.undominated([early, late_cheap], math.inf, False) == [early, late_cheap]
+    assert mip_routes.undominated([early, late_cheap], 0.0, False) == [early, late_cheap]
+    assert mip_routes.undominated([early, late_dear], 10.0, False) == [early]  # 45 >= 20 + 10 * 2
+    assert mip_routes.undominated([early, late_dear], 20.0, False) == [early, late_dear]
     farther = ((1, 0), 12.0, 0, 9.0, 45.0, 0.0, 3)
-    assert mip._undominated([early, farther], 10.0, True) == [early]
+    assert mip_routes.undominated([early, farther], 10.0, True) == [early]
     shorter = ((1, 0), 12.0, 0, 1.0, 45.0, 0.0, 3)
-    assert mip._undominated([early, shorter], 10.0, True) == [early, shorter]
+    assert mip_routes.undominated([early, shorter], 10.0, True) == [early, shorter]
