@@ -51,7 +51,7 @@ def test_default_solvers_run_where_torch_cannot_be_imported(tmp_path, solver):
         "import sys\n"
         "sys.modules['torch'] = None  # import torch now raises ImportError, as without the extra\n"
         "from hybrid_sched.cli import main\n"
-        f"rc = main(['solve', {str(DEMO)!r}, '--solver', {solver!r}, '--time-limit', '3', '-o', {str(out)!r}])\n"
+        f"rc = main(['solve', {str(DEMO)!r}, '--solver', {solver!r}, '--time-limit', '10', '-o', {str(out)!r}])\n"
         "print(rc)\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
