@@ -98,9 +98,11 @@ def cmd_bench(args) -> int:
     if args.address is not None and args.backend != "ray":
         raise InputError("--address: only with --backend ray")
     if args.backend == "ray":
-        from hybrid_sched.bench.ray_backend import require_ray
+        from hybrid_sched.bench.ray_backend import check_address, require_ray
 
         require_ray()
+        if args.address is not None:
+            check_address(args.address)
     from solvers import available
 
     names = [s.strip() for s in args.solvers.split(",") if s.strip()]

@@ -61,6 +61,36 @@ def require_ray():
     return ray
 
 
+def check_address(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse an ``--address`` where nothing listens (``ray.init`` would retry for minutes).
+
+    ``HOST:PORT`` and ``ray://HOST:PORT`` are tried with a TCP connection of
+    at most ``timeout_s`` seconds; ``auto`` and an address without a port are
+    left to Ray.
+
+    Raises
+    ------
+    InputError
+        When the address is empty, its port is not a number, or nothing answers there.
+    """
+    import socket
+
+    if not address.strip():
+        raise InputError("--address: empty (HOST:PORT of the cluster's head, e.g. 10.0.0.1:6379)")
+    rest = address.split("://", 1)[-1]
+    if rest == "auto" or ":" not in rest:
+        return
+    host, _, port = rest.rpartition(":")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--address: expected HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise InputError(f"--address: no Ray cluster answers at {address} ({why})") from None
+
+
 def run_in_subprocess(cell: Cell, workers: int, deterministic: bool, backstop_s: float, cwd: str,
                       env: dict[str, str], parent: str) -> dict[str, Any]:
     """The body of a cell's Ray task: run the cell in a subprocess and return what came of it.

@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -30,8 +31,9 @@ TINY = ROOT / "instances" / "tiny"
 INSTANCES = [str(TINY / f"{n}.json") for n in ("tiny-01-wh-t3a1", "tiny-13-graph-t3a1",
                                                  "tiny-23-wh-t2a3-infeasible-balance")]
 GRID = ("--solvers", "rule,brute", "--time-limit", "5", "--jobs", "2", "--no-plots")
-HANG = ("--solvers", "hang", "--time-limit", "1", "--watchdog-grace", "6", "--no-plots")
-"""One hanging cell: killed 1.5 x 1 + 6 = 7.5 s after it started (room for a fresh interpreter's imports)."""
+HANG = ("--solvers", "hang,segv", "--time-limit", "1", "--watchdog-grace", "6", "--jobs", "2", "--no-plots")
+"""A hanging cell, killed 1.5 x 1 + 6 = 7.5 s after it started (room for a fresh interpreter's imports),
+and a crashing one."""
 
 HANG_SOLVER = '''
 import faulthandler, os, time
@@ -45,6 +47,15 @@ class Hang:
         open(os.path.join(os.environ["HYBRID_SCHED_TEST_PIDS"], str(os.getpid())), "w").close()
         while True:  # ignores its budget
             time.sleep(0.05)
+
+
+class Segv:
+    name = "segv"
+
+    def solve(self, ci, budget, seed=0):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGSEGV)
 '''
 
 
@@ -71,7 +82,8 @@ def _env(tmp: Path, name: str) -> dict:
     pids = tmp / name
     pids.mkdir()
     return dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp), os.environ.get("PYTHONPATH", "")]),
-                HYBRID_SCHED_EXTRA_SOLVERS="hang=fake_ray_hang:Hang", HYBRID_SCHED_TEST_PIDS=str(pids))
+                HYBRID_SCHED_EXTRA_SOLVERS="hang=fake_ray_hang:Hang,segv=fake_ray_hang:Segv",
+                HYBRID_SCHED_TEST_PIDS=str(pids))
 
 
 @pytest.fixture(scope="module")
@@ -118,13 +130,24 @@ def runs(tmp_path_factory):
 
 
 def test_ray_gives_the_cells_and_summary_of_the_process_backend(runs):
-    """Every record field and every summary row agree apart from the timing fields."""
+    """Every record field and every summary row agree apart from the timing fields.
+
+    One exception: the error text of a crashed cell ends with the tail of its worker's log, whose
+    outer frames and module list differ between a forkserver worker and a fresh interpreter.
+    """
     res = runs["results"]["grid"]
     assert res.returncode == 0, res.stderr
     assert runs["results"]["hang"].returncode == 1
-    assert compare.differences(runs["process"], runs["ray"]) == []
+    segv = next(json.loads(ln)["key"] for ln in _lines(runs["ray"]) if json.loads(ln)["solver"] == "segv")
+    found = compare.differences(runs["process"], runs["ray"])
+    assert [d for d in found if not d.startswith(f"{segv}: error: ")] == []
     recs = [json.loads(ln) for ln in _lines(runs["ray"])]
-    assert len(recs) == 7
+    assert len(recs) == 8
+    (crash,) = [r for r in recs if r["solver"] == "segv"]
+    assert crash["status"] == "error" and crash["error"].startswith("worker killed by SIGSEGV: ")
+    # a crashed cell's log comes back to the driver (a cancelled one's dies with its Ray worker)
+    (log,) = (runs["ray"] / ".cells").glob("*.log")
+    assert "Segmentation fault" in log.read_text()
     brute = Counter(r["status"] for r in recs if r["solver"] == "brute")
     assert brute == {"optimal": 2, "infeasible": 1}  # proofs, not only agreement
     for f in compare.SUMMARY_FILES:
@@ -136,7 +159,7 @@ def test_resume_runs_only_the_missing_cells(runs):
     lines = _lines(runs["ray"])
     assert lines[:3] == runs["seeded"]
     keys = Counter(json.loads(ln)["key"] for ln in lines)
-    assert len(keys) == 7 and set(keys.values()) == {1}
+    assert len(keys) == 8 and set(keys.values()) == {1}
     before = (runs["ray"] / "results.jsonl").read_bytes()
     res = _bench(*INSTANCES, *GRID, "--backend", "ray", "--out", str(runs["ray"]))  # nothing to run: no cluster
     assert res.returncode == 0, res.stderr
@@ -174,6 +197,20 @@ def test_without_ray_the_backend_is_a_usage_error(tmp_path):
     assert not out.exists()
     res = _bench(INSTANCES[0], "--address", "127.0.0.1:1", "--out", str(out))
     assert res.returncode == 2 and "--address: only with --backend ray" in res.stderr
+
+
+def test_an_address_where_nothing_listens_is_a_usage_error(tmp_path):
+    """`--address HOST:PORT` with no cluster there: exit 2 within seconds (ray.init would retry for
+    minutes), one line naming the flag, nothing written."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # free once closed: nothing listens there
+    out = tmp_path / "out"
+    res = _bench(INSTANCES[0], "--backend", "ray", "--address", f"127.0.0.1:{port}", "--out", str(out))
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        f"hybrid-sched: error: --address: no Ray cluster answers at 127.0.0.1:{port} (Connection refused)"]
+    assert not out.exists()
 
 
 def test_local_cluster_arguments():
