@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -77,7 +78,8 @@ MIN_SOLVE_S = 0.05
 """A circuit-model solve is not even built with less search time than this left."""
 
 BUILD_S_PER_ARC, IMPORT_S = 6e-5, 0.4
-"""Estimated model-building seconds per arc literal, and seconds to import OR-Tools (2-core machine)."""
+"""Estimated model-building seconds per arc literal, and seconds to import OR-Tools (2-core machine,
+unloaded); both are scaled by :func:`_load_factor`."""
 
 MAX_CIRCUIT_ARCS = 400_000
 """Largest circuit model built (``num_agvs * (num_tasks + 1)**2`` arc literals): building takes
@@ -241,9 +243,7 @@ class CpSatSolver:
             stats["cp_status"] = "NOT_RUN"
             stats["circuit_skipped"] = f"{arcs:,} arc literals, above the cap of {MAX_CIRCUIT_ARCS:,}"
             return _CircuitResult(False, None, True)
-        overhead = BUILD_S_PER_ARC * arcs
-        if "ortools.sat.python.cp_model" not in sys.modules:
-            overhead += IMPORT_S
+        overhead = (BUILD_S_PER_ARC * arcs + _import_s()) * _load_factor()
         if min(limit, budget.remaining() - EXTRACT_MARGIN_S) <= MIN_SOLVE_S + overhead:
             stats["cp_status"] = "NOT_RUN"  # no time left to build and search: keep the best plan
             return _CircuitResult(False, None, True)
@@ -320,7 +320,10 @@ class CpSatSolver:
             return None
         enum_s = time.perf_counter() - t0
         limit = budget.remaining() - EXTRACT_MARGIN_S
-        if limit <= 0:
+        if limit <= MIN_SOLVE_S + _import_s() * _load_factor():
+            # loading OR-Tools alone would pass the deadline (1 s budget at load 10 on 2 cores:
+            # the import took 4 s there): keep the best plan
+            stats[f"{tag}_cp_status"] = "NOT_RUN"
             return None
         res = solve_master(ci, columns, list(groups.values()),
                            self._parameters(budget, seed, limit), incumbent,
@@ -333,6 +336,19 @@ class CpSatSolver:
             stats[f"{tag}_plan_objective"] = ev.objective
             best.offer(ev, res.routes, "routes")
         return res
+
+
+def _import_s() -> float:
+    """Estimated seconds to import OR-Tools' CP-SAT, 0 once it is imported."""
+    return 0.0 if "ortools.sat.python.cp_model" in sys.modules else IMPORT_S
+
+
+def _load_factor() -> float:
+    """How much slower than an idle machine a CPU-bound step runs now: 1-minute load per core (>= 1)."""
+    try:
+        return max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+    except OSError:  # no load average on this platform
+        return 1.0
 
 
 @dataclass

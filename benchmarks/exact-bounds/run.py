@@ -66,7 +66,7 @@ INSTANCES += [
 
 
 def _git(*args: str) -> str:
-    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=False).stdout.strip()
 
 
 def _cli() -> list[str]:
@@ -122,7 +122,9 @@ def run_one(path: Path, solver: str, limit: float) -> dict:
     refused = code == 2 and ("cap" in msg or "above" in msg)
     ok = (not killed and wall <= 1.1 * limit + 1 and rss_mb < RSS_CAP_MB
           and (code in (0, 3, 4) or refused))
-    return {"solver": solver, "time_limit_s": limit, "wall_s": round(wall, 3), "peak_rss_mb": round(rss_mb, 1),
+    runtime = doc.get("runtime_s")
+    return {"solver": solver, "time_limit_s": limit, "wall_s": round(wall, 3),
+            "runtime_s": None if runtime is None else round(float(runtime), 3), "peak_rss_mb": round(rss_mb, 1),
             "exit": "killed" if killed else code, "status": doc.get("status", "refused" if refused else ""),
             "objective": doc.get("objective"), "bound": doc.get("bound"), "load_1min": round(load, 2),
             "ok": ok, "stderr_last": msg.splitlines()[-1][:160] if msg else ""}
@@ -143,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, path in make_instances(HERE / "instances"):
         if not args.only or name in args.only:
             cells += [(name, path, float(t)) for t in args.limits.split(",") if t]
-    started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    started = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     load_start = os.getloadavg()
     rows = []
     for name, path, limit in cells:
@@ -168,21 +170,26 @@ def main(argv: list[str] | None = None) -> int:
         "# Exact bounds: every solver within 1.1 T + 1 s and 1 GB",
         "",
         f"- command: `{cmd.strip()}`",
-        f"- started {started}, commit {os.environ.get('BENCH_COMMIT') or _git('rev-parse', '--short', 'HEAD')}"
-        f"{' (working tree modified)' if _git('status', '--porcelain', '--untracked-files=no') else ''}",
-        f"- load average at start {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f}, "
-        f"at end {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f} ({os.cpu_count()} cores)",
-        f"- {len(rows)} runs, {len(rows) - len(bad)} pass, {len(bad)} over "
-        "(wall > 1.1 T + 1 s, peak RSS >= 1 GB, killed, or an exit other than 0/3/4/refusal)",
-        f"- largest wall / (1.1 T + 1): {max(r['wall_s'] / (1.1 * r['time_limit_s'] + 1) for r in rows):.3f}; "
-        f"largest peak RSS: {max(r['peak_rss_mb'] for r in rows):.0f} MB",
+        (f"- started {started}, commit {os.environ.get('BENCH_COMMIT') or _git('rev-parse', '--short', 'HEAD')}"
+         f"{' (working tree modified)' if _git('status', '--porcelain', '--untracked-files=no') else ''}"),
+        (f"- load average at start {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f}, "
+         f"at end {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f} ({os.cpu_count()} cores)"),
+        (f"- {len(rows)} runs, {len(rows) - len(bad)} pass, {len(bad)} over "
+         "(wall > 1.1 T + 1 s, peak RSS >= 1 GB, killed, or an exit other than 0/3/4/refusal)"),
+        (f"- largest wall / (1.1 T + 1): {max(r['wall_s'] / (1.1 * r['time_limit_s'] + 1) for r in rows):.3f}; "
+         f"largest peak RSS: {max(r['peak_rss_mb'] for r in rows):.0f} MB; "
+         f"runs whose solver runtime passed T: {sum(1 for r in rows if (r['runtime_s'] or 0) > r['time_limit_s'])}"),
         "",
-        "| instance | solver | T | wall s | peak RSS MB | exit | status | objective | load | ok |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "`wall s`: fork to reap of the CLI process; `solver s`: the solver's own `runtime_s` (from its",
+        "call to its return, so `wall - solver` is start-up, imports, reading and output).",
+        "",
+        "| instance | solver | T | wall s | solver s | peak RSS MB | exit | status | objective | load | ok |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         objv = "" if r["objective"] is None else f"{r['objective']:.3f}"
-        lines.append(f"| {r['instance']} | {r['solver']} | {r['time_limit_s']:g} | {r['wall_s']:.2f} | "
+        rt = "" if r["runtime_s"] is None else f"{r['runtime_s']:.2f}"
+        lines.append(f"| {r['instance']} | {r['solver']} | {r['time_limit_s']:g} | {r['wall_s']:.2f} | {rt} | "
                      f"{r['peak_rss_mb']:.0f} | {r['exit']} | {r['status']} | {objv} | {r['load_1min']} | "
                      f"{'yes' if r['ok'] else '**no**'} |")
     if bad:
