@@ -16,11 +16,17 @@ from hybrid_sched.instance import load_instance
 from rl.env import ENV_ID, DispatchEnv, DispatchVectorEnv, EnvConfig, InvalidActionError
 from rl.sampling import SamplerSpec, sample_pool
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 
 
 def _examples():
     return sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
+
+
+def _examples_with_optimum():
+    """The spec examples whose expected file holds optimal routes (the infeasible ones have none)."""
+    return [p for p in _examples()
+            if json.loads(p.with_name(p.stem + ".expected.json").read_text())["optimal_routes"] is not None]
 
 
 @pytest.fixture(scope="module")
@@ -179,13 +185,11 @@ def test_batched_twin_equals_evaluator(pool):
             break
 
 
-@pytest.mark.parametrize("path", _examples()[:6], ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", _examples_with_optimum(), ids=lambda p: p.stem)
 def test_optimal_plan_is_reachable(path):
     """Replaying the proven optimum (take the next task of the route, else retire) gives its objective."""
     ci = load_instance(path)
     expected = json.loads(path.with_name(path.stem + ".expected.json").read_text())
-    if expected.get("optimal_routes") is None:
-        pytest.skip("no optimum (infeasible example)")
     target = routes_from_ids(ci, expected["optimal_routes"])
     env = DispatchEnv([ci], config=EnvConfig(reward_scale=1.0))
     _, info = env.reset(options={"instance": ci})

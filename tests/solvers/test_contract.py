@@ -12,11 +12,14 @@ here) and must:
   a schedule never beats the optimum; ``infeasible`` only when brute force
   proves it; a ``bound`` never exceeds the optimum;
 - return within its budget (spec section 6: 10 % + 1 s);
-- with ``Budget(deterministic=True)`` and a fixed seed, give the same
-  objective twice (the promise of ``solve --deterministic``).
+- with ``Budget(deterministic=True)`` and a fixed seed, give the same plan
+  and objective twice (the promise of ``solve --deterministic``), on a fake
+  clock (``tests/conftest.py``): the comparison never depends on how loaded
+  the machine is.
 
-A solver whose module fails to import is skipped with the error as reason;
-a solver may decline an instance with ``SolverRefusedError``.
+Every registered solver must import (a module that does not is a failure, not
+a skip), and none may decline these cases: they are far below the size caps
+of ``brute`` and ``mip`` (the only solvers that raise ``SolverRefusedError``).
 """
 
 from __future__ import annotations
@@ -32,17 +35,18 @@ import numpy as np
 import pytest
 
 from hybrid_sched.compiled import compile_instance
-from hybrid_sched.errors import SolverRefusedError
 from hybrid_sched.instance import load_instance, parse_instance
 from hybrid_sched.solution import STATUSES, Solution, check_solution, solution_to_dict
 from solvers import Budget, available, get_solver
 from solvers.brute import BruteForceSolver
 from solvers.registry import _targets
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 TIME_LIMIT_S = 1.0
 ITERATIONS = 40
 """Iteration cap (GA generations, LNS rounds) so that heuristics stop on work, not on the clock."""
+DETERMINISTIC_LIMIT_S = 2.0
+"""Budget (on the fake clock) of the same-seed runs: 2,000 clock reads: the exact solvers end on their proof, the heuristics on their cap or these reads."""
 REL = 1e-4
 
 EXAMPLE_NAMES = ["ex-000-grid", "ex-005-graph", "ex-007-euclid", "ex-008-graph", "ex-012-hard-balance",
@@ -120,25 +124,21 @@ def _optimum(case: str) -> float | None:
     return sol.objective if sol.status == "optimal" else None
 
 
-def _load_solver(name: str):
-    module = _targets()[name].partition(":")[0]
-    try:
-        importlib.import_module(module)
-    except ImportError as exc:
-        pytest.skip(f"solver {name!r}: module {module} does not import ({exc})")
-    return get_solver(name)
-
-
-def _solve(name: str, case: str, seed: int = 0, deterministic: bool = False) -> tuple[Solution | None, float]:
-    solver = _load_solver(name)
+def _solve(name: str, case: str, seed: int = 0, deterministic: bool = False,
+           time_limit_s: float = TIME_LIMIT_S) -> tuple[Solution, float]:
+    solver = get_solver(name)
     ci = _compiled(case)
     t0 = time.monotonic()
-    try:
-        sol = solver.solve(ci, Budget(time_limit_s=TIME_LIMIT_S, iterations=ITERATIONS, workers=1,
-                                      deterministic=deterministic), seed)
-    except SolverRefusedError:
-        return None, time.monotonic() - t0
+    sol = solver.solve(ci, Budget(time_limit_s=time_limit_s, iterations=ITERATIONS, workers=1,
+                                  deterministic=deterministic), seed)
     return sol, time.monotonic() - t0
+
+
+def test_every_registered_solver_imports():
+    """Each entry point's module imports (an import error fails here, by name, instead of being skipped)."""
+    for name, target in _targets().items():
+        module, _, attr = target.partition(":")
+        assert hasattr(importlib.import_module(module), attr), f"{name}: {target} not found"
 
 
 def test_registry_is_not_empty():
@@ -160,8 +160,6 @@ def test_random_cases_are_valid_and_small():
 def test_solver_contract(name, case):
     """Valid file form, honest status and bound, within the time budget."""
     sol, wall = _solve(name, case)
-    if sol is None:
-        return  # declined (SolverRefusedError): allowed
     ci = _compiled(case)
     assert isinstance(sol, Solution)
     assert sol.solver == name
@@ -187,15 +185,25 @@ def test_solver_contract(name, case):
 
 @pytest.mark.parametrize("case", ["example:ex-008-graph", "grid:2"])
 @pytest.mark.parametrize("name", available())
-def test_same_seed_same_objective(name, case):
-    """With Budget(deterministic=True), the same seed gives the same objective."""
-    first, _ = _solve(name, case, seed=7, deterministic=True)
-    second, _ = _solve(name, case, seed=7, deterministic=True)
-    if first is None or second is None:
-        assert first is None and second is None
-        return
-    if "time_limit" in (first.stats.get("stop_reason"), second.stats.get("stop_reason")):
-        pytest.skip(f"{name}: stopped by the clock before its iteration cap (machine too loaded to compare)")
+def test_same_seed_same_objective(name, case, fake_clock):
+    """With Budget(deterministic=True), the same seed gives the same status, plan and objective.
+
+    The runs read a fake clock (``tests/conftest.py``: each read advances 1 ms)
+    under a generous budget (``DETERMINISTIC_LIMIT_S``), so the comparison
+    depends on no wall-clock time and cannot fail, or pass, because of the
+    machine's load; what it catches is hidden randomness (an unseeded
+    generator, set order, a race between threads).
+    """
+    get_solver(name)  # import the solver's modules first: their clock aliases are patched too
+    _compiled(case)
+    clock = fake_clock()
+    runs = []
+    for _ in range(2):
+        clock.reset()
+        sol, _ = _solve(name, case, seed=7, deterministic=True, time_limit_s=DETERMINISTIC_LIMIT_S)
+        runs.append(sol)
+    first, second = runs
     assert first.status == second.status
+    assert first.routes == second.routes
     assert (first.objective is None and second.objective is None) or \
         math.isclose(first.objective, second.objective, rel_tol=1e-12, abs_tol=1e-12)

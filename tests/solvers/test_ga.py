@@ -18,7 +18,7 @@ from solvers.brute import BruteForceSolver
 from solvers.ga import GeneticSolver, order_crossover
 from solvers.registry import get_solver
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_NAMES = sorted(p.name[: -len(".json")] for p in EXAMPLES.glob("ex-*.json")
                        if not p.name.endswith(".expected.json"))
 
@@ -31,7 +31,6 @@ def _capped(generations: int) -> Budget:
     return Budget(time_limit_s=60.0, iterations=generations)
 
 
-@pytest.mark.skipif(not EXAMPLE_NAMES, reason="spec examples not found")
 @pytest.mark.parametrize("name", EXAMPLE_NAMES)
 def test_never_beats_the_optimum_and_never_claims_optimal(name):
     """On the spec examples the GA's valid plans are no better than the proven optimum; statuses are honest."""
@@ -51,7 +50,6 @@ def test_never_beats_the_optimum_and_never_claims_optimal(name):
     assert check.problems == ()
 
 
-@pytest.mark.skipif(not EXAMPLE_NAMES, reason="spec examples not found")
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_finds_the_optimum_of_ex001(seed):
     """The GA is a real peer: it reaches the proven optimum of ex-001 within 100 generations."""

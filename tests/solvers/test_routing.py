@@ -16,8 +16,18 @@ from solvers.brute import BruteForceSolver
 from solvers.routing import RoutingSolver
 from solvers.rule import RuleSolver
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "spec_examples"  # copied from ../shared/spec/examples
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # copied from ../shared/spec/examples
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
+SOLUTIONS = 20
+
+
+def _work_capped() -> Budget:
+    """A work limit (``SOLUTIONS`` routing solutions) under a clock that never binds on these tiny cases.
+
+    The plan, and so the status, then does not depend on how loaded the machine is
+    (a 0.5 s limit at load 9 could end the search before its first solution).
+    """
+    return Budget(time_limit_s=60.0, iterations=SOLUTIONS)
 
 
 def tiny_instance(rng: random.Random, num_tasks: int, num_agvs: int) -> dict:
@@ -59,7 +69,7 @@ def test_routing_never_beats_brute_force(seed):
     num_tasks, num_agvs = rng.choice([(3, 1), (3, 2), (4, 2), (5, 2)])
     ci = compile_instance(parse_instance(tiny_instance(rng, num_tasks, num_agvs)))
     brute = BruteForceSolver().solve(ci, Budget(time_limit_s=60.0))
-    sol = RoutingSolver().solve(ci, Budget(time_limit_s=0.5))
+    sol = RoutingSolver().solve(ci, _work_capped())
     _check(ci, sol)
     if sol.status == "feasible":
         assert brute.status == "optimal"
@@ -74,7 +84,7 @@ def test_routing_on_spec_examples(path):
     """Spec examples: never below the optimum, never 'feasible' where none exists."""
     expected = json.loads(path.with_name(path.stem + ".expected.json").read_text())
     ci = load_instance(path)
-    sol = RoutingSolver().solve(ci, Budget(time_limit_s=0.5))
+    sol = RoutingSolver().solve(ci, _work_capped())
     _check(ci, sol)
     want = expected["optimal_objective"]
     if want is None:
@@ -97,7 +107,7 @@ def test_routing_respects_a_small_time_limit_on_a_larger_instance():
 def test_routing_stats_record_the_native_status():
     """The routing status is reported by name, and the plan is no worse than its rule seed."""
     ci = load_instance(EXAMPLES / "ex-006-graph.json")
-    sol = RoutingSolver().solve(ci, Budget(time_limit_s=0.5))
+    sol = RoutingSolver().solve(ci, _work_capped())
     assert sol.stats["routing_status"].startswith("ROUTING_")
     rule = RuleSolver().solve(ci, Budget(time_limit_s=1.0))
     assert sol.objective <= rule.objective + 1e-9
