@@ -75,8 +75,9 @@ def run(folder: Path, time_limit_s: float, out: Path, workers: int, seed: int, c
                 "certified_gap": "" if sol.stats.get("certified_gap") is None else f"{sol.stats['certified_gap']:.3g}",
                 "proof_time_s": f"{wall:.3f}",
                 "cp_status": sol.stats.get("cp_status"),
-                "time_resolution": f"{sol.stats['time_resolution']:g}",
-                "delta_t": f"{sol.stats['delta_t']:.3g}",
+                # absent when the circuit model never ran (the route model proved first, or no time)
+                "time_resolution": "" if "time_resolution" not in sol.stats else f"{sol.stats['time_resolution']:g}",
+                "delta_t": "" if "delta_t" not in sol.stats else f"{sol.stats['delta_t']:.3g}",
                 "num_workers": sol.stats.get("num_workers"),
             }
             writer.writerow(row)
