@@ -48,9 +48,9 @@ MAX_EXPONENT = 8.0
 MAX_INSTANCE_BYTES = 12 * 1024 * 1024
 """Largest instance file (12 MiB): reading and checking a 12 MiB file takes about 1 s of CPU."""
 MAX_TASKS = 20_000
-"""Most tasks: parsing, the rule plan, the evaluation and the solution file of 20,000 tasks take
-about 1.5 s of CPU; the issue's 50,000-task files took 2.5-3 s (over the 3.2 s of ``--time-limit 2``
-as soon as the machine is shared)."""
+"""Most tasks: the whole ``solve`` of 20,001 tasks (start-up, parsing, the rule plan, the evaluation,
+the solution file) takes 2.2 s of CPU, of 50,000 tasks 4.3 s, over the 3.2 s of ``--time-limit 2``
+(benchmarks/large-inputs/task-cap.md)."""
 MAX_AGVS = 1_000
 """Most AGVs."""
 MAX_NODES = 20_000

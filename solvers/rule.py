@@ -68,8 +68,11 @@ def dispatch_shortest_first(ci: CompiledInstance, deadline: float | None = None,
     if lean:  # euclidean: the distances to the pickups from their coordinates, as KeyDistances makes them
         kx, ky = d._x[keys], d._y[keys]
         hx_all, hy_all = d._xl, d._yl
-    elif isinstance(d, KeyDistances) and d.symmetric:
+    cols = None  # graph and grid maps: the pickup rows as columns (P x K), when they fit 160 MB
+    if isinstance(d, KeyDistances) and not lean and d.symmetric:
         d.prefetch(keys)  # undirected map: the pickup rows answer every empty and loaded leg
+        if len(keys) * d.shape[0] <= 20_000_000:
+            cols = np.stack([d.row(int(k)) for k in keys])
     alive = np.ones(len(keys), dtype=bool)
     dead = np.zeros(len(keys))  # +inf where the pickup node has no pending task left
     num_alive = len(keys)
@@ -83,13 +86,19 @@ def dispatch_shortest_first(ci: CompiledInstance, deadline: float | None = None,
             keys, dead = keys[alive], dead[alive]
             if lean:
                 kx, ky = kx[alive], ky[alive]
+            if cols is not None:
+                cols = cols[alive]
             alive = alive[alive]
         if lean:  # (a k-d tree was slower here: importing scipy.spatial alone costs 0.3 s)
             dx = hx_all[here] - kx
             dy = hy_all[here] - ky
             dd = np.sqrt(dx * dx + dy * dy)
+        elif cols is not None:
+            dd = cols[:, here] + 0.0
+        elif isinstance(d, KeyDistances):
+            dd = d.row(here)[keys]  # one cached row per standing node (a fancy index: a copy)
         else:
-            dd = np.asarray(ci.dist[here, keys], dtype=float)
+            dd = np.asarray(d[here, keys], dtype=float)
         dd += dead
         near = np.flatnonzero(dd == dd.min())
         best = min((groups[int(keys[i])][0], int(i)) for i in near.tolist())
