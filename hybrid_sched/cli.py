@@ -324,13 +324,13 @@ def build_parser() -> argparse.ArgumentParser:
         add_generate_arguments(g)
         g.set_defaults(func=cmd_generate)
 
-    # bench: the sweep harness (hybrid_sched/bench.py; its top level imports only the stdlib)
+    # bench: the sweep harness (the package hybrid_sched/bench/; its top level imports only the stdlib)
     from hybrid_sched.bench import add_bench_arguments, cmd_bench
 
     b = sub.add_parser("bench", help="run a benchmark sweep, or summarize one",
                        description="Run every instance x solver x seed x time limit in worker processes "
-                       "(--jobs at a time, each under a watchdog), append one JSON line per cell to "
-                       "OUT/results.jsonl (a rerun skips recorded cells), then write OUT/summary.md, "
+                       "or Ray tasks (--backend; --jobs at a time, each under a watchdog), append one JSON "
+                       "line per cell to OUT/results.jsonl (a rerun skips recorded cells), then write OUT/summary.md, "
                        "summary.csv, pairwise.csv and plots/. Exit 0 when every cell ran, 1 when a cell "
                        "failed (error or timeout), 2 on bad input.")
     add_bench_arguments(b)
