@@ -26,6 +26,8 @@ import ray
 
 from hybrid_sched.bench import compare, ray_backend
 
+pytestmark = pytest.mark.xdist_group("bench_ray")  # with pytest -n N --dist loadgroup: one cluster, not one per worker
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "instances" / "tiny"
 INSTANCES = [str(TINY / f"{n}.json") for n in ("tiny-01-wh-t3a1", "tiny-13-graph-t3a1",
