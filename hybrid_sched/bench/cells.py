@@ -295,8 +295,24 @@ def signal_name(code: int) -> str:
 
 
 def tail_of_log(text: str, max_chars: int = 600) -> str:
-    """The last four non-empty lines of a worker's log, joined by `` | ``, at most ``max_chars``."""
-    lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+    """The last four non-empty lines of a worker's log, joined by `` | ``, at most ``max_chars``.
+
+    The harness's own part of a crash dump (:mod:`faulthandler`) is left out: the frames below
+    :func:`cell_in_worker`, the thread's id and the list of extension modules. What is left names
+    the cell's failure (``Fatal Python error: Segmentation fault | File ..., line 5 in solve | ...``),
+    the same under either backend.
+    """
+    lines: list[str] = []
+    harness = False
+    for raw in text.splitlines():
+        line = raw.strip()
+        if not line or line.startswith(("Extension modules:", "Current thread 0x", "Thread 0x")):
+            continue
+        is_frame = line.startswith('File "')
+        if harness and is_frame:
+            continue
+        harness = is_frame and line.endswith(" in cell_in_worker")
+        lines.append(line)
     return " | ".join(lines[-4:])[-max_chars:]
 
 

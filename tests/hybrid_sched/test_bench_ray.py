@@ -132,21 +132,18 @@ def runs(tmp_path_factory):
 
 
 def test_ray_gives_the_cells_and_summary_of_the_process_backend(runs):
-    """Every record field and every summary row agree apart from the timing fields.
-
-    One exception: the error text of a crashed cell ends with the tail of its worker's log, whose
-    outer frames and module list differ between a forkserver worker and a fresh interpreter.
-    """
+    """Every record field and every summary row agree apart from the timing fields, the crashed and
+    the killed cell's included."""
     res = runs["results"]["grid"]
     assert res.returncode == 0, res.stderr
     assert runs["results"]["hang"].returncode == 1
-    segv = next(json.loads(ln)["key"] for ln in _lines(runs["ray"]) if json.loads(ln)["solver"] == "segv")
-    found = compare.differences(runs["process"], runs["ray"])
-    assert [d for d in found if not d.startswith(f"{segv}: error: ")] == []
+    assert compare.differences(runs["process"], runs["ray"]) == []
     recs = [json.loads(ln) for ln in _lines(runs["ray"])]
     assert len(recs) == 8
     (crash,) = [r for r in recs if r["solver"] == "segv"]
-    assert crash["status"] == "error" and crash["error"].startswith("worker killed by SIGSEGV: ")
+    assert crash["status"] == "error"
+    assert crash["error"].startswith("worker killed by SIGSEGV: Fatal Python error: Segmentation fault | File ")
+    assert "fake_ray_hang.py" in crash["error"] and "in solve" in crash["error"]
     # a crashed cell's log comes back to the driver (a cancelled one's dies with its Ray worker)
     (log,) = (runs["ray"] / ".cells").glob("*.log")
     assert "Segmentation fault" in log.read_text()
