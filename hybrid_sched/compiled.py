@@ -25,7 +25,9 @@ solution files come from one search with predecessors per leg.
 
 from __future__ import annotations
 
+import itertools
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -36,6 +38,9 @@ import numpy as np
 from hybrid_sched.errors import HybridSchedError, InvalidInstanceError
 from hybrid_sched.model import TIME_UNIT_SECONDS, Instance
 
+_GRID_ID = re.compile(r"r(0|[1-9][0-9]*)c(0|[1-9][0-9]*)\Z")
+_GRID_PATH = re.compile(r"r(?:0|[1-9][0-9]*)c(?:0|[1-9][0-9]*)(?: r(?:0|[1-9][0-9]*)c(?:0|[1-9][0-9]*))*")
+_DIGITS = re.compile(r"[0-9]+")
 ROW_CACHE_BYTES = 1 << 30
 """Most bytes of distance rows kept (1 GiB); older rows are dropped and made again if read again."""
 FAST_DENSE_KEYS = 1024
@@ -72,6 +77,8 @@ class MapGraph:
     width: int = 0
     ids: tuple[str, ...] | None = None
     _index: dict[str, int] | None = None
+    free: np.ndarray | None = None  # grids: free-cell mask, row-major
+    _edges: dict = field(default_factory=dict, repr=False)  # graphs: (u, v) -> length, made when first asked
 
     @property
     def num_nodes(self) -> int:
@@ -90,16 +97,66 @@ class MapGraph:
         return f"r{r}c{c}"
 
     def edge_length(self, u: str, v: str) -> float | None:
-        """Length of the (shortest) edge ``u -> v``, None when there is none."""
-        try:
-            iu, iv = self.index(u), self.index(v)
-        except (KeyError, ValueError):
-            return None
-        if not (0 <= iu < self.num_nodes and 0 <= iv < self.num_nodes):
-            return None
-        lo, hi = self.csr.indptr[iu], self.csr.indptr[iu + 1]
-        hit = np.flatnonzero(self.csr.indices[lo:hi] == iv)
-        return float(self.csr.data[lo + hit[0]]) if len(hit) else None
+        """Length of the (shortest) edge ``u -> v``, None when there is none (constant time)."""
+        if self.free is not None:  # a grid: two free 4-neighbour cells
+            try:
+                (ru, cu), (rv, cv) = (tuple(map(int, x[1:].split("c"))) for x in (u, v))
+            except ValueError:
+                return None
+            w, n = self.width, self.num_nodes
+            if not (0 <= cu < w and 0 <= cv < w and 0 <= ru * w + cu < n and 0 <= rv * w + cv < n):
+                return None
+            if abs(ru - rv) + abs(cu - cv) != 1 or not (self.free[ru * w + cu] and self.free[rv * w + cv]):
+                return None
+            return 1.0
+        if not self._edges:
+            coo = self.csr.tocoo()
+            self._edges.update(zip(zip(coo.row.tolist(), coo.col.tolist()), coo.data.tolist()))
+        index = self._index or {}
+        iu, iv = index.get(u), index.get(v)
+        return None if iu is None or iv is None else self._edges.get((iu, iv))
+
+    def path_length(self, path: list[str]) -> tuple[float, tuple[str, str] | None]:
+        """Length of a node path, and its first step that is no edge of the map (None when all are).
+
+        A step from a node to itself counts 0 (the format allows a repeated node). On grids the
+        check is vectorised (a 2,000-task solution on a 200,000-cell grid has about a million steps).
+        """
+        if self.free is None:
+            total = 0.0
+            for u, v in itertools.pairwise(path):
+                if u == v:
+                    continue
+                step = self.edge_length(u, v)
+                if step is None:
+                    return total, (u, v)
+                total += step
+            return total, None
+        w, n = self.width, self.num_nodes
+        joined = " ".join(path)
+        if path and _GRID_PATH.fullmatch(joined):  # every id well formed: parse them in one go
+            rc = np.array(list(map(int, _DIGITS.findall(joined))), dtype=np.int64).reshape(-1, 2)
+            r, c = rc[:, 0], rc[:, 1]
+            idx = np.where((c < w) & (r * w + c < n), r * w + c, -1)
+        else:
+            idx = np.full(len(path), -1, dtype=np.int64)
+            for k, x in enumerate(path):
+                m = _GRID_ID.match(x)
+                if m is not None:
+                    rr, cc = int(m.group(1)), int(m.group(2))
+                    if cc < w and rr * w + cc < n:
+                        idx[k] = rr * w + cc
+        valid = idx >= 0
+        valid[valid] = self.free[idx[valid]]
+        r, c = np.divmod(idx, w)
+        unit = (np.abs(np.diff(r)) + np.abs(np.diff(c))) == 1
+        same = np.array([u == v for u, v in itertools.pairwise(path)], dtype=bool)
+        edge = valid[:-1] & valid[1:] & unit
+        bad = np.flatnonzero(~(same | edge))
+        if len(bad):
+            k = int(bad[0])
+            return float(np.count_nonzero(edge[:k])), (path[k], path[k + 1])
+        return float(np.count_nonzero(edge & ~same)), None
 
     def search(self, source: int, predecessors: bool = False):
         """One search from ``source``: ``(order, pred)`` on unit maps, ``(dist, pred)`` otherwise."""
@@ -134,7 +191,7 @@ def build_map_graph(inst: Instance) -> MapGraph:
         v = np.concatenate([idx[:, 1:][right], idx[1:, :][down]])
         uu, vv = np.concatenate([u, v]), np.concatenate([v, u])
         csr = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(h * w, h * w))
-        return MapGraph(csr, unit=True, symmetric=True, width=w)
+        return MapGraph(csr, unit=True, symmetric=True, width=w, free=free.ravel())
     if mp.kind != "graph":
         raise ValueError("a euclidean map has no sparse graph")
     ids = tuple(nd.id for nd in mp.nodes)

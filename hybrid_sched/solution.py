@@ -8,7 +8,6 @@ a solver labels a broken schedule ``optimal`` or ``feasible``.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, Sequence
@@ -360,15 +359,9 @@ def _path_problem(ci: CompiledInstance, path: list[str], source: str, pickup: st
     mp = ci.instance.map
     if mp.kind == "euclidean":
         return None if path == [source, pickup, delivery] else "on a euclidean map it must be [from, pickup, delivery]"
-    g = ci.map_graph
-    length = 0.0
-    for u, v in itertools.pairwise(path):
-        if u == v:
-            continue
-        step = g.edge_length(u, v)
-        if step is None:
-            return f"{u!r} -> {v!r} is not an edge of the map"
-        length += step
+    length, bad = ci.map_graph.path_length(path)
+    if bad is not None:
+        return f"{bad[0]!r} -> {bad[1]!r} is not an edge of the map"
     key = ci.key_index
     best = ci.dist[key[source], key[pickup]] + ci.dist[key[pickup], key[delivery]]
     if length > best * (1 + 1e-9) + 1e-9:

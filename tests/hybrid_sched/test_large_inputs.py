@@ -275,3 +275,20 @@ def test_node_paths_are_shortest_and_follow_edges_on_a_grid():
         assert path[0] == t.pickup and path[-1] == t.delivery
         assert all(g.edge_length(u, v) == 1.0 for u, v in itertools.pairwise(path))
         assert len(path) - 1 == ci.dist[key[t.pickup], key[t.delivery]]
+
+
+def test_path_length_names_the_first_step_that_is_no_edge():
+    rows = ["....", ".@..", "...."]
+    ci = compile_instance(parse_instance(_doc({"grid": rows}, ["r0c0"], [("r0c3", "r2c0")]), "small"))
+    g = ci.map_graph
+    assert g.path_length(["r0c0", "r0c1", "r0c1", "r0c2"]) == (2.0, None)  # a repeated node counts 0
+    assert g.path_length(["r0c0", "r0c1", "r1c1"]) == (1.0, ("r0c1", "r1c1"))  # into a blocked cell
+    assert g.path_length(["r0c0", "r0c2"]) == (0.0, ("r0c0", "r0c2"))  # not neighbours
+    assert g.path_length(["r0c0", "r01c0"]) == (0.0, ("r0c0", "r01c0"))  # not a cell id
+    assert g.path_length(["r0c3", "r0c4"]) == (0.0, ("r0c3", "r0c4"))  # off the grid
+    nodes = [{"id": c, "x": float(i), "y": 0.0} for i, c in enumerate("ABC")]
+    edges = [{"from": "A", "to": "B", "length": 2.0, "bidirectional": False}, {"from": "B", "to": "C"},
+             {"from": "C", "to": "A"}]
+    gi = compile_instance(parse_instance(_doc({"nodes": nodes, "edges": edges}, ["A"], [("B", "C")]), "g")).map_graph
+    assert gi.path_length(["A", "B", "C"]) == (3.0, None)
+    assert gi.path_length(["B", "A"]) == (0.0, ("B", "A"))  # one way
