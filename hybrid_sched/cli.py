@@ -378,6 +378,17 @@ def _missing_extra(exc: ImportError) -> str | None:
     return OPTIONAL_EXTRAS.get((getattr(exc, "name", None) or "").split(".")[0])
 
 
+def _silence_stdout() -> None:
+    """Point standard output at /dev/null, so the final flush cannot raise on a closed pipe again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # no real file descriptor (a test's captured stream)
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hybrid-sched`` console script."""
     global _T0, _CALLS
@@ -398,6 +409,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(error_line("interrupted"), file=sys.stderr)
         code = 130
+    except BrokenPipeError:
+        # the reader of standard output went away (``hybrid-sched solvers | head -1``): end quietly,
+        # with the shell's code for a process killed by SIGPIPE, as other Unix tools do
+        _silence_stdout()
+        code = 141
     except ImportError as exc:
         extra = _missing_extra(exc)
         if extra is None:

@@ -573,3 +573,13 @@ def test_every_error_path_has_one_style(capsys, argv):
     err = capsys.readouterr().err.splitlines()
     assert rc == 2 and len(err) == 1, err
     assert err[0].startswith("hybrid-sched: error: "), err[0]
+
+
+def test_closed_stdout_ends_quietly_with_sigpipe_code():
+    """``hybrid-sched solvers | head -1``: a reader that goes away is not an internal error (exit 141, no message)."""
+    proc = subprocess.Popen([sys.executable, "-c", "from hybrid_sched.cli import console_main; console_main()",
+                             "solvers"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the child has imported anything: its first write meets a closed pipe
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141, err
+    assert b"internal error" not in err and b"Traceback" not in err
