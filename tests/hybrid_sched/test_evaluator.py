@@ -1,6 +1,6 @@
 """The evaluator against the spec's worked examples and an independent oracle.
 
-1. Every figure of ``/work/shared/spec/examples/*.expected.json`` (the three
+1. Every figure of ``tests/data/spec_examples/*.expected.json`` (the three
    ``evaluated_orders`` and the optimum) is reproduced to relative 1e-9, with
    the same hard-constraint violations.
 2. :func:`oracle` below is a second, separately written reading of spec
