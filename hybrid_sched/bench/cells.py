@@ -172,6 +172,7 @@ def run_cell(cell: Cell, *, workers: int = 1, deterministic: bool = False,
     from hybrid_sched.instance import load_instance
     from hybrid_sched.solution import check_solution, solution_to_dict
     from solvers import Budget, get_solver
+    from solvers.guard import solve_within
 
     rec = base_record(cell) if record is None else record
     t_import = time.monotonic()
@@ -184,7 +185,7 @@ def run_cell(cell: Cell, *, workers: int = 1, deterministic: bool = False,
     budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
                     workers=workers, deterministic=deterministic)
     try:
-        sol = solver.solve(ci, budget, seed=cell.seed)
+        sol = solve_within(solver, ci, budget, seed=cell.seed)  # as the CLI: distances bound to the deadline
     except SolverRefusedError as exc:
         rec.update(status="refused", error=str(exc), wall_s=time.monotonic() - t0)
         return rec
