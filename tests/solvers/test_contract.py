@@ -214,3 +214,12 @@ def test_same_seed_same_objective(name, case, fake_clock):
     assert first.routes == second.routes
     assert (first.objective is None and second.objective is None) or \
         math.isclose(first.objective, second.objective, rel_tol=1e-12, abs_tol=1e-12)
+
+
+def test_fake_clock_reaches_the_solvers_aliases(fake_clock):
+    """The fixture behind the same-seed test patches time and module aliases of it (local_search._now)."""
+    import solvers.local_search as local_search
+
+    clock = fake_clock()
+    readings = [local_search._now(), time.monotonic(), time.perf_counter()]
+    assert clock.reads == 3 and readings == sorted(readings) and readings[-1] == clock.now
