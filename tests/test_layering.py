@@ -167,6 +167,6 @@ def test_solvers_entry_points_do_not_pull_in_rl():
     code = ("import importlib, sys\n"
             f"for m in {modules!r}:\n    importlib.import_module(m)\n"
             "print(sorted(m for m in sys.modules if m == 'rl' or m.startswith('rl.')))\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]", f"solvers modules imported rl: {proc.stdout.strip()}"

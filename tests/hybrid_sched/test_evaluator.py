@@ -136,8 +136,7 @@ def _oracle_distances(doc: dict) -> dict[str, dict[str, float]]:
             if dik == math.inf:
                 continue
             for j in ids:
-                if dik + d[k][j] < d[i][j]:
-                    d[i][j] = dik + d[k][j]
+                d[i][j] = min(d[i][j], dik + d[k][j])
     return d
 
 

@@ -16,15 +16,15 @@ import pytest
 import torch
 
 from hybrid_sched.instance import load_instance
+from rl import np_policy
+from rl.agent_io import load_agent
 from rl.checkpoint import CheckpointError, save_checkpoint
 from rl.config import PolicyConfig
 from rl.decode import decode
 from rl.env import AGV_FEATURES, GLOBAL_FEATURES, TASK_FEATURES, DispatchVectorEnv
-from rl import np_policy
 from rl.np_policy import NEG, NumpyAgent, load_policy
 from rl.policy import Agent, obs_to_tensors
 from rl.solver import DEFAULT_CHECKPOINT
-from rl.agent_io import load_agent
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -243,5 +243,5 @@ def test_inference_never_imports_torch():
         "assert 'fallback' not in sol.stats, sol.stats\n"
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0, out.stderr

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import dataclasses
 import csv
+import dataclasses
 import json
 import os
 import pickle
@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from hybrid_sched.errors import InputError
-from rl.checkpoint import CheckpointError, load_checkpoint
 from rl.agent_io import load_agent
+from rl.checkpoint import CheckpointError, load_checkpoint
 from rl.train import Args, TrainingDivergedError, args_from_dict, train
 
 TINY = {"total_timesteps": 192, "num_envs": 4, "num_steps": 24, "num_minibatches": 2, "update_epochs": 2,
@@ -213,7 +213,7 @@ def test_ablation_table_reads_the_arm_files(tmp_path):
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         assert main(["--ablation-table", str(tmp_path), "--arms", "armA"]) == 0
-    row = [ln for ln in buf.getvalue().splitlines() if ln.startswith("| `armA`")][0]
+    row = next(ln for ln in buf.getvalue().splitlines() if ln.startswith("| `armA`"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells == ["`armA`", "on", "**off**", "on", "**off**", "20", "0.900", "-25.0%", "-50.0%",
                      "+50.0% / +12.5%", "6 / 2 / 0.5", "4 / 5 / 6"]

@@ -29,7 +29,7 @@ import importlib
 import json
 import math
 import time
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -109,7 +109,7 @@ CASES = [f"example:{n}" for n in EXAMPLE_NAMES] + [f"{kind}:{seed}" for kind in 
                                                      for seed in (1, 2)]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _compiled(case: str):
     source, _, key = case.partition(":")
     if source == "example":
@@ -117,7 +117,7 @@ def _compiled(case: str):
     return compile_instance(parse_instance(_random_doc(source, int(key)), case))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _optimum(case: str) -> float | None:
     """Brute force's proven optimum (None: proven infeasible)."""
     sol = BruteForceSolver().solve(_compiled(case), Budget(time_limit_s=120.0))
@@ -218,7 +218,7 @@ def test_same_seed_same_objective(name, case, fake_clock):
 
 def test_fake_clock_reaches_the_solvers_aliases(fake_clock):
     """The fixture behind the same-seed test patches time and module aliases of it (local_search._now)."""
-    import solvers.local_search as local_search
+    from solvers import local_search
 
     clock = fake_clock()
     readings = [local_search._now(), time.monotonic(), time.perf_counter()]

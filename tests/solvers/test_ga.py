@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -66,9 +67,9 @@ def _tiny_dict(seed: int, num_tasks: int, num_agvs: int, **settings) -> dict:
 
 
 @pytest.mark.parametrize("seed, settings", [
-    (1, dict(balance="soft", deadlines="soft", k=1.5, tightness=(1.0, 2.0))),
-    (2, dict(balance="hard", deadlines="off", zeta=1.3, return_to_start=True)),
-    (3, dict(balance="off", deadlines="hard", tightness=(2.0, 6.0), max_distance=80.0)),
+    (1, {"balance": "soft", "deadlines": "soft", "k": 1.5, "tightness": (1.0, 2.0)}),
+    (2, {"balance": "hard", "deadlines": "off", "zeta": 1.3, "return_to_start": True}),
+    (3, {"balance": "off", "deadlines": "hard", "tightness": (2.0, 6.0), "max_distance": 80.0}),
 ])
 def test_never_beats_brute_force_on_tiny_dict_instances(seed, settings):
     """On tiny generated instances the GA's objective is never below the brute-force optimum."""
@@ -110,7 +111,7 @@ def test_stats_hold_the_convergence_curve():
     curve = sol.stats["best_per_generation"]
     assert len(curve) == sol.stats["generations"] + 1 == 26
     assert len(sol.stats["elapsed_s_per_generation"]) == len(curve)
-    assert all(later <= earlier for earlier, later in zip(curve, curve[1:]))
+    assert all(later <= earlier for earlier, later in itertools.pairwise(curve))
     assert curve[-1] == pytest.approx(sol.objective, rel=1e-9)
     assert sol.stats["evaluations"] == 50 + 25 * 48
 
@@ -164,13 +165,13 @@ def test_order_crossover_keeps_a_slice_of_the_first_parent_and_the_order_of_the_
 
 
 @pytest.mark.parametrize("kwargs, field", [
-    (dict(population_size=1), "population_size"),
-    (dict(tournament_size=0), "tournament_size"),
-    (dict(crossover_rate=1.5), "crossover_rate"),
-    (dict(mutation_rate=-0.1), "mutation_rate"),
-    (dict(num_elites=50), "num_elites"),
-    (dict(max_generations=-1), "max_generations"),
-    (dict(deterministic_generations=1.5), "deterministic_generations"),
+    ({"population_size": 1}, "population_size"),
+    ({"tournament_size": 0}, "tournament_size"),
+    ({"crossover_rate": 1.5}, "crossover_rate"),
+    ({"mutation_rate": -0.1}, "mutation_rate"),
+    ({"num_elites": 50}, "num_elites"),
+    ({"max_generations": -1}, "max_generations"),
+    ({"deterministic_generations": 1.5}, "deterministic_generations"),
 ])
 def test_bad_settings_are_rejected_naming_the_setting(kwargs, field):
     """A bad constructor argument raises ValueError naming it."""
