@@ -17,7 +17,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
-from typing import Sequence  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
 
 from hybrid_sched._platform import exit_now, process_age_s  # noqa: E402
 from hybrid_sched.errors import STDIN, HybridSchedError, InputError, error_line  # noqa: E402

@@ -14,8 +14,8 @@ timetable is the earliest one for those orders (spec section 3).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

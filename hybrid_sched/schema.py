@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
@@ -129,11 +129,7 @@ def _map_kind(value: Any) -> str:
 
 
 MapModel = Annotated[
-    Union[
-        Annotated[GraphMapModel, Tag("graph")],
-        Annotated[GridMapModel, Tag("grid")],
-        Annotated[EuclideanMapModel, Tag("euclidean")],
-    ],
+    Annotated[GraphMapModel, Tag("graph")] | Annotated[GridMapModel, Tag("grid")] | Annotated[EuclideanMapModel, Tag("euclidean")],
     Discriminator(_map_kind),
 ]
 

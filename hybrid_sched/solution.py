@@ -9,8 +9,9 @@ a solver labels a broken schedule ``optimal`` or ``feasible``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import Any, Literal
 
 from pydantic import ValidationError
 

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 PAPER_FIGURES = ("mean_completion", "penalty", "mean_tardiness")
 """The paper's curves (ippo.md section 5): task completion time, penalty P, time deviation (tardiness)."""
 
@@ -146,8 +145,8 @@ def main(argv=None) -> int:
         p.error("the following arguments are required: suites")
     import torch
 
-    from rl.solver import DEFAULT_CHECKPOINT
     from rl.agent_io import load_agent
+    from rl.solver import DEFAULT_CHECKPOINT
 
     torch.set_num_threads(a.threads)
     agent, args = load_agent(a.model or DEFAULT_CHECKPOINT)

@@ -51,8 +51,9 @@ in ``info["final_info"]``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -60,8 +61,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.batch_eval import serve_slots, slot_partial_objective
+from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import balance_gap, evaluate, partial_objective, range_overrun, serve, tardiness
 
 ENV_ID = "hybrid_sched/Dispatch-v0"

@@ -18,8 +18,8 @@ sees validated instances. Generation is kept apart from the dynamics
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

@@ -48,8 +48,8 @@ from torch.distributions import Categorical
 
 from hybrid_sched.errors import HybridSchedError, InputError
 from rl.checkpoint import load_checkpoint, model_state, restore_optimizer, save_checkpoint
-from rl.env import CONSTRAINTS, EPISODE_KEYS, DispatchVectorEnv
 from rl.config import Args, PolicyConfig, args_from_dict  # noqa: F401  (re-exported)
+from rl.env import CONSTRAINTS, EPISODE_KEYS, DispatchVectorEnv
 from rl.policy import Agent, obs_to_tensors
 from rl.sampling import SamplerSpec, sample_pool
 

@@ -54,7 +54,7 @@ def run(folder: Path, time_limit_s: float, out: Path, workers: int, seed: int, c
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", newline="") as fh:
         fh.write(f"# command: {command}\n")
-        fh.write(f"# date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}\n")
+        fh.write(f"# date: {datetime.datetime.now(datetime.UTC).isoformat(timespec='seconds')}\n")
         fh.write(f"# machine: {platform.machine()} {os.cpu_count()} CPUs, python {platform.python_version()}, "
                  f"ortools {ortools_version}; load average at start (1/5/15 min): {_load()}\n")
         writer = csv.DictWriter(fh, fieldnames=COLUMNS)

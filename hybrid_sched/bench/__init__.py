@@ -40,11 +40,20 @@ from __future__ import annotations
 
 from hybrid_sched.bench.cells import Cell, build_grid, cell_key, discover, host_info, run_cell
 from hybrid_sched.bench.cli import add_bench_arguments, cmd_bench
-from hybrid_sched.bench.results import (FAILED_STATUSES, RESULTS_FILE, VALID_STATUSES, append_record,
-                                        read_results)
-from hybrid_sched.bench.summary import (INSTANCE_COLUMNS, PAIR_COLUMNS, SUMMARY_COLUMNS, TIE_TOLERANCE,
-                                        TIMING_COLUMNS, Reference, instance_references, merge_references,
-                                        read_reference, summarize, write_summary)
+from hybrid_sched.bench.results import FAILED_STATUSES, RESULTS_FILE, VALID_STATUSES, append_record, read_results
+from hybrid_sched.bench.summary import (
+                                        INSTANCE_COLUMNS,
+                                        PAIR_COLUMNS,
+                                        SUMMARY_COLUMNS,
+                                        TIE_TOLERANCE,
+                                        TIMING_COLUMNS,
+                                        Reference,
+                                        instance_references,
+                                        merge_references,
+                                        read_reference,
+                                        summarize,
+                                        write_summary,
+)
 from hybrid_sched.bench.sweep import BACKENDS, run_sweep
 from hybrid_sched.errors import InputError
 

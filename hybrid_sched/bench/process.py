@@ -19,8 +19,17 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_sched._platform import exit_now
-from hybrid_sched.bench.cells import (BACKSTOP_S, Cell, cell_in_worker, failed_record, log_path_for, read_log,
-                                      tail_of_log, timeout_record, watchdog_limit_s)
+from hybrid_sched.bench.cells import (
+    BACKSTOP_S,
+    Cell,
+    cell_in_worker,
+    failed_record,
+    log_path_for,
+    read_log,
+    tail_of_log,
+    timeout_record,
+    watchdog_limit_s,
+)
 from hybrid_sched.bench.results import Record
 
 _PRELOAD = ["hybrid_sched.bench", "hybrid_sched.instance", "hybrid_sched.compiled",

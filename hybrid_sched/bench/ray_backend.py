@@ -35,8 +35,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hybrid_sched.bench.cells import (BACKSTOP_S, Cell, base_record, failed_record, log_path_for, read_log,
-                                      tail_of_log, timeout_record, watchdog_limit_s)
+from hybrid_sched.bench.cells import (
+    BACKSTOP_S,
+    Cell,
+    base_record,
+    failed_record,
+    log_path_for,
+    read_log,
+    tail_of_log,
+    timeout_record,
+    watchdog_limit_s,
+)
 from hybrid_sched.bench.results import FAILED_STATUSES, Record
 from hybrid_sched.errors import InputError
 
