@@ -100,8 +100,8 @@ def test_infeasible_exit_3_with_output_file(capsys, tmp_path):
     assert rc == 3
     doc = json.loads(out_file.read_text())
     assert doc["status"] == "infeasible"
-    assert sorted(doc["unassigned"]) == sorted(t["id"] for t in
-                                               json.loads((EXAMPLES / "ex-013-hard-deadlines.json").read_text())["tasks"])
+    tasks = json.loads((EXAMPLES / "ex-013-hard-deadlines.json").read_text())["tasks"]
+    assert sorted(doc["unassigned"]) == sorted(t["id"] for t in tasks)
     # The no-schedule file is consistent for ``evaluate`` (exit 0, reported as not valid) ...
     inst = EXAMPLES / "ex-013-hard-deadlines.json"
     rc, out, err = _run(capsys, "evaluate", str(inst), str(out_file))
@@ -339,7 +339,6 @@ def test_console_script_subprocess(tmp_path):
 
 def test_solve_cpsat_imports_neither_torch_nor_cvxpy(tmp_path):
     """``solve --solver cpsat`` keeps the heavy optional stacks out of the process."""
-    pytest.importorskip("solvers.cpsat", reason="solvers/cpsat.py not importable")
     out_file = tmp_path / "sol.json"
     code = (
         "import sys\n"

@@ -239,8 +239,8 @@ def oracle(doc: dict, orders: list[list[str]]) -> dict:
         "distance": total_dist,
         "penalty": p,
         "objective": w_make * t_max + w_comp * mean_completion + w_dist * total_dist + j_pen + mu * p,
-        "throughput_per_hour": _exact_ratio(3600 * len(served), Fraction(t_max) * Fraction(UNIT_S[doc.get("time_unit", "s")]),
-                                            zero=None),
+        "throughput_per_hour": _exact_ratio(3600 * len(served),
+                                            Fraction(t_max) * Fraction(UNIT_S[doc.get("time_unit", "s")]), zero=None),
     }
     return {"times": times, "finish": finish, "distance": travelled, "metrics": metrics,
             "violations": sorted(violations, key=repr)}

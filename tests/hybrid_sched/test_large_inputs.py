@@ -46,7 +46,11 @@ def _grid_doc(h: int, w: int, rng: np.random.Generator, num_tasks: int, num_agvs
     free[::2, ::2] = rng.random(((h + 1) // 2, (w + 1) // 2)) > 0.3  # blocked cells never touch
     rows = ["".join("." if f else "@" for f in row) for row in free]
     cells = np.flatnonzero(free.ravel())
-    pick = lambda: f"r{(c := int(rng.choice(cells))) // w}c{c % w}"
+
+    def pick() -> str:
+        c = int(rng.choice(cells))
+        return f"r{c // w}c{c % w}"
+
     return _doc({"grid": rows}, [pick() for _ in range(num_agvs)], [(pick(), pick()) for _ in range(num_tasks)])
 
 
@@ -168,7 +172,8 @@ def test_a_count_above_its_cap_is_refused_naming_the_cap(field, cap):
 def test_a_grid_above_the_cell_cap_is_refused_naming_the_cap():
     side = int(np.ceil(np.sqrt(schema.MAX_GRID_CELLS + 1)))
     doc = _doc({"grid": ["." * side] * side}, ["r0c0"], [("r0c1", "r1c0")])
-    with pytest.raises(InvalidInstanceError, match=rf"map\.grid: .* above the cap of {schema.MAX_GRID_CELLS:,} grid cells"):
+    cap = rf"map\.grid: .* above the cap of {schema.MAX_GRID_CELLS:,} grid cells"
+    with pytest.raises(InvalidInstanceError, match=cap):
         parse_instance(doc, "cells")
 
 

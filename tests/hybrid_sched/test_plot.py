@@ -77,7 +77,7 @@ def test_segments_tile_each_agv_timeline(name, tmp_path):
             assert segs[a] == []
             continue
         t = agv.available_at
-        for start, end, kind, _tid in segs[a]:
+        for start, end, _kind, _tid in segs[a]:
             assert start == pytest.approx(t) and end > start
             t = end
         assert t == pytest.approx(doc["_agv_finish"][a])  # T_a, with the return leg when there is one

@@ -16,7 +16,11 @@ import pytest
 from hybrid_sched.errors import SolverBugError
 from hybrid_sched.instance import load_instance
 from hybrid_sched.solution import (
-    NO_PROOF, OPTIMALITY_GAP, build_solution, check_solution, solution_to_dict,
+    NO_PROOF,
+    OPTIMALITY_GAP,
+    build_solution,
+    check_solution,
+    solution_to_dict,
 )
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"

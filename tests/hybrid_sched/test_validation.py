@@ -212,7 +212,10 @@ def test_duplicate_json_key_is_rejected():
     ],
 )
 def test_refused_numbers_name_the_field_path(text, message):
-    """NaN, Infinity, overflowing floats and giant integers name their field path (JSON syntax errors: line and column)."""
+    """NaN, Infinity, overflowing floats and giant integers name their field path.
+
+    JSON syntax errors name the line and column instead.
+    """
     with pytest.raises(InputError) as info:
         jsonio.load_json_text(text, "x.json")
     assert info.value.message.startswith(message), info.value.message
@@ -314,10 +317,10 @@ def test_checkpoint_json_goes_through_the_guarded_reader(tmp_path):
 
     stem = tmp_path / "model"
     save_file({"model/w": np.zeros(2, dtype=np.float32)}, str(stem.with_suffix(".safetensors")))
-    stem.with_suffix(".json").write_text('{"format": "%s", "config": {"lr": NaN}}' % FORMAT)
+    stem.with_suffix(".json").write_text(f'{{"format": "{FORMAT}", "config": {{"lr": NaN}}}}')
     with pytest.raises(CheckpointError, match=r"model\.json: checkpoint: config\.lr: NaN is not a finite number"):
         load_checkpoint_arrays(stem)
-    stem.with_suffix(".json").write_text('{"format": "%s", "step": 1, "step": 2}' % FORMAT)
+    stem.with_suffix(".json").write_text(f'{{"format": "{FORMAT}", "step": 1, "step": 2}}')
     with pytest.raises(CheckpointError, match=r"\(top level\): key 'step' appears twice"):
         load_checkpoint_arrays(stem)
     big_state = 2**128 - 1  # a PCG64 state: 39 digits, within the integer cap

@@ -10,6 +10,7 @@ import pytest
 from hybrid_sched.evaluator import evaluate
 from hybrid_sched.instance import load_instance
 from hybrid_sched.solution import check_solution, solution_to_dict
+from rl.checkpoint import CheckpointError
 from rl.hybrid import HybridSolver
 from rl.repair_qp import repair_allocation, routes_from_allocation
 from rl.sampling import SamplerSpec, sample_pool
@@ -173,7 +174,7 @@ def test_bad_checkpoint_falls_back(pool, tmp_path):
     """A checkpoint that cannot load is recorded in stats; the schedule is still valid and no worse than the rule."""
     ci = pool[0]
     solver = HybridSolver(checkpoint=tmp_path / "missing")
-    with pytest.raises(Exception):
+    with pytest.raises(CheckpointError, match="does not exist"):
         solver.load()
     sol = solver.solve(ci, Budget(time_limit_s=1.5), seed=0)
     _checked(ci, sol)

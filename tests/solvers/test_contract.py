@@ -47,7 +47,9 @@ TIME_LIMIT_S = 1.0
 ITERATIONS = 40
 """Iteration cap (GA generations, LNS rounds) so that heuristics stop on work, not on the clock."""
 DETERMINISTIC_LIMIT_S = 2.0
-"""Budget (on the fake clock) of the same-seed runs: 2,000 clock reads: the exact solvers end on their proof, the heuristics on their cap or these reads."""
+"""Budget (on the fake clock) of the same-seed runs: 2,000 clock reads.
+
+The exact solvers end on their proof, the heuristics on their cap or these reads."""
 REL = 1e-4
 
 EXAMPLE_NAMES = ["ex-000-grid", "ex-005-graph", "ex-007-euclid", "ex-008-graph", "ex-012-hard-balance",

@@ -100,7 +100,8 @@ def _random_instance(seed: int, *, decimal: bool) -> dict:
     else:
         pts = rng.uniform(0, 20, size=(7, 2)).round(2)
         cells = [f"n{i}" for i in range(7)]
-        mp = {"metric": "euclidean", "nodes": [{"id": c, "x": float(x), "y": float(y)} for c, (x, y) in zip(cells, pts)]}
+        nodes = [{"id": c, "x": float(x), "y": float(y)} for c, (x, y) in zip(cells, pts)]
+        mp = {"metric": "euclidean", "nodes": nodes}
     start = cells[int(rng.integers(len(cells)))]
     agvs = []
     for a in range(num_agvs):

@@ -32,8 +32,8 @@ def _leq(a: float, b: float) -> bool:
 def test_optimal_hint_is_never_worsened(path: Path, routes: bool) -> None:
     ci = load_instance(path)
     brute = BruteForceSolver().solve(ci, Budget(time_limit_s=30.0), seed=0)
-    if brute.routes is None or not brute.evaluation.is_valid:
-        pytest.skip("no valid plan to hint with")
+    # every TINY instance used here has a valid optimum (the suite's infeasible ones are not in TINY)
+    assert brute.status == "optimal" and brute.routes is not None and brute.evaluation.is_valid
     hint = brute.routes
     sol = CpSatSolver(routes=routes).solve(ci, Budget(time_limit_s=5.0), seed=0, hint_routes=hint)
     assert sol.routes is not None and sol.evaluation.is_valid
@@ -50,7 +50,7 @@ def test_hint_is_returned_without_time_to_search() -> None:
         if brute.evaluation.is_valid and rule.is_valid and brute.objective < rule.objective - 1e-6:
             break
     else:
-        pytest.skip("no tiny instance where the optimum beats the rule")
+        raise AssertionError("no tiny instance where the optimum beats the rule: the test lost its case")
     sol = CpSatSolver().solve(ci, Budget(time_limit_s=0.0), seed=0, hint_routes=brute.routes)
     assert sol.stats["schedule_from"] == "hint"
     assert sol.objective == pytest.approx(brute.objective)
