@@ -150,7 +150,9 @@ def _check_routes(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Rout
     return tuple(out)
 
 
-def serve(ci: CompiledInstance, agv: int, t_free: float, pos: int, task: int) -> tuple[float, float, float, float, float]:
+def serve(
+    ci: CompiledInstance, agv: int, t_free: float, pos: int, task: int
+) -> tuple[float, float, float, float, float]:
     """Earliest timing of one task by one AGV (spec section 3).
 
     Parameters
@@ -239,7 +241,9 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     if con.deadlines == "off":
         tardiness_penalty = 0.0
     else:
-        tardiness_penalty = float(sum(obj.alpha * w * x**obj.k for w, x in zip(ci.weight.tolist(), tard.tolist()) if x > 0))
+        tardiness_penalty = float(
+            sum(obj.alpha * w * x**obj.k for w, x in zip(ci.weight.tolist(), tard.tolist()) if x > 0)
+        )
     distance = float(sum(agv_dist))
 
     # Penalty degree P (spec section 4): inequalities max(0, g)^a, equalities |h|^b.

@@ -57,7 +57,9 @@ def _grid_map(rows: list[str], source: str | None) -> MapSpec:
     width = len(rows[0])
     for r, row in enumerate(rows):
         if len(row) != width:
-            raise _fail(f"map.grid[{r}]: row has width {len(row)}, expected {width} like row 0 (rows must be equal)", source)
+            raise _fail(
+                f"map.grid[{r}]: row has width {len(row)}, expected {width} like row 0 (rows must be equal)", source
+            )
         if row.translate(_GRID_FREE_OR_BLOCKED):
             c, ch = next((c, ch) for c, ch in enumerate(row) if ch not in ".@")
             raise _fail(f"map.grid[{r}]: character {ch!r} at column {c} is not '.' (free) or '@' (blocked)", source)
@@ -174,7 +176,10 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
             if why:
                 raise _fail(f"tasks[{i}] ({schema.display_id(t.id)}).{field}: node {ref!r} {why}", source)
         if t.due is not None and t.due < t.release:
-            raise _fail(f"tasks[{i}] ({schema.display_id(t.id)}).due: must be >= release (got {t.due:g} < {t.release:g})", source)
+            raise _fail(
+                f"tasks[{i}] ({schema.display_id(t.id)}).due: must be >= release (got {t.due:g} < {t.release:g})",
+                source,
+            )
         tasks.append(
             Task(t.id, t.pickup, t.delivery, t.release, t.due, t.pickup_service, t.delivery_service, t.weight)
         )

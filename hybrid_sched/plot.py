@@ -169,7 +169,7 @@ def plot_solution(ci: CompiledInstance, doc: Mapping[str, Any], output: str | Pa
     # -- Gantt chart: one row per AGV, top to bottom in instance order ---------------
     for a, segs in enumerate(segments):
         y = m - 1 - a
-        for start, end, kind, tid in segs:
+        for start, end, kind, _tid in segs:
             ax_g.barh(y, end - start, left=start, height=0.6, color=SEGMENT_COLORS[kind],
                       edgecolor="#999999" if kind == "wait" else "none", hatch="///" if kind == "wait" else None,
                       lw=0)

@@ -71,7 +71,10 @@ def first_cap_exceeded(data: dict[str, Any]) -> str | None:
     counts: list[tuple[str, Any, int, str]] = [
         ("tasks", data.get("tasks"), MAX_TASKS, "tasks"), ("agvs", data.get("agvs"), MAX_AGVS, "AGVs")]
     if isinstance(mp, dict):
-        counts += [("map.nodes", mp.get("nodes"), MAX_NODES, "nodes"), ("map.edges", mp.get("edges"), MAX_EDGES, "edges")]
+        counts += [
+            ("map.nodes", mp.get("nodes"), MAX_NODES, "nodes"),
+            ("map.edges", mp.get("edges"), MAX_EDGES, "edges"),
+        ]
         grid = mp.get("grid")
         if isinstance(grid, list) and grid and isinstance(grid[0], str):
             cells = len(grid) * len(grid[0])
@@ -129,7 +132,9 @@ def _map_kind(value: Any) -> str:
 
 
 MapModel = Annotated[
-    Annotated[GraphMapModel, Tag("graph")] | Annotated[GridMapModel, Tag("grid")] | Annotated[EuclideanMapModel, Tag("euclidean")],
+    Annotated[GraphMapModel, Tag("graph")]
+    | Annotated[GridMapModel, Tag("grid")]
+    | Annotated[EuclideanMapModel, Tag("euclidean")],
     Discriminator(_map_kind),
 ]
 
@@ -327,7 +332,9 @@ def _expectation(err: Any) -> str:
         n = ctx["min_length"]
         return f"must have at least {n} {'entry' if n == 1 else 'entries'}"
     if kind == "string_too_short":
-        return "must not be empty" if ctx.get("min_length") == 1 else f"must have at least {ctx['min_length']} characters"
+        if ctx.get("min_length") == 1:
+            return "must not be empty"
+        return f"must have at least {ctx['min_length']} characters"
     if kind == "string_too_long":
         return f"must have at most {ctx['max_length']} characters"
     msg = str(err["msg"])

@@ -263,7 +263,6 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
     if not 0 <= m.seed <= MAX_SEED:
         raise InvalidSolutionError(f"seed: must be from 0 to {MAX_SEED} (2**53 - 1), got {m.seed}", source)
     inst = ci.instance
-    agv_index = {a.id: i for i, a in enumerate(inst.agvs)}
     task_index = {t.id: i for i, t in enumerate(inst.tasks)}
     if m.instance != inst.name:
         raise InvalidSolutionError(f"instance: solution is for {m.instance!r}, not {inst.name!r}", source)
@@ -302,7 +301,9 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
                                ("delivery_start", ev.delivery_start[j]), ("completion", ev.completion[j])):
                 got = getattr(st, name)
                 if not _close(got, float(want), tol):
-                    problems.append(f"routes[{ri}].tasks[{ti}].{name}: {got:g} differs from the earliest timetable's {want:g}")
+                    problems.append(
+                        f"routes[{ri}].tasks[{ti}].{name}: {got:g} differs from the earliest timetable's {want:g}"
+                    )
                     extra.append(Violation("timetable", abs(got - float(want)), task=st.task, agv=r.agv))
             if st.path is not None:
                 why = _path_problem(ci, st.path, pos, t.pickup, t.delivery)

@@ -213,8 +213,10 @@ class HybridSolver:
         share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
         load_s = 0.0 if self._policy is not None else POLICY_LOAD_S
         if estimate + load_s > share * (budget.remaining() - RESERVE_S):
-            stats["rl"] = {"skipped": "loading the policy and its greedy rollout would not fit in its share of the time",
-                           "greedy_estimate_s": round(estimate, 4)}
+            stats["rl"] = {
+                "skipped": "loading the policy and its greedy rollout would not fit in its share of the time",
+                "greedy_estimate_s": round(estimate, 4),
+            }
             return None, None, None
         try:
             torch_ok = budget.remaining() >= MIN_TORCH_BUDGET_S or "torch" in sys.modules

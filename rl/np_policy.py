@@ -149,8 +149,10 @@ class NumpyAgent:
         A weight missing, unexpected, of the wrong shape or not finite.
     """
 
-    def __init__(self, params: dict[str, np.ndarray], cfg: PolicyConfig = PolicyConfig(),
+    def __init__(self, params: dict[str, np.ndarray], cfg: PolicyConfig | None = None,
                  source: str | None = None) -> None:
+        if cfg is None:
+            cfg = PolicyConfig()
         if cfg.d_model % cfg.num_heads:
             raise CheckpointError(f"checkpoint: d_model {cfg.d_model} not divisible by num_heads {cfg.num_heads}",
                                   source)

@@ -39,8 +39,10 @@ class Agent(nn.Module):
     (B, N), ``decider`` (B,); ``mask`` is the action mask (B, N + 1), retire last.
     """
 
-    def __init__(self, cfg: PolicyConfig = PolicyConfig()) -> None:
+    def __init__(self, cfg: PolicyConfig | None = None) -> None:
         super().__init__()
+        if cfg is None:
+            cfg = PolicyConfig()
         self.cfg = cfg
         d = cfg.d_model
         self.agv_embed = nn.Linear(AGV_FEATURES, d)

@@ -6,7 +6,8 @@ e.g. how often each task went to each AGV across the policy's rollouts),
 
 .. math::
 
-    \\min_X \\; \\|X - P\\|_F^2 + \\lambda\\, c \\cdot X + \\rho_{bal} \\textstyle\\sum s^{bal} + \\rho_{due} \\sum s^{due}
+    \\min_X \\; \\|X - P\\|_F^2 + \\lambda\\, c \\cdot X
+    + \\rho_{bal} \\textstyle\\sum s^{bal} + \\rho_{due} \\sum s^{due}
 
     \\text{s.t.}\\; \\sum_a X_{ja} = 1,\\quad 0 \\le X \\le 1,\\quad
     W_a \\le \\zeta \\bar W + s^{bal}_a,\\quad
@@ -89,7 +90,7 @@ class QpRepair:
 
 def estimated_work(ci: CompiledInstance) -> tuple[np.ndarray, np.ndarray]:
     """``(w, start_leg)``: estimated work of task ``j`` on AGV ``a`` and the empty leg from ``a``'s start."""
-    n, m = ci.num_tasks, ci.num_agvs
+    n = ci.num_tasks
     speed = np.asarray(ci.speed, dtype=float)
     start_leg = ci.dist[np.ix_(ci.agv_start, ci.pickup)].T  # n x m lengths
     between = ci.dist[np.ix_(ci.delivery, ci.pickup)].astype(float)  # i -> j
@@ -184,15 +185,20 @@ def repair_allocation(ci: CompiledInstance, p: np.ndarray, *, price_weight: floa
     block(np.zeros(m + 1, dtype=int), np.concatenate([[iwbar], iw + np.arange(m)]),
           np.concatenate([[1.0], np.full(m, -1.0 / m)]), [0.0], [0.0])
     # zeta-balance: W_a - zeta Wbar - s_a <= 0
-    block(np.repeat(np.arange(m), 3), np.column_stack([iw + np.arange(m), np.full(m, iwbar), isb + np.arange(m)]).ravel(),
+    block(np.repeat(np.arange(m), 3),
+          np.column_stack([iw + np.arange(m), np.full(m, iwbar), isb + np.arange(m)]).ravel(),
           np.tile([1.0, -zeta, -1.0], m), np.full(m, -np.inf), np.zeros(m))
     if nt:
         # due capacity: sum_{j: due_j <= d_t} ws[j, a] X[j, a] - s_{a,t} <= (d_t - avail_a)
         rows, cols, vals = [], [], []
         for t, d in enumerate(thresholds):
             sel = np.flatnonzero(due[xj] <= d)  # X columns of the tasks due by d
-            rows.append(xa[sel] * nt + t); cols.append(sel); vals.append(ws[xj[sel], xa[sel]])
-        rows.append(np.arange(nd)); cols.append(isd + np.arange(nd)); vals.append(-np.ones(nd))
+            rows.append(xa[sel] * nt + t)
+            cols.append(sel)
+            vals.append(ws[xj[sel], xa[sel]])
+        rows.append(np.arange(nd))
+        cols.append(isd + np.arange(nd))
+        vals.append(-np.ones(nd))
         hi = ((thresholds[None, :] - avail[:, None]) / scale).ravel()
         block(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.full(nd, -np.inf), hi)
     A = sparse.csc_matrix((np.concatenate([b[2] for b in blocks]),

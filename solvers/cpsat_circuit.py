@@ -14,7 +14,8 @@ Data
     every duration is an integer (decimal data), else the largest one that
     keeps the horizon (an upper bound on every completion time of every plan)
     below :data:`MAX_TIME_TICKS` and every power term (squared tardiness or
-    balance excess, bounded through the incumbent) below :data:`MAX_PRODUCT`. Per AGV ``a`` and task ``j``: the empty travel into
+    balance excess, bounded through the incumbent) below :data:`MAX_PRODUCT`.
+    Per AGV ``a`` and task ``j``: the empty travel into
     ``j`` from every possible predecessor (the AGV's start or another task's
     delivery), the task's processing ``pickup_service + loaded travel +
     delivery_service``, the return leg. Lengths (distance weight, range
@@ -424,7 +425,8 @@ class CircuitModel:
                 pw, pmax = self._power(over, cap, con.a, f"over[{a}]")
                 terms.append((con.mu / ds**con.a, pw, pmax, f"range[{a}]",
                               _frac(con.mu) / ds ** int(con.a) if _is_int(con.a) else None))
-        self.linear_errors = [("makespan", obj.makespan * sc.delta_t), ("mean_completion", obj.mean_completion * sc.delta_t),
+        self.linear_errors = [("makespan", obj.makespan * sc.delta_t),
+                              ("mean_completion", obj.mean_completion * sc.delta_t),
                               ("distance", obj.distance * sc.delta_d)]
 
         # integer coefficients: exact (decimal data, common denominator Q) when they fit,
@@ -508,7 +510,10 @@ class CircuitModel:
             t, prev = int(sc.avail[a]), -1
             for j in routes[a]:
                 arrive = t + int(sc.empty[a, prev + 1, j])
-                start = max(arrive, int(sc.release[j])) if self.exact_timetable else max(arrive, int(self.S[j].proto.domain[0]))
+                if self.exact_timetable:
+                    start = max(arrive, int(sc.release[j]))
+                else:
+                    start = max(arrive, int(self.S[j].proto.domain[0]))
                 md.add_hint(self.A[j], arrive)
                 md.add_hint(self.S[j], start)
                 t = start + int(sc.proc[a, j])

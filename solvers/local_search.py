@@ -144,7 +144,8 @@ class LocalSearch:
     def __init__(self, ci: CompiledInstance, routes: Sequence[Sequence[int]], deadline: float,
                  rng: np.random.Generator, *, stats: dict[str, Any] | None = None,
                  max_iters: int | None = None, neighbours: int = 12, accept_eps: float = 0.01,
-                 stall_factor: float = 1.0, ruin_share: float = 0.5, ruin_max: int = 12, string_share: float = 0.5, kick_every: int = 25,
+                 stall_factor: float = 1.0, ruin_share: float = 0.5, ruin_max: int = 12, string_share: float = 0.5,
+                 kick_every: int = 25,
                  shift_share: tuple[float, float] = (0.15, 0.15),
                  adaptive_batch: bool = True, time_weight: float = 0.0,
                  move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None) -> None:
@@ -328,7 +329,8 @@ class LocalSearch:
         n = self.n
         w = np.full(n, 1.0 / max(n, 1))
         comp = ev.completion[b]
-        late = np.where(np.isfinite(self.due) & np.isfinite(comp), np.nan_to_num(comp) - np.where(np.isfinite(self.due), self.due, 0.0), 0.0)
+        late = np.where(np.isfinite(self.due) & np.isfinite(comp),
+                        np.nan_to_num(comp) - np.where(np.isfinite(self.due), self.due, 0.0), 0.0)
         late = np.maximum(late, 0.0)
         if late.sum() > 0:
             w = w + late / late.sum()
@@ -651,7 +653,8 @@ class LocalSearch:
             gone = set(removed)
             plan = [[t for t in r if t not in gone] for r in self.cur[:m]] + [self.cur[m] + removed]
             rng.shuffle(removed)
-            self.focus = list(dict.fromkeys(removed + [v for t in removed for v in self.succ_nn[t][:3] + self.pred_nn[t][:3]]))
+            self.focus = list(dict.fromkeys(
+                removed + [v for t in removed for v in self.succ_nn[t][:3] + self.pred_nn[t][:3]]))
             return self._recreate(plan, removed)
         for _ in range(int(rng.integers(2, 5))):
             served = [a for a in range(m) if self.cur[a]]

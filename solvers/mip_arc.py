@@ -172,7 +172,8 @@ class ArcModel:
     # -- variables --------------------------------------------------------------------
     def _variables(self) -> None:
         """Arc, start, end and idle binaries; times; the priced penalty columns."""
-        ci, obj, con, n, m, R = self.ci, self.ci.instance.objective, self.ci.instance.constraints, self.n, self.m, self.R
+        ci, obj, con = self.ci, self.ci.instance.objective, self.ci.instance.constraints
+        n, m, R = self.n, self.m, self.R
         d = self.data
         v, avail, rel, loaded, start_len, arc_len = d.v, d.avail, d.rel, d.loaded, d.start_len, d.arc_len
         ret_len, dur, H, Tcap, min_c, lb_arr = d.ret_len, d.dur, d.H, d.Tcap, d.min_c, d.lb_arr
@@ -388,7 +389,7 @@ class ArcModel:
         # No 2-cycles (implied by the times, but not in the LP relaxation).
         for i in range(n):
             for j in range(i + 1, n):
-                R.row({self.x[a, k, l]: 1.0 for a in range(m) for k, l in ((i, j), (j, i))}, -math.inf, 1.0)
+                R.row({self.x[a, p, q]: 1.0 for a in range(m) for p, q in ((i, j), (j, i))}, -math.inf, 1.0)
         # Symmetry: along each class of interchangeable AGVs (each to the next alike one in instance
         # order), idle ones come last and first tasks ascend.
         self.twins = 0

@@ -32,7 +32,9 @@ MAX_ROUTE_COLUMNS = 400_000
 
 
 class RouteModel:
-    """Set-partitioning MILP over enumerated routes (``timing="routes"``); same interface as :class:`~solvers.mip_arc.ArcModel`.
+    """Set-partitioning MILP over enumerated routes (``timing="routes"``).
+
+    Same interface as :class:`~solvers.mip_arc.ArcModel`.
 
     Column ``z[a, r] = 1`` when AGV ``a`` drives route ``r`` (an ordered task list), timed by the
     evaluator's :func:`~hybrid_sched.evaluator.serve`; its cost is the route's own part of ``F``

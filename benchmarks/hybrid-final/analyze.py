@@ -121,7 +121,8 @@ def medium_large(records: list[dict]) -> None:
                                 ti_lb += 1
                     n = w + ti + lo
                     if n:
-                        print(f"| {'+'.join(scope)} | {t:g} | {s} | {ref} | {w} | {ti} ({ti_lb}) | {lo} | {w / n:.0%} |")
+                        print(f"| {'+'.join(scope)} | {t:g} | {s} | {ref} | {w} | {ti} ({ti_lb}) | {lo} | "
+                              f"{w / n:.0%} |")
     print()
 
 
@@ -145,7 +146,8 @@ def hard(records: list[dict]) -> None:
                 ok += 1
             else:
                 bad += 1
-                lines.append(f"  {r['solver']} {r['instance']} T={r['time_limit_s']}: {r['status']} {r['violations'][:2]}")
+                lines.append(f"  {r['solver']} {r['instance']} T={r['time_limit_s']}: {r['status']} "
+                             f"{r['violations'][:2]}")
     print(f"## hard constraints: hybrid cells on instances with hard balance or hard deadlines where cpsat "
           f"found a valid schedule: {ok} valid, {bad} not")
     inf = [(r["solver"], r["instance"], r["status"]) for r in records if r["solver"].startswith("hybrid")

@@ -58,7 +58,8 @@ def main() -> None:
             ("jsonio.load_json_text (all guards)", best_of(lambda t: jsonio.load_json_text(t, "x"), text)[0], "-")]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     out = [f"# JSON guard timings on a {len(text) / 1e6:.1f} MB text (200,000 tasks)", "",
-           f"- command: `python benchmarks/json-guard/depth_scan.py`; {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, "
+           f"- command: `python benchmarks/json-guard/depth_scan.py`; "
+           f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, "
            f"commit {commit}, load average {' '.join(load_before)} before, "
            f"{' '.join(open('/proc/loadavg').read().split()[:3])} after, {os.cpu_count()} cores (shared)",
            "- best of 3 runs each", "", "| what | seconds | depth |", "| --- | --- | --- |"]

@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         w.writerows(rows)
     lines = ["# evaluate on the large files", "",
              f"- run: `python benchmarks/large-inputs/evaluate.py {' '.join(argv or sys.argv[1:])}`".replace(" `", "`"),
-             f"- {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M UTC}, commit `{commit}`, 2 cores shared (load in the table)", "",
+             f"- {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M UTC}, commit `{commit}`, 2 cores shared (load in the table)",
+             "",
              "| file | command | wall s | CPU s | peak RSS MB | exit | load | solution file | stderr (last line) |",
              "|---|---|---:|---:|---:|---:|---:|---|---|"]
     for r in rows:

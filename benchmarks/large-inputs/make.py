@@ -68,7 +68,10 @@ def grid_1m_50k(rng: np.random.Generator) -> dict:
     free = open_grid(1000, 1000, 0.2, rng)
     rows = ["".join("." if f else "@" for f in row) for row in free]
     cells = np.flatnonzero(free.ravel())
-    ids = lambda k: f"r{k // 1000}c{k % 1000}"
+
+    def ids(k: int) -> str:
+        return f"r{k // 1000}c{k % 1000}"
+
     pairs = _distinct_pairs(50_000, len(cells), rng)
     starts = [ids(int(cells[i])) for i in rng.integers(len(cells), size=100)]
     return _doc("grid-1m-50k", {"grid": rows}, starts,

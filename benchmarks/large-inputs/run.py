@@ -114,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
              "|---|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         lines.append(f"| {r['file']} | `{r['command'].replace(str(Path(args.files)) + '/', '')}` | {r['wall_s']:.2f} | "
-                     f"{r['cpu_s']:.2f} | {r['bound_s']} | {r['peak_rss_mb']:.0f} | {r['exit']}{' (killed)' if r['killed'] else ''} | "
+                     f"{r['cpu_s']:.2f} | {r['bound_s']} | {r['peak_rss_mb']:.0f} | "
+                     f"{r['exit']}{' (killed)' if r['killed'] else ''} | "
                      f"{r['load1']:.2f} | {r['stderr_last'].replace('|', '/')[:120]} |")
     (out / f"{args.name}.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print(f"wrote {csv_path} and {out / (args.name + '.md')}", file=sys.stderr)

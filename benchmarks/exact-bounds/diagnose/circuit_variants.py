@@ -33,14 +33,17 @@ if "balsoft" in mode:
 if "nomu" in mode:
     inst = dataclasses.replace(inst, constraints=dataclasses.replace(inst.constraints, mu=0.0))
 ci = compile_instance(inst)
-r = dispatch_shortest_first(ci); ev = evaluate(ci, r)
+r = dispatch_shortest_first(ci)
+ev = evaluate(ci, r)
 inc = ev.objective if ev.is_valid else math.inf
 m = CircuitModel(ci, inc, True, True, None)
 m.hint(ev.routes)
 s = cp_model.CpSolver()
 s.parameters.max_time_in_seconds = 2.0
 s.parameters.num_workers = 1 if "w1" in mode else 2
-if "nolns" in mode: s.parameters.use_lns = False
+if "nolns" in mode:
+    s.parameters.use_lns = False
 t0 = time.monotonic()
 code = s.solve(m.model)
-print(mode, s.status_name(code), s.objective_value/m.q if code in (2,4) else None, time.monotonic() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024, "MB")
+print(mode, s.status_name(code), s.objective_value/m.q if code in (2,4) else None, time.monotonic() - t0,
+      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024, "MB")
