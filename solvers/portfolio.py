@@ -93,6 +93,11 @@ LNS_BURST_SHARE = 0.06
 LS_LNS_RATIO = 1.5
 """A local-search turn lasts this many times an LNS burst."""
 LNS_MAX_TASKS = 500
+DETERMINISTIC_LS_BATCHES = 500
+"""With ``Budget.deterministic``: scored batches of each local-search slice (a clock-free stop, so the
+same seed gives the same plan on a loaded machine; the clock still ends a slice that runs past it)."""
+DETERMINISTIC_STARTS = 4
+"""With ``Budget.deterministic``: portfolio starts kept (otherwise sized by the time left)."""
 """Above this many tasks (with local search on) no LNS: local search runs uninterrupted."""
 MAX_SUBSOLVE_S = 1.0
 """Longest time one LNS sub-solve may take."""
@@ -197,6 +202,8 @@ class SearchPortfolio:
             if improve is not None:
                 self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
                 mark("ls")
+                if budget.deterministic and budget.remaining() > RESERVE_S:
+                    stats["stop_reason"] = "iterations"  # every slice ended on its batch cap, not the clock
             return ("", None)
         whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
         if n > LNS_MAX_TASKS and improve is not None:
@@ -226,6 +233,8 @@ class SearchPortfolio:
         total = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S)
         # each slice at least PORTFOLIO_MIN_S (shorter ones gain less than one longer run): the best starts first
         keep = max(1, min(len(starts), int(total / PORTFOLIO_MIN_S)))
+        if budget.deterministic:  # not sized by the clock: the same starts on any machine
+            keep = min(len(starts), DETERMINISTIC_STARTS)
         starts = sorted(starts, key=lambda r: plan_key(evaluate(ci, r)))[:keep]
         stats["portfolio_starts"] = len(starts)
         per = total / len(starts)
@@ -272,7 +281,10 @@ class SearchPortfolio:
             return None
         rec = stats.setdefault("ls", {"slices": 0, "accepted": 0, "seconds": 0.0})
         start = time.monotonic()
-        out = improve(ci, routes, start + share * left, rng)
+        if budget.deterministic:  # the batch cap ends the slice; the clock only at the deadline
+            out = improve(ci, routes, start + left, rng, max_iters=DETERMINISTIC_LS_BATCHES)
+        else:
+            out = improve(ci, routes, start + share * left, rng)
         rec["slices"] += 1
         rec["seconds"] = round(rec["seconds"] + time.monotonic() - start, 4)
         if best.offer(ci, out, "ls"):

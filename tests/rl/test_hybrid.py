@@ -314,3 +314,16 @@ def test_default_solve_of_the_hard_balance_repro_keeps_the_clock_and_1gb():
     doc = json.loads(res["out"])
     assert doc["solver"] == "hybrid" and doc["status"] in ("optimal", "feasible")
     assert doc["objective"] >= 244.277 - 1e-3  # the proven optimum (mip and cpsat agree)
+
+
+def test_deterministic_nomip_ends_on_its_batch_caps_not_the_clock():
+    """``Budget(deterministic=True)``: every local-search slice stops on its batch cap, on the real clock too.
+
+    The limit is far beyond what the caps need (a few seconds on 5 tasks), so the
+    runs end by ``iterations`` and give the same plan whatever the machine's load.
+    """
+    ci = load_instance(ROOT / "tests" / "data" / "spec_examples" / "ex-012-hard-balance.json")
+    runs = [get_solver("hybrid-nomip").solve(ci, Budget(time_limit_s=120.0, workers=1, deterministic=True), seed=3)
+            for _ in range(2)]
+    assert [r.stats["stop_reason"] for r in runs] == ["iterations", "iterations"]
+    assert runs[0].routes == runs[1].routes and runs[0].objective == runs[1].objective
