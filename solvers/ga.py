@@ -138,6 +138,11 @@ class GeneticSolver:
         the budget nor ``max_generations`` gives one, so that ``solve
         --deterministic`` is reproducible as long as the cap is reached
         within the time limit.
+    stall_generations
+        The run ends (``stop_reason`` ``"stall"``) after this many generations
+        in a row without a better best plan: nothing is left to do, so a huge
+        time limit does not keep it running (None: ``max(200, 10 n)`` for n
+        tasks; 0: never).
     """
 
     name = "ga"
@@ -152,6 +157,7 @@ class GeneticSolver:
         max_generations: int | None = None,
         replace_clones: bool = True,
         deterministic_generations: int = 1000,
+        stall_generations: int | None = None,
     ):
         if int(population_size) != population_size or population_size < 2:
             raise ValueError(f"population_size: must be an integer >= 2 (got {population_size!r})")
@@ -174,6 +180,9 @@ class GeneticSolver:
         if int(deterministic_generations) != deterministic_generations or deterministic_generations < 0:
             raise ValueError(f"deterministic_generations: must be an integer >= 0 (got {deterministic_generations!r})")
         self.deterministic_generations = int(deterministic_generations)
+        if stall_generations is not None and (int(stall_generations) != stall_generations or stall_generations < 0):
+            raise ValueError(f"stall_generations: must be an integer >= 0 or None (got {stall_generations!r})")
+        self.stall_generations = None if stall_generations is None else int(stall_generations)
 
     # -- population ---------------------------------------------------------------
     def _initial_population(self, ci: CompiledInstance, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -307,6 +316,8 @@ class GeneticSolver:
         best_curve = [float(objective[best_i])]
         elapsed = [time.perf_counter() - t0]
         generation, gen_time, clones = 0, 0.0, 0
+        best_key, since_best = (float(hard[best_i]), float(objective[best_i])), 0
+        stall_cap = max(200, 10 * n) if self.stall_generations is None else self.stall_generations
         stop_reason = "generation_cap"
         while cap is None or generation < cap:
             if budget.remaining() <= gen_time:
@@ -327,6 +338,12 @@ class GeneticSolver:
             best_i = int(np.argmin(rank))
             best_curve.append(float(objective[best_i]))
             generation += 1
+            key = (float(hard[best_i]), float(objective[best_i]))
+            since_best = 0 if key < best_key else since_best + 1
+            best_key = min(best_key, key)
+            if stall_cap and since_best >= stall_cap:
+                stop_reason = "stall"
+                break
             gen_time = time.perf_counter() - g0
             elapsed.append(time.perf_counter() - t0)
         if budget.deterministic and stop_reason == "time_limit":

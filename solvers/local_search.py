@@ -127,6 +127,12 @@ class LocalSearch:
     kick_every
         Every ``kick_every`` local optima without a new best, the ruin removes
         ``min(0.8 n, 2 ruin_max)`` tasks.
+    stall_optima
+        The search ends (``stats["stop_reason"] = "stall"``) after this many
+        local optima in a row without a new best: nothing is left to do, so a
+        huge time limit does not keep it running. None: ``max(100, 20 n m)``
+        (n tasks, m AGVs; more than a run of seconds reaches beyond a few
+        tasks); 0: never.
     string_share
         Share of the ruins that remove strings of consecutive tasks (the
         others remove a task and its nearest neighbours).
@@ -145,7 +151,7 @@ class LocalSearch:
                  rng: np.random.Generator, *, stats: dict[str, Any] | None = None,
                  max_iters: int | None = None, neighbours: int = 12, accept_eps: float = 0.01,
                  stall_factor: float = 1.0, ruin_share: float = 0.5, ruin_max: int = 12, string_share: float = 0.5,
-                 kick_every: int = 25,
+                 kick_every: int = 25, stall_optima: int | None = None,
                  shift_share: tuple[float, float] = (0.15, 0.15),
                  adaptive_batch: bool = True, time_weight: float = 0.0,
                  move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None) -> None:
@@ -161,6 +167,7 @@ class LocalSearch:
         self.ruin_max = ruin_max
         self.string_share = string_share
         self.kick_every = kick_every
+        self.stall_optima = max(100, 20 * self.n * self.m) if stall_optima is None else int(stall_optima)
         self.shift_share = shift_share
         self.adaptive_batch = adaptive_batch
         self.time_weight = time_weight
@@ -755,6 +762,9 @@ class LocalSearch:
                 break
             self.stats["local_optima"] += 1
             self.since_best += 1
+            if self.stall_optima and self.since_best >= self.stall_optima:
+                self.stats["stop_reason"] = "stall"
+                break
             if self.cur_key[0] > self.best_key[0] or self.cur_key[1] > self.best_key[1] * (1 + self.accept_eps) + 1e-9:
                 self._set_current_plan(self.best)
                 if self._capacity(1) == 0:

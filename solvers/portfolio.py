@@ -82,6 +82,10 @@ BACKGROUND_IMPORT_MIN_S = 4.0
 PORTFOLIO_MIN_S = 0.4
 """Shortest local-search slice of the portfolio: fewer starts (the best ones) when time is short."""
 PORTFOLIO_SHARE = 0.3
+PORTFOLIO_WHOLE_MAX_S = 3.0
+"""Seconds at most of the portfolio before a whole-instance CP-SAT solve (<= FULL_MAX_TASKS tasks): the
+proof comes from CP-SAT, so a long limit (``--time-limit 1e9``) does not hold it back (3 s: the share of a
+10 s limit is 2.7 s)."""
 """Share of the time left for the local-search slices from the distinct starts."""
 FULL_SHARE = 0.6
 """With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
@@ -195,8 +199,10 @@ class SearchPortfolio:
         improve = _local_search() if self.use_ls else None
         if self.use_ls and improve is None:
             stats["errors"].append("local search: solvers.local_search is not available")
+        whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
         if improve is not None:
-            self._portfolio(ci, improve, starts, budget, rng, best, stats)
+            cap = PORTFOLIO_WHOLE_MAX_S if whole and self.use_mip else None
+            self._portfolio(ci, improve, starts, budget, rng, best, stats, cap)
             mark("ls")
         if not self.use_mip:
             if improve is not None:
@@ -205,7 +211,6 @@ class SearchPortfolio:
                 if budget.deterministic and budget.remaining() > RESERVE_S:
                     stats["stop_reason"] = "iterations"  # every slice ended on its batch cap, not the clock
             return ("", None)
-        whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
         if n > LNS_MAX_TASKS and improve is not None:
             # measured (bench medium-large, 10 s): on 1000 tasks local search alone ended 4-6x lower
             # than with LNS turns, which cut its runs short; CP-SAT moves of <= 12 tasks barely move
@@ -227,10 +232,14 @@ class SearchPortfolio:
             return proof
         return self.lns(ci, budget, seed, best, stats, pref, rng, improve, mark)
 
-    def _portfolio(self, ci, improve, starts, budget: Budget, rng, best: Incumbent, stats: dict) -> None:
-        """A short local-search slice from each distinct start; the runner-up becomes the elite."""
+    def _portfolio(self, ci, improve, starts, budget: Budget, rng, best: Incumbent, stats: dict,
+                   max_s: float | None = None) -> None:
+        """A short local-search slice from each distinct start (``max_s`` seconds at most in all); the
+        runner-up becomes the elite."""
         starts = list(dict.fromkeys(as_plan(c) for c in starts))
         total = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S)
+        if max_s is not None:
+            total = min(total, max_s)
         # each slice at least PORTFOLIO_MIN_S (shorter ones gain less than one longer run): the best starts first
         keep = max(1, min(len(starts), int(total / PORTFOLIO_MIN_S)))
         if budget.deterministic:  # not sized by the clock: the same starts on any machine

@@ -99,9 +99,12 @@ class RoutingSolver:
     name = "routing"
 
     def __init__(self, metaheuristic: str = "GUIDED_LOCAL_SEARCH",
-                 first_solution: str = "PARALLEL_CHEAPEST_INSERTION"):
+                 first_solution: str = "PARALLEL_CHEAPEST_INSERTION", stall_solutions: int = 2000):
         self.metaheuristic = metaheuristic
         self.first_solution = first_solution
+        self.stall_solutions = int(stall_solutions)
+        """The search ends (``stop_reason`` ``"stall"``) after this many solutions in a row without a lower
+        routing cost: nothing is left to do, so a huge time limit does not keep it running (0: never)."""
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         from ortools.constraint_solver import pywrapcp, routing_enums_pb2
@@ -225,6 +228,19 @@ class RoutingSolver:
         found: Evaluation | None = None
         status_name = "ROUTING_NOT_SOLVED"
         hint = None
+        stall = {"best": None, "since": 0, "stopped": False}
+
+        def _at_solution() -> None:
+            cost = routing.CostVar().Max()
+            if stall["best"] is None or cost < stall["best"]:
+                stall.update(best=cost, since=0)
+                return
+            stall["since"] += 1
+            if self.stall_solutions and stall["since"] >= self.stall_solutions and not stall["stopped"]:
+                stall["stopped"] = True
+                routing.solver().FinishCurrentSearch()
+
+        routing.AddAtSolutionCallback(_at_solution)
         if budget.remaining() > TIME_MARGIN_S:
             # Closing the model and reading the hint take time on large instances: the search
             # limit is set after them.
@@ -246,7 +262,7 @@ class RoutingSolver:
                 assignment = routing.SolveWithParameters(params)
             searched = time.monotonic() - search_t0
             stats["search_s"] = round(searched, 3)
-            stats["stop_reason"] = "time_limit" if searched >= 0.95 * left else \
+            stats["stop_reason"] = "stall" if stall["stopped"] else "time_limit" if searched >= 0.95 * left else \
                 "solution_limit" if budget.iterations is not None else "search_done"
             status_name = routing_enums_pb2.RoutingSearchStatus.Value.Name(routing.status())
             if status_name == "ROUTING_INVALID":

@@ -8,8 +8,8 @@
 - ``tests/data/repro/hard-balance-8-tasks.json`` (hard balance, a range limit:
   cpsat once ran past 100 s and 8.5 GB on it) returns within ``1.1 T + 1`` s
   and under 1 GB peak RSS at ``--time-limit 2`` for cpsat, mip and hybrid.
-- With ``--time-limit 1e9`` cpsat and mip return on a 10-task instance, and
-  brute on a 6-task one, as soon as they have the proof.
+- With ``--time-limit 1e9`` cpsat, mip and hybrid return on a 10-task
+  instance, and brute on a 6-task one, as soon as they have the proof.
 - cpsat refuses to build a circuit model above its arc cap and returns the
   warm start as ``feasible``.
 """
@@ -185,7 +185,7 @@ def test_repro_returns_within_the_clock_and_1gb(solver, tmp_path):
     assert res["doc"]["objective"] >= 244.277 - 1e-3  # the proven optimum (mip and cpsat agree)
 
 
-@pytest.mark.parametrize("solver,num_tasks", [("cpsat", 10), ("mip", 10), ("brute", 6)])
+@pytest.mark.parametrize("solver,num_tasks", [("cpsat", 10), ("mip", 10), ("brute", 6), ("hybrid", 10)])
 def test_huge_time_limit_returns_after_the_proof(solver, num_tasks, tmp_path):
     """--time-limit 1e9: the solver stops at its proof (a guard of 300 s, never reached when it does)."""
     path = tmp_path / "inst.json"
@@ -195,3 +195,18 @@ def test_huge_time_limit_returns_after_the_proof(solver, num_tasks, tmp_path):
     assert res["rc"] == 0, res["err"]
     assert res["doc"]["status"] == "optimal"
     assert res["doc"]["bound"] == pytest.approx(res["doc"]["objective"], rel=1e-5)
+
+
+@pytest.mark.parametrize("solver", ["ls", "ga", "routing"])
+def test_heuristics_end_when_nothing_is_left_to_do(solver):
+    """No proof to wait for: with a limit far beyond need, ls, ga and routing end on their stall rule.
+
+    (A stop that only the clock could give would take the whole 300 s and fail the stop_reason.)
+    """
+    from solvers import get_solver
+
+    cfg = GeneratorConfig(num_tasks=6, num_agvs=2, seed=5)
+    ci = compile_instance(parse_instance(generate_instance(cfg), "six"))
+    sol = get_solver(solver).solve(ci, Budget(time_limit_s=300.0, workers=1), seed=0)
+    assert sol.stats["stop_reason"] == "stall", sol.stats.get("stop_reason")
+    assert sol.status == "feasible"
