@@ -296,7 +296,8 @@ def signal_name(code: int) -> str:
 
 
 def tail_of_log(text: str, max_chars: int = 600) -> str:
-    """The last four non-empty lines of a worker's log, joined by `` | ``, at most ``max_chars``.
+    """The last four non-empty lines of a worker's log (of a crash dump: its ``Fatal Python error`` line
+    and the three innermost frames), joined by `` | ``, at most ``max_chars``.
 
     The harness's own part of a crash dump (:mod:`faulthandler`) is left out: the frames below
     :func:`cell_in_worker`, the thread's id and the list of extension modules. What is left names
@@ -314,7 +315,11 @@ def tail_of_log(text: str, max_chars: int = 600) -> str:
             continue
         harness = is_frame and line.endswith(" in cell_in_worker")
         lines.append(line)
-    return " | ".join(lines[-4:])[-max_chars:]
+    keep = lines[-4:]
+    fatal = [i for i, ln in enumerate(lines) if ln.startswith("Fatal Python error")]
+    if fatal:  # a crash dump lists the innermost frame first: the cause and the frames nearest to it
+        keep = lines[fatal[-1]:fatal[-1] + 4]
+    return " | ".join(keep)[-max_chars:]
 
 
 def read_log(path: str) -> str:
