@@ -17,7 +17,7 @@ import pytest
 
 from hybrid_sched import cli
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 EXAMPLE_IDS = sorted(p.name.split(".")[0] for p in EXAMPLES.glob("ex-*.expected.json"))
 
 

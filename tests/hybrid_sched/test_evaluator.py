@@ -28,7 +28,7 @@ from hybrid_sched.evaluator import HARD_TOLERANCE, evaluate, routes_from_ids
 from hybrid_sched.instance import instance_to_dict, load_instance, parse_instance
 from hybrid_sched.schema import METRIC_NAMES
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 EXPECTED_FILES = sorted(EXAMPLES.glob("ex-*.expected.json"))
 REL = 1e-9
 

@@ -21,7 +21,7 @@ from hybrid_sched.instance import load_instance
 from hybrid_sched.jsonio import read_json_file
 from hybrid_sched.solution import solution_to_dict
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 MALFORMED = Path(__file__).resolve().parents[1] / "data" / "malformed"
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 

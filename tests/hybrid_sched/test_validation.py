@@ -24,7 +24,7 @@ from hybrid_sched.errors import InputError, InvalidInstanceError
 from hybrid_sched.instance import load_instance, parse_instance
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "malformed"
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 
 
 def _expected() -> dict[str, str]:

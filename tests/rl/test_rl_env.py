@@ -16,7 +16,7 @@ from hybrid_sched.instance import load_instance
 from rl.env import ENV_ID, DispatchEnv, DispatchVectorEnv, EnvConfig, InvalidActionError
 from rl.sampling import SamplerSpec, sample_pool
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 
 
 def _examples():

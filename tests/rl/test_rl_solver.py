@@ -13,7 +13,7 @@ from rl.solver import DEFAULT_CHECKPOINT, RlSolver
 from rl.train import args_from_dict, train
 from solvers import Budget, get_solver
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 
 
 @pytest.fixture(scope="module")

@@ -42,7 +42,7 @@ from solvers import Budget, available, get_solver
 from solvers.brute import BruteForceSolver
 from solvers.registry import _targets
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 TIME_LIMIT_S = 1.0
 ITERATIONS = 40
 """Iteration cap (GA generations, LNS rounds) so that heuristics stop on work, not on the clock."""

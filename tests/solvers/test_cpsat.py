@@ -31,7 +31,7 @@ from solvers.base import Budget
 from solvers.brute import BruteForceSolver
 from solvers.cpsat import CERTIFIED_GAP, CpSatSolver
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("ex-*.json") if not p.name.endswith(".expected.json"))
 REL = 1e-4
 

@@ -19,7 +19,7 @@ from solvers.brute import BruteForceSolver
 from solvers.ga import GeneticSolver, order_crossover
 from solvers.registry import get_solver
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # the contract's examples (origin: tests/data/README.md)
+EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 EXAMPLE_NAMES = sorted(p.name[: -len(".json")] for p in EXAMPLES.glob("ex-*.json")
                        if not p.name.endswith(".expected.json"))
 
