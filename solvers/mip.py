@@ -1,36 +1,12 @@
-"""
-A second exact model, written independently of the CP-SAT one: a
-three-index arc formulation in which ``x[a, i, j] = 1`` when AGV ``a`` serves
-task ``j`` right after task ``i``, with a start arc ``y[a, j]`` (first task),
-an end arc ``e[a, j]`` (last task) and ``o[a]`` (AGV ``a`` stays idle). The
-timetable is the earliest one of spec section 3 *exactly*, through a time
-flow: ``tau[a, i, j]`` carries ``C_i`` along the one arc that leaves task
-``i`` (``lb(C_i) x <= tau <= ub(C_i) x``, ``sum of tau out of i = C_i``), so
+"""The ``mip`` solver: a second exact model on HiGHS, written independently of the CP-SAT one.
 
-- ``arr_j = sum_a y[a, j] (available_at_a + start travel) + sum tau[., i, j]
-  + sum x[a, i, j] travel_a(i, j)``;
-- ``S_j = max(arr_j, release_j)`` through a binary ``w_j`` choosing which of
-  the two is active (dropped when no arrival can precede the release);
-- ``C_j = S_j + pickup_service + loaded / speed + delivery_service``;
-- ``T_a = sum_j tau[a, j, end] + return travel`` (``available_at`` if idle).
-
-The big-M alternative (``timing="bigm"``: two-sided rows
-``arr_j - C_i - travel = 0`` whenever the arc is used, each M the range of
-the row from column bounds) solves small models faster; the time flow gives
-a stronger LP. The default ``timing="auto"`` spends a quarter of the time on
-the big-M model, then rebuilds with both row sets under the (better)
-incumbent's cap for the rest (:data:`AUTO_PHASES`); the best bound of any
-phase is kept, as each is a valid bound.
-
-The route model (``timing="routes"``, :class:`_RouteModel`) is a second MILP: one binary per
-(AGV, ordered route), costed by the evaluator's ``serve`` timing, with one route per AGV and
-each task covered once, ``T_max`` and the balance term as rows. It needs an incumbent: routes
-are enumerated by extension and dropped when a lower bound on ``F`` of any plan using them (or
-an extension) exceeds the incumbent's cost, or when another route of the same AGV over the same
-tasks ending at the same task dominates them (:func:`_undominated`); on the small instances this
-leaves thousands of routes and an LP that is nearly integral. ``timing="auto"`` (the default)
-tries it first and falls back to the arc phases when enumeration passes
-:data:`MAX_ROUTE_COLUMNS` routes or :data:`ROUTE_ENUMERATION_SHARE` of the time.
+Two MILPs, each described in its own module: the route set-partitioning model
+(:mod:`solvers.mip_routes`, one binary per enumerated and evaluator-priced
+route; tried first under ``timing="auto"``) and the three-index arc model with
+the exact earliest timetable (:mod:`solvers.mip_arc`, the fallback when route
+enumeration passes :data:`MAX_ROUTE_COLUMNS` routes or
+:data:`ROUTE_ENUMERATION_SHARE` of the time). This module runs the phases,
+keeps the best bound of any phase (each is valid) and decides the status.
 
 Exactness matters because the soft balance term ``max(0, T_max - zeta *
 T_avg)`` rewards a later ``T_avg``: a model that lets AGVs wait would find

@@ -60,7 +60,7 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import Evaluation
-from solvers.mip_rows import Power, Rows, add, initial_tangents, interchangeable
+from solvers.mip_rows import Power, Rows, add, balance_rows, initial_tangents, interchangeable
 
 ARC_TIMINGS = ("bigm", "flow", "both")
 """How arrival and finish times are tied to the arcs: two-sided big-M rows with bounds-derived
@@ -405,15 +405,7 @@ class ArcModel:
                 t[self.y[b, j]] = -(j + 1.0)
             R.row(t, -math.inf, -1.0)
         # Balance: T_max - zeta * T_avg, as a hard row or priced through g >= it.
-        if con.balance != "off":
-            t = {self.Tmax: 1.0}
-            for a in range(m):
-                t[self.T[a]] = -con.zeta / m
-            if con.balance == "hard":
-                R.row(t, -math.inf, 0.0)
-            elif self.g is not None:
-                t[self.g] = -1.0
-                R.row(t, -math.inf, 0.0)
+        balance_rows(R, con.balance, con.zeta, self.Tmax, [self.T[a] for a in range(m)], self.g)
         # Tardiness: tard_j >= C_j - due_j (hard deadlines are the columns' upper bounds).
         for j, col in self.tard.items():
             R.row({col: 1.0, self.c[j]: -1.0}, -float(ci.due[j]), math.inf)

@@ -25,7 +25,7 @@ import numpy as np
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE, Evaluation, serve
 from solvers.mip_arc import ArcModel
-from solvers.mip_rows import Power, Rows, initial_tangents, interchangeable
+from solvers.mip_rows import Power, Rows, balance_rows, initial_tangents, interchangeable
 
 MAX_ROUTE_COLUMNS = 400_000
 """Default cap of the route enumeration (routes kept; see the module docstring)."""
@@ -123,15 +123,7 @@ class RouteModel:
             R.row(per_agv[a], 1.0, 1.0)
             R.row(finish[a], 0.0, 0.0)
             R.row({self.Tmax: 1.0, self.T[a]: -1.0}, 0.0, math.inf)
-        if con.balance != "off":
-            t = {self.Tmax: 1.0}
-            for a in range(m):
-                t[self.T[a]] = -con.zeta / m
-            if con.balance == "hard":
-                R.row(t, -math.inf, 0.0)
-            elif self.g is not None:
-                t[self.g] = -1.0
-                R.row(t, -math.inf, 0.0)
+        balance_rows(R, con.balance, con.zeta, self.Tmax, [self.T[a] for a in range(m)], self.g)
         # Symmetry, as in the arc model: idle ones last, first tasks ascending along each class.
         self.twins = 0
         for a in range(m - 1):

@@ -3,6 +3,7 @@ power terms kept as tangent lines, and the test of interchangeable AGVs."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 TANGENT_RATIO = 2.0**0.5
@@ -43,6 +44,20 @@ class Rows:
         self.row_start.append(len(self.row_index))
         self.row_lower.append(lb)
         self.row_upper.append(ub)
+
+
+def balance_rows(rows: Rows, balance: str, zeta: float, t_max: int, t_agv: list[int], excess: int | None) -> None:
+    """``T_max - zeta * T_avg``: a hard row (``<= 0``), or priced through ``excess >= it`` (soft)."""
+    if balance == "off":
+        return
+    terms = {t_max: 1.0}
+    for col in t_agv:
+        terms[col] = -zeta / len(t_agv)
+    if balance == "hard":
+        rows.row(terms, -math.inf, 0.0)
+    elif excess is not None:
+        terms[excess] = -1.0
+        rows.row(terms, -math.inf, 0.0)
 
 
 def add(terms: dict[int, float], col: int, val: float) -> None:
