@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from hybrid_sched.errors import InputError
+from hybrid_sched.model import Constraints, Objective, field_default
 from hybrid_sched.schema import INSTANCE_FORMAT
 
 log = logging.getLogger(__name__)
@@ -132,30 +133,30 @@ class GeneratorConfig:
     max_distance: float | None = None
     """Range of every AGV (None: unlimited)."""
 
-    w_makespan: float = 1.0
+    w_makespan: float = field_default(Objective, "makespan")
     """Objective weight of the makespan."""
-    w_mean_completion: float = 0.0
+    w_mean_completion: float = field_default(Objective, "mean_completion")
     """Objective weight of the mean task completion time."""
-    w_distance: float = 0.0
+    w_distance: float = field_default(Objective, "distance")
     """Objective weight of the total distance."""
-    alpha: float = 1.0
+    alpha: float = field_default(Objective, "alpha")
     """Tardiness price factor alpha."""
-    k: float = 1.0
+    k: float = field_default(Objective, "k")
     """Tardiness price exponent k (>= 1)."""
 
-    zeta: float = 1.5
+    zeta: float = field_default(Constraints, "zeta")
     """Balance factor: T_max <= zeta * T_avg."""
-    balance: str = "soft"
+    balance: str = field_default(Constraints, "balance")
     """Balance mode: hard, soft or off."""
-    deadlines: str = "soft"
+    deadlines: str = field_default(Constraints, "deadlines")
     """Deadline mode: hard, soft or off."""
-    return_to_start: bool = False
+    return_to_start: bool = field_default(Constraints, "return_to_start")
     """Whether each AGV's finishing time includes the way back to its start."""
-    mu: float = 100.0
+    mu: float = field_default(Constraints, "mu")
     """Penalty factor mu."""
-    a: float = 1.0
+    a: float = field_default(Constraints, "a")
     """Penalty exponent of inequalities."""
-    b: float = 1.0
+    b: float = field_default(Constraints, "b")
     """Penalty exponent of equalities."""
 
 

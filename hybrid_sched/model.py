@@ -10,7 +10,7 @@ back inside ``load_instance``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Literal, overload
 
 Mode = Literal["hard", "soft", "off"]
@@ -172,3 +172,16 @@ class Instance:
     @property
     def num_tasks(self) -> int:
         return len(self.tasks)
+
+
+def field_default(cls: type, name: str):
+    """The default of field ``name`` of dataclass ``cls``: the one definition of every instance default.
+
+    The file models (:mod:`hybrid_sched.schema`) and the generator's settings
+    (:mod:`hybrid_sched.generate`) read their defaults here, so an omitted
+    field means the same value everywhere.
+    """
+    for f in fields(cls):
+        if f.name == name:
+            return f.default
+    raise KeyError(f"{cls.__name__} has no field {name!r}")

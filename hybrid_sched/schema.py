@@ -18,6 +18,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
+from hybrid_sched.model import Agv, Constraints, Objective, Task, field_default
+
 INSTANCE_FORMAT = "hybrid-sched/instance@1"
 SOLUTION_FORMAT = "hybrid-sched/solution@1"
 
@@ -142,48 +144,48 @@ MapModel = Annotated[
 class AgvModel(_Strict):
     id: NonEmptyStr
     start: NonEmptyStr
-    speed: Annotated[float, Field(ge=MIN_SPEED, le=MAX_MAGNITUDE)] = 1.0
-    available_at: NonNeg = 0.0
-    max_distance: Positive | None = None
+    speed: Annotated[float, Field(ge=MIN_SPEED, le=MAX_MAGNITUDE)] = field_default(Agv, "speed")
+    available_at: NonNeg = field_default(Agv, "available_at")
+    max_distance: Positive | None = field_default(Agv, "max_distance")
 
 
 class TaskModel(_Strict):
     id: NonEmptyStr
     pickup: NonEmptyStr
     delivery: NonEmptyStr
-    release: NonNeg = 0.0
-    due: NonNeg | None = None
-    pickup_service: NonNeg = 0.0
-    delivery_service: NonNeg = 0.0
-    weight: Positive = 1.0
+    release: NonNeg = field_default(Task, "release")
+    due: NonNeg | None = field_default(Task, "due")
+    pickup_service: NonNeg = field_default(Task, "pickup_service")
+    delivery_service: NonNeg = field_default(Task, "delivery_service")
+    weight: Positive = field_default(Task, "weight")
 
 
 class TardinessModel(_Strict):
-    alpha: NonNeg = 1.0
-    k: Exponent = 1.0
+    alpha: NonNeg = field_default(Objective, "alpha")
+    k: Exponent = field_default(Objective, "k")
 
 
 class ObjectiveModel(_Strict):
-    makespan: NonNeg = 1.0
-    mean_completion: NonNeg = 0.0
-    distance: NonNeg = 0.0
+    makespan: NonNeg = field_default(Objective, "makespan")
+    mean_completion: NonNeg = field_default(Objective, "mean_completion")
+    distance: NonNeg = field_default(Objective, "distance")
     tardiness: TardinessModel = TardinessModel()
 
 
 class PenaltyModel(_Strict):
-    mu: NonNeg = 100.0
-    a: Exponent = 1.0
-    b: Exponent = 1.0
+    mu: NonNeg = field_default(Constraints, "mu")
+    a: Exponent = field_default(Constraints, "a")
+    b: Exponent = field_default(Constraints, "b")
 
 
 Mode = Literal["hard", "soft", "off"]
 
 
 class ConstraintsModel(_Strict):
-    zeta: Annotated[float, Field(ge=1, le=MAX_MAGNITUDE)] = 1.5
-    balance: Mode = "soft"
-    deadlines: Mode = "soft"
-    return_to_start: bool = False
+    zeta: Annotated[float, Field(ge=1, le=MAX_MAGNITUDE)] = field_default(Constraints, "zeta")
+    balance: Mode = field_default(Constraints, "balance")
+    deadlines: Mode = field_default(Constraints, "deadlines")
+    return_to_start: bool = field_default(Constraints, "return_to_start")
     penalty: PenaltyModel = PenaltyModel()
 
 
