@@ -147,6 +147,15 @@ def base_record(cell: Cell) -> dict[str, Any]:
             "started_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
+PRELOAD = ("hybrid_sched.bench", "hybrid_sched.instance", "hybrid_sched.compiled",
+           "hybrid_sched.evaluator", "hybrid_sched.solution", "scipy.sparse.csgraph", "networkx",
+           "solvers", "solvers.rule", "solvers.brute")
+"""Modules a worker has imported before its cell's clock starts: the process backend's forkserver
+imports them once, a Ray cell's subprocess before it runs the cell, so that neither backend's cells
+pay for them (no solver that starts threads or holds native state at import: those are imported by
+the cell itself)."""
+
+
 def run_cell(cell: Cell, *, workers: int = 1, deterministic: bool = False,
              record: dict[str, Any] | None = None) -> dict[str, Any]:
     """Solve one cell and return its record (raises on solver or input errors).

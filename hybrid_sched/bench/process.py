@@ -21,6 +21,7 @@ from typing import Any
 from hybrid_sched._platform import exit_now
 from hybrid_sched.bench.cells import (
     BACKSTOP_S,
+    PRELOAD,
     Cell,
     cell_in_worker,
     failed_record,
@@ -31,12 +32,6 @@ from hybrid_sched.bench.cells import (
     watchdog_limit_s,
 )
 from hybrid_sched.bench.results import Record
-
-_PRELOAD = ["hybrid_sched.bench", "hybrid_sched.instance", "hybrid_sched.compiled",
-            "hybrid_sched.evaluator", "hybrid_sched.solution", "scipy.sparse.csgraph", "networkx",
-            "solvers", "solvers.rule", "solvers.brute"]
-"""Modules the forkserver imports once, so that a cell does not pay for them (no solver that starts
-threads or holds native state at import: those are imported by the cell itself)."""
 
 
 def _cell_main(cell: Cell, conn, log_path: str, workers: int, deterministic: bool, backstop_s: float) -> None:
@@ -68,7 +63,7 @@ def run_cells(todo: Sequence[Cell], record: Record, *, jobs: int, workers: int, 
     from multiprocessing.connection import wait
 
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(_PRELOAD)
+    ctx.set_forkserver_preload(list(PRELOAD))
     pending = list(reversed(todo))
     running: list[_Running] = []
     try:

@@ -13,13 +13,14 @@ path and the parent's pid; the record is written to the result path with
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import pickle
 import sys
 
 from hybrid_sched._platform import exit_now
-from hybrid_sched.bench.cells import Cell, cell_in_worker
+from hybrid_sched.bench.cells import PRELOAD, Cell, cell_in_worker
 
 PR_SET_PDEATHSIG = 1
 """``prctl`` option of Linux: the signal this process gets when its parent thread ends."""
@@ -45,6 +46,8 @@ def main(spec_path: str) -> None:
     with open(spec_path, encoding="utf-8") as fh:
         spec = json.load(fh)
     die_with_parent(int(spec["parent_pid"]))
+    for module in PRELOAD:  # what a process-backend worker has from its forkserver: not on the cell's clock
+        importlib.import_module(module)
     cell = Cell(**spec["cell"])
     rec = cell_in_worker(cell, spec["log_path"], int(spec["workers"]), bool(spec["deterministic"]),
                          float(spec["backstop_s"]))

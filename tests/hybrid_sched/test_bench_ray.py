@@ -32,9 +32,11 @@ ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "instances" / "tiny"
 INSTANCES = [str(TINY / f"{n}.json") for n in ("tiny-01-wh-t3a1", "tiny-13-graph-t3a1",
                                                  "tiny-23-wh-t2a3-infeasible-balance")]
-GRID = ("--solvers", "rule,brute", "--time-limit", "5", "--jobs", "2", "--no-plots")
-HANG = ("--solvers", "hang,segv", "--time-limit", "1", "--watchdog-grace", "6", "--jobs", "2", "--no-plots")
-"""A hanging cell, killed 1.5 x 1 + 6 = 7.5 s after it started (room for a fresh interpreter's imports),
+GRID = ("--solvers", "rule,brute", "--time-limit", "5", "--watchdog-grace", "45", "--jobs", "2", "--no-plots")
+"""Cells that end by themselves in well under a second of solving; the long grace keeps a cell whose fresh
+interpreter starts slowly (the rest of the suite shares the two cores) from being killed."""
+HANG = ("--solvers", "hang,segv", "--time-limit", "1", "--watchdog-grace", "40", "--jobs", "2", "--no-plots")
+"""A hanging cell, killed 1.5 x 1 + 40 = 41.5 s after it started (room for a fresh interpreter's imports under load),
 and a crashing one."""
 
 HANG_SOLVER = '''
@@ -63,7 +65,7 @@ class Segv:
 
 def _bench(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "hybrid_sched.cli", "bench", *args, "--no-progress"]
-    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
 
 
 def _lines(out: Path) -> list[str]:
@@ -172,8 +174,8 @@ def test_watchdog_cancels_a_hanging_cell(runs):
     assert res.returncode == 1 and "hang" in res.stderr
     (rec,) = [json.loads(ln) for ln in _lines(runs["ray"]) if json.loads(ln)["solver"] == "hang"]
     assert rec["status"] == "timeout"
-    assert rec["error"] == "no result within the watchdog limit of 7.5 s (1.5 x time limit + 6 s); killed"
-    assert rec["wall_s"] >= 7.5
+    assert rec["error"] == "no result within the watchdog limit of 41.5 s (1.5 x time limit + 40 s); killed"
+    assert rec["wall_s"] >= 41.5
     pids = [int(p.name) for p in runs["pids"].iterdir()]
     assert len(pids) == 1, "the hanging solver ran once"
     t_end = time.monotonic() + 3.0
