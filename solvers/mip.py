@@ -8,26 +8,8 @@ enumeration passes :data:`MAX_ROUTE_COLUMNS` routes or
 :data:`ROUTE_ENUMERATION_SHARE` of the time). This module runs the phases,
 keeps the best bound of any phase (each is valid) and decides the status.
 
-Exactness matters because the soft balance term ``max(0, T_max - zeta *
-T_avg)`` rewards a later ``T_avg``: a model that lets AGVs wait would find
-schedules the evaluator does not accept. Subtours through zero-time arcs are
-excluded by Miller-Tucker-Zemlin order variables (along any other arc the
-completion time strictly grows).
-
-Strengthening, none of which cuts off a plan at most as costly as the
-incumbent: the incumbent is the rule plan improved by the project's local search
-(:func:`solvers.local_search.improve`, the ``ls`` solver's search, capped at
-:data:`DESCENT_BATCHES` batches so it ends by itself), put in the symmetry rows' AGV order (:func:`_canonical`) so that
-HiGHS accepts it as a start; since every term of ``F`` is
-non-negative, no term of a plan at most as costly can exceed ``F_inc`` minus
-the lower bounds of the other terms, which caps ``T_max``, every ``C_j``
-(through its tardiness or the mean completion) and the penalty arguments; earliest
-completions are propagated, and arcs that cannot meet the cap or a hard due
-time are fixed to 0; busy-time cuts (``T_a`` at least the AGV's travel and
-service time), parallel-machine capacity cuts on the completions separated
-at the root LP (:meth:`_Model.capacity_cut`), no 2-cycles, and symmetry
-breaking among interchangeable AGVs (same start, speed, availability and
-range: idle ones last, first tasks in increasing order).
+Why the timetable must be exact, and how the arc model is strengthened (incumbent caps, propagated
+earliest completions, busy-time and capacity cuts, symmetry breaking): :mod:`solvers.mip_arc`.
 
 The objective is ``F`` of spec section 4. The linear terms (makespan, mean
 completion, distance, tardiness with ``k = 1``, balance and range penalties
