@@ -60,7 +60,7 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import Evaluation
-from solvers.mip_rows import Power, Rows, add, balance_rows, initial_tangents, interchangeable
+from solvers.mip_rows import Power, Rows, add, balance_rows, initial_tangents, twin_pairs
 
 ARC_TIMINGS = ("bigm", "flow", "both")
 """How arrival and finish times are tied to the arcs: two-sided big-M rows with bounds-derived
@@ -393,10 +393,7 @@ class ArcModel:
         # Symmetry: along each class of interchangeable AGVs (each to the next alike one in instance
         # order), idle ones come last and first tasks ascend.
         self.twins = 0
-        for a in range(m - 1):
-            b = next((b for b in range(a + 1, m) if interchangeable(inst, a, b)), None)
-            if b is None:
-                continue
+        for a, b in twin_pairs(inst, m):
             self.twins += 1
             R.row({self.o[a]: 1.0, self.o[b]: -1.0}, -math.inf, 0.0)
             t = {self.o[b]: -(n + 1.0)}

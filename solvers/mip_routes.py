@@ -25,7 +25,7 @@ import numpy as np
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import HARD_TOLERANCE, Evaluation, serve
 from solvers.mip_arc import ArcModel
-from solvers.mip_rows import Power, Rows, balance_rows, initial_tangents, interchangeable
+from solvers.mip_rows import Power, Rows, balance_rows, initial_tangents, twin_pairs
 
 MAX_ROUTE_COLUMNS = 400_000
 """Default cap of the route enumeration (routes kept; see the module docstring)."""
@@ -126,10 +126,7 @@ class RouteModel:
         balance_rows(R, con.balance, con.zeta, self.Tmax, [self.T[a] for a in range(m)], self.g)
         # Symmetry, as in the arc model: idle ones last, first tasks ascending along each class.
         self.twins = 0
-        for a in range(m - 1):
-            b = next((b for b in range(a + 1, m) if interchangeable(inst, a, b)), None)
-            if b is None:
-                continue
+        for a, b in twin_pairs(inst, m):
             self.twins += 1
             R.row({self.o[a]: 1.0, self.o[b]: -1.0}, -math.inf, 0.0)
             t = {self.o[b]: -(n + 1.0)}

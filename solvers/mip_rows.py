@@ -60,6 +60,16 @@ def balance_rows(rows: Rows, balance: str, zeta: float, t_max: int, t_agv: list[
         rows.row(terms, -math.inf, 0.0)
 
 
+def twin_pairs(inst, m: int) -> list[tuple[int, int]]:
+    """Each AGV with the next interchangeable one in instance order: the pairs the symmetry rows order."""
+    pairs = []
+    for a in range(m - 1):
+        b = next((b for b in range(a + 1, m) if interchangeable(inst, a, b)), None)
+        if b is not None:
+            pairs.append((a, b))
+    return pairs
+
+
 def add(terms: dict[int, float], col: int, val: float) -> None:
     terms[col] = terms.get(col, 0.0) + val
 

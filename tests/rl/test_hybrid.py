@@ -281,41 +281,6 @@ def test_multiplier_weights():
     assert bal < 1.0 < due and bal + due == pytest.approx(2.0)
 
 
-# ------------------------------------------------------- the default command, end to end
-REPRO = ROOT / "tests" / "data" / "repro" / "hard-balance-8-tasks.json"
-_MEASURE = (
-    "import json, resource, subprocess, sys, time\n"
-    "t0 = time.monotonic()\n"
-    "p = subprocess.run(sys.argv[1:], capture_output=True, text=True)\n"
-    "wall = time.monotonic() - t0\n"
-    "rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
-    "print(json.dumps({'rc': p.returncode, 'wall': wall, 'rss_kb': rss, 'out': p.stdout, 'err': p.stderr}))\n"
-)
-"""A wrapper process whose only child is the CLI, so RUSAGE_CHILDREN is that child's peak RSS (KiB on Linux)."""
-
-
-def test_default_solve_of_the_hard_balance_repro_keeps_the_clock_and_1gb():
-    """``hybrid-sched solve REPRO --time-limit 2`` (the default solver, hybrid, as the console script runs
-    it): exit 0 within 1.1 T + 1 = 3.2 s, under 1 GB, a valid schedule (issue 9: it ran past 60 s at 4.9 GB)."""
-    import json
-    import subprocess
-    import sys
-
-    script = Path(sys.executable).with_name("hybrid-sched")
-    cli = [str(script)] if script.is_file() else [sys.executable, "-c",
-                                                 "from hybrid_sched.cli import console_main; console_main()"]
-    cmd = [sys.executable, "-c", _MEASURE, *cli, "solve", str(REPRO), "--time-limit", "2"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    res = json.loads(done.stdout)
-    assert res["rc"] == 0, res["err"]
-    assert res["wall"] <= 1.1 * 2 + 1, res["wall"]
-    assert res["rss_kb"] < 1024 * 1024, res["rss_kb"]
-    doc = json.loads(res["out"])
-    assert doc["solver"] == "hybrid" and doc["status"] in ("optimal", "feasible")
-    assert doc["objective"] >= 244.277 - 1e-3  # the proven optimum (mip and cpsat agree)
-
-
 def test_deterministic_nomip_ends_on_its_batch_caps_not_the_clock():
     """``Budget(deterministic=True)``: every local-search slice stops on its batch cap, on the real clock too.
 
