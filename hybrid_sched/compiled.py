@@ -636,6 +636,30 @@ class CompiledInstance:
         g = getattr(d, "_graph", None)
         return g if g is not None else build_map_graph(self.instance)
 
+    @cached_property
+    def lanes(self) -> dict[tuple[str, str], tuple[float, ...]] | None:
+        """Graph maps: ``(u, v)`` -> the lengths of every edge ``u -> v``, shortest first (conflicts.md section 1).
+
+        A two-way edge is a lane both ways, a one-way edge only from ``from`` to ``to``; an edge from a
+        node to itself is no lane. None on grid and euclidean maps (grids: :meth:`lane_lengths`).
+        """
+        if self.instance.map.kind != "graph":
+            return None
+        out: dict[tuple[str, str], list[float]] = {}
+        for u, v, length in _edge_list(self.instance):
+            if u != v:
+                out.setdefault((u, v), []).append(float(length))
+        return {k: tuple(sorted(v)) for k, v in out.items()}
+
+    def lane_lengths(self, u: str, v: str) -> tuple[float, ...]:
+        """Lengths of the map edges ``u -> v`` (grid: 4-neighbours, length 1), shortest first; () when none."""
+        lanes = self.lanes
+        if lanes is not None:
+            return lanes.get((u, v), ())
+        g = self.map_graph
+        length = None if g is None else g.edge_length(u, v)
+        return () if length is None else (float(length),)
+
     def path(self, source: str, target: str) -> list[str]:
         """A shortest node path from ``source`` to ``target`` (one search with predecessors, cached)."""
         key = (source, target)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 from typing import Literal, overload
 
 Mode = Literal["hard", "soft", "off"]
+ConflictMode = Literal["off", "avoid"]
 TIME_UNIT_SECONDS = {"s": 1.0, "min": 60.0, "h": 3600.0}
 
 
@@ -142,7 +143,12 @@ class Objective:
 
 @dataclass(frozen=True)
 class Constraints:
-    """Balance, deadlines, return to start, and the penalty-degree settings."""
+    """Balance, deadlines, return to start, the penalty-degree settings, and conflicts (conflicts.md section 1).
+
+    ``conflicts`` ``"off"``: AGVs never interact (problem.md); ``"avoid"``: every
+    schedule is a collision-free execution on the map, a node staying blocked
+    for ``clearance`` time units after an AGV has left it.
+    """
 
     zeta: float = 1.5
     balance: Mode = "soft"
@@ -151,6 +157,8 @@ class Constraints:
     mu: float = 100.0
     a: float = 1.0
     b: float = 1.0
+    conflicts: ConflictMode = "off"
+    clearance: float = 1.0
 
 
 @dataclass(frozen=True)
