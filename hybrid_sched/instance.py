@@ -41,6 +41,7 @@ from hybrid_sched.model import (  # noqa: F401  (the domain objects, re-exported
     Node,
     Objective,
     Task,
+    field_default,
 )
 
 _GRID_ID = re.compile(r"^r(0|[1-9][0-9]*)c(0|[1-9][0-9]*)$")
@@ -163,6 +164,9 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
         if why:
             raise _fail(f"agvs[{i}] ({schema.display_id(a.id)}).start: node {a.start!r} {why}", source)
         agvs.append(Agv(a.id, a.start, a.speed, a.available_at, a.max_distance))
+    c = m.constraints
+    if c.conflicts == "avoid":
+        _check_shared_map(mp, m.agvs, source)
 
     tasks = []
     seen = {}
@@ -184,7 +188,7 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
             Task(t.id, t.pickup, t.delivery, t.release, t.due, t.pickup_service, t.delivery_service, t.weight)
         )
 
-    o, c = m.objective, m.constraints
+    o = m.objective
     return Instance(
         name=m.name,
         map=mp,
@@ -192,14 +196,34 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
         tasks=tuple(tasks),
         objective=Objective(o.makespan, o.mean_completion, o.distance, o.tardiness.alpha, o.tardiness.k),
         constraints=Constraints(
-            c.zeta, c.balance, c.deadlines, c.return_to_start, c.penalty.mu, c.penalty.a, c.penalty.b
+            c.zeta, c.balance, c.deadlines, c.return_to_start, c.penalty.mu, c.penalty.a, c.penalty.b,
+            c.conflicts, c.clearance,
         ),
         time_unit=m.time_unit,
     )
 
 
+def _check_shared_map(mp: MapSpec, agvs: list[schema.AgvModel], source: str | None) -> None:
+    """The rules of ``conflicts: "avoid"`` (conflicts.md section 1): lanes to run on, pairwise different starts."""
+    if mp.kind == "euclidean":
+        raise _fail('constraints.conflicts: "avoid" needs a graph or grid map (a euclidean map has no lanes)',
+                    source)
+    first: dict[str, int] = {}
+    for i, a in enumerate(agvs):
+        if a.start in first:
+            j = first[a.start]
+            raise _fail(f"agvs[{i}] ({schema.display_id(a.id)}).start: node {a.start!r} is also the start of "
+                        f"agvs[{j}] ({schema.display_id(agvs[j].id)}); with constraints.conflicts \"avoid\" "
+                        "the starts must be pairwise different", source)
+        first[a.start] = i
+
+
 def instance_to_dict(inst: Instance) -> dict[str, Any]:
-    """The instance as a JSON document of the format, every field explicit."""
+    """The instance as a JSON document of the format, every field explicit.
+
+    ``conflicts`` and ``clearance`` are written when they differ from their defaults (``"off"``, 1), so that
+    the files of instances without conflicts stay as they were before the keys existed.
+    """
     mp = inst.map
     if mp.kind == "grid":
         map_doc: dict[str, Any] = {"grid": list(mp.grid or ())}
@@ -236,8 +260,20 @@ def instance_to_dict(inst: Instance) -> dict[str, Any]:
         "constraints": {
             "zeta": c.zeta, "balance": c.balance, "deadlines": c.deadlines,
             "return_to_start": c.return_to_start, "penalty": {"mu": c.mu, "a": c.a, "b": c.b},
+            **_conflict_keys(c),
         },
     }
+
+
+def _conflict_keys(c: Constraints) -> dict[str, Any]:
+    """``conflicts``/``clearance`` for :func:`instance_to_dict`: both with ``"avoid"``, else what is not default."""
+    out: dict[str, Any] = {}
+    default_clearance = field_default(Constraints, "clearance")
+    if c.conflicts != field_default(Constraints, "conflicts"):
+        out = {"conflicts": c.conflicts, "clearance": c.clearance}
+    elif c.clearance != default_clearance:
+        out = {"clearance": c.clearance}
+    return out
 
 
 def read_instance(path: str | os.PathLike[str], *, deadline: float | None = None) -> Instance:

@@ -187,6 +187,8 @@ class ConstraintsModel(_Strict):
     deadlines: Mode = field_default(Constraints, "deadlines")
     return_to_start: bool = field_default(Constraints, "return_to_start")
     penalty: PenaltyModel = PenaltyModel()
+    conflicts: Literal["off", "avoid"] = field_default(Constraints, "conflicts")
+    clearance: Positive = field_default(Constraints, "clearance")
 
 
 class InstanceModel(_Strict):
@@ -214,6 +216,8 @@ METRIC_NAMES = (
     "objective",
     "throughput_per_hour",
 )
+CONFLICT_METRIC_NAMES = ("conflicts", "execution_delay")
+"""The metrics of conflicts.md section 4, written only when ``constraints.conflicts`` is ``"avoid"``."""
 
 
 class ScheduledTaskModel(_Strict):
@@ -225,16 +229,28 @@ class ScheduledTaskModel(_Strict):
     path: list[NonEmptyStr] | None = None
 
 
+TimedStayModel = Annotated[tuple[NonEmptyStr, float, float | None], Field(strict=False)]
+"""One stay ``[node, arrive, depart]`` of a timed path (depart null: parked); the items stay strict."""
+
+
 class RouteModel(_Strict):
     agv: NonEmptyStr
     tasks: list[ScheduledTaskModel]
+    timed_path: list[TimedStayModel] | None = None
 
 
 class ViolationModel(_Strict):
-    constraint: Literal["balance", "deadline", "range", "assignment", "timetable"]
+    constraint: Literal["balance", "deadline", "range", "assignment", "timetable", "conflict", "timed_path"]
     amount: float
     task: NonEmptyStr | None = None
     agv: NonEmptyStr | None = None
+    kind: Literal["node", "head-on", "overtaking"] | None = None
+    agvs: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)] | None = None
+    node: NonEmptyStr | None = None
+    edge: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)] | None = None
+    times: Annotated[list[Annotated[list[float | None], Field(min_length=2, max_length=2)]],
+                     Field(min_length=2, max_length=2)] | None = None
+    detail: str | None = None
 
 
 class MetricsModel(_Strict):
@@ -248,6 +264,8 @@ class MetricsModel(_Strict):
     penalty: float
     objective: float
     throughput_per_hour: float | None
+    conflicts: Annotated[int, Field(ge=0)] | None = None
+    execution_delay: float | None = None
 
 
 class SolutionModel(_Strict):
