@@ -1,4 +1,6 @@
-"""Two bench output folders compared up to timing: ``python -m hybrid_sched.bench.compare A B``.
+"""Bench output folders compared: up to timing (``A B``), or one candidate solver against the others.
+
+``python -m hybrid_sched.bench.compare A B``
 
 The same sweep run twice (two backends, or an interrupted-then-resumed run
 and an uninterrupted one) of deterministic solvers gives the same cells and
@@ -7,6 +9,19 @@ which fields those are and lists every other difference: the set of cell
 keys, each record field by field, and ``summary.csv``, ``pairwise.csv`` and
 ``instances.csv`` row by row. Exit 0 when there is none, 1 otherwise. The
 top level imports only the standard library.
+
+``python -m hybrid_sched.bench.compare --candidate NAME DIR... [--reference CSV]...``
+reads the records of every ``DIR/results.jsonl`` and writes a markdown table
+of :func:`hybrid_sched.bench.summary.candidate_comparison`: per suite, time
+limit and other solver, the candidate's wins, ties and losses, its win share,
+the geometric mean of its objective ratios and the Wilcoxon p-value
+(definitions: the docstring of :mod:`hybrid_sched.bench.summary`).
+``--reference`` tables give proven optima
+(:func:`hybrid_sched.references.read_reference_table`) and lower bounds (their
+``lower_bound`` or ``bound`` column). The ``meets`` column says whether the
+row reaches ``--max-ratio`` (default 0.97), ``--min-win-share`` (0.8) and
+``p < --alpha`` (0.05); with ``--check`` the exit code is 1 when a row does
+not. Bad input: one line, exit 2.
 """
 
 from __future__ import annotations
@@ -76,13 +91,143 @@ def differences(a: str | Path, b: str | Path) -> list[str]:
     return out
 
 
+LOWER_BOUND_COLUMNS = ("lower_bound", "bound", "solver_bound")
+"""Columns a ``--reference`` table may give a proven lower bound in (the first present is read)."""
+
+
+def read_lower_bounds(path: str | Path) -> dict[str, float]:
+    """Instance -> proven lower bound of a table (empty when it has none of :data:`LOWER_BOUND_COLUMNS`).
+
+    Raises
+    ------
+    InputError
+        When the file cannot be read or a bound is not a finite number (naming the row and the column).
+    """
+    import math
+
+    from hybrid_sched.errors import InputError
+
+    source = str(path)
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            reader = csv.DictReader([ln for ln in fh if not ln.startswith("#")])
+            rows = list(reader)
+            fields = [(f or "").strip() for f in (reader.fieldnames or [])]
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", source) from None
+    except (csv.Error, UnicodeDecodeError) as exc:
+        raise InputError(f"bad CSV: {exc}", source) from None
+    col = next((c for c in LOWER_BOUND_COLUMNS if c in fields), None)
+    out: dict[str, float] = {}
+    if col is None:
+        return out
+    for n, raw in enumerate(rows, 2):
+        row = {(k or "").strip(): v for k, v in raw.items()}
+        text = (row.get(col) or "").strip()
+        if text.lower() in ("", "none", "null", "n/a", "na", "-"):
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            raise InputError(f"row {n}, {col}: expected a number, got {text!r}", source) from None
+        if not math.isfinite(value):
+            raise InputError(f"row {n}, {col}: must be finite, got {text!r}", source)
+        out[(row.get("instance") or "").strip()] = value
+    return out
+
+
+def meets(row: dict[str, Any], max_ratio: float, min_win_share: float, alpha: float) -> str:
+    """``yes`` when the row reaches all three targets, else ``no`` and the ones it misses (ratio, wins, p)."""
+    missed = []
+    if row["geomean_ratio"] is None or row["geomean_ratio"] > max_ratio:
+        missed.append("ratio")
+    if row["win_share"] is None or row["win_share"] < min_win_share:
+        missed.append("wins")
+    if row["wilcoxon_p"] is None or row["wilcoxon_p"] >= alpha:
+        missed.append("p")
+    return "yes" if not missed else "no (" + ", ".join(missed) + ")"
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def candidate_markdown(rows: Sequence[dict[str, Any]], max_ratio: float, min_win_share: float, alpha: float,
+                       sources: Sequence[str]) -> str:
+    """The markdown table of candidate-comparison rows, with a ``meets`` column for the three targets."""
+    from hybrid_sched.bench.summary import VERSUS_COLUMNS
+
+    cols = VERSUS_COLUMNS + ("meets",)
+    lines = [f"Candidate comparison of {', '.join(f'`{s}`' for s in sources)} (definitions: "
+             f"`hybrid_sched/bench/summary.py`). `meets`: geomean_ratio <= {max_ratio:g}, "
+             f"win_share >= {min_win_share:g} and wilcoxon_p < {alpha:g}.", "",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = [_cell(r[c]) for c in VERSUS_COLUMNS] + [meets(r, max_ratio, min_win_share, alpha)]
+        lines.append("| " + " | ".join(cells) + " |")
+    if not rows:
+        lines.append("(no other solver shares a suite and time limit with the candidate)")
+    return "\n".join(lines) + "\n"
+
+
+def _candidate_main(args) -> int:
+    from hybrid_sched.bench.summary import candidate_comparison, merge_references, read_reference
+    from hybrid_sched.errors import InputError, error_line
+
+    try:
+        records: dict[str, dict[str, Any]] = {}
+        for d in args.dirs:
+            path = Path(d) / RESULTS_FILE
+            if not path.is_file():
+                raise InputError(f"no {RESULTS_FILE} in this folder", d)
+            for rec in read_results(path):
+                if rec["key"] in records:
+                    raise InputError(f"cell {rec['key']} is also in another folder given", d)
+                records[rec["key"]] = rec
+        if not any(r["solver"] == args.candidate for r in records.values()):
+            raise InputError(f"--candidate: no record of solver {args.candidate!r}", args.dirs[0])
+        reference = merge_references(read_reference(p) for p in args.reference)
+        bounds: dict[str, float] = {}
+        for p in args.reference:
+            for name, b in read_lower_bounds(p).items():
+                bounds[name] = max(b, bounds.get(name, b))
+    except InputError as exc:
+        print(error_line(exc.message, exc.source), file=sys.stderr)
+        return 2
+    rows = candidate_comparison(list(records.values()), args.candidate, reference, bounds)
+    text = candidate_markdown(rows, args.max_ratio, args.min_win_share, args.alpha, args.dirs)
+    if args.out:
+        Path(args.out).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+    missed = [r for r in rows if meets(r, args.max_ratio, args.min_win_share, args.alpha) != "yes"]
+    return 1 if args.check and (missed or not rows) else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m hybrid_sched.bench.compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("a", help="a bench output folder (results.jsonl, summary.csv, ...)")
-    p.add_argument("b", help="the other one")
+    p.add_argument("dirs", nargs="+", metavar="DIR",
+                   help="bench output folders: two to compare up to timing, or one or more with --candidate")
+    p.add_argument("--candidate", metavar="SOLVER", help="compare this solver against every other one")
+    p.add_argument("--reference", action="append", default=[], metavar="CSV",
+                   help="a table of proven optima and lower bounds (repeatable; with --candidate)")
+    p.add_argument("--max-ratio", type=float, default=0.97, help="target geometric-mean ratio (default 0.97)")
+    p.add_argument("--min-win-share", type=float, default=0.8, help="target share of wins (default 0.8)")
+    p.add_argument("--alpha", type=float, default=0.05, help="the Wilcoxon p-value must be below it (default 0.05)")
+    p.add_argument("--out", metavar="FILE.md", help="write the markdown table here instead of stdout")
+    p.add_argument("--check", action="store_true", help="exit 1 when a row misses a target")
     args = p.parse_args(argv)
+    if args.candidate is not None:
+        return _candidate_main(args)
+    if len(args.dirs) != 2:
+        p.error("give two folders, or --candidate SOLVER and one or more")
+    args.a, args.b = args.dirs
     found = differences(args.a, args.b)
     cells = len(read_results(Path(args.a) / RESULTS_FILE))
     for line in found:

@@ -24,6 +24,26 @@ invocation's command line is appended to ``OUT/commands.txt``. Definitions:
   wins/losses/ties (relative tolerance 1e-9) and enter a paired Wilcoxon
   signed-rank test (``scipy.stats.wilcoxon``; ``n/a`` when every pair ties or
   fewer than two pairs differ).
+- a *candidate comparison* (:func:`candidate_comparison`, printed by
+  ``python -m hybrid_sched.bench.compare --candidate NAME DIR``) sets one
+  solver against each other one on the same suite and time limit, over the
+  instances both were run on. A solver's value on an instance is its mean
+  objective over its seeds, and only when every one of its seeds there has a
+  valid schedule (else it has none there). An instance is a *win* of the
+  candidate when its value is below the other's (relative tolerance 1e-9),
+  when both values reach the instance's proven optimum (a reference optimum,
+  a record with status ``optimal``, a best known value that a proven bound
+  reaches) or, without a proven optimum, the best proven lower bound (of the
+  records and of a reference table's ``lower_bound``), or when only the candidate has a
+  value; a *loss* when the other's value is lower or only the other has one;
+  else a tie (equal values short of a proven optimum, or neither has one).
+  ``win_share`` = wins / instances. ``geomean_ratio`` = ``exp(mean log(c / o))``
+  over the instances where both have a positive value and not both reach the
+  optimum (``ratio_n`` of them); the both-optimal instances are wins left
+  out of the mean. ``wilcoxon_p``: the two-sided Wilcoxon signed-rank test of
+  those log ratios (``scipy.stats.wilcoxon``, zero differences dropped,
+  exact distribution up to 50 non-zero pairs without ties; ``n/a`` with
+  fewer than two non-zero log ratios).
 
 Timing columns (``mean_runtime_s``, ``mean_wall_s``) are the only ones that
 differ between an interrupted-then-resumed sweep and an uninterrupted one of
@@ -147,6 +167,116 @@ def _wilcoxon(a: Sequence[float], b: Sequence[float]) -> float | None:
     except ValueError:
         return None
     return p if math.isfinite(p) else None
+
+
+VERSUS_COLUMNS = ("suite", "time_limit_s", "candidate", "other", "instances", "wins", "ties", "losses",
+                  "both_optimal", "only_candidate", "only_other", "neither", "win_share", "ratio_n",
+                  "geomean_ratio", "wilcoxon_p")
+"""Columns of :func:`candidate_comparison` rows."""
+
+
+def _strict_means(records: Sequence[dict]) -> dict[tuple, dict[str, float | None]]:
+    """(suite, T, solver) -> instance -> mean objective over the seeds, None unless every seed has a schedule."""
+    acc: dict[tuple, dict[str, list[float | None]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        ok = r["status"] in VALID_STATUSES and r["objective"] is not None
+        acc[(r["suite"], float(r["time_limit_s"]), r["solver"])][r["instance"]].append(r["objective"] if ok else None)
+    return {k: {i: (None if any(x is None for x in v) else math.fsum(v) / len(v)) for i, v in d.items()}
+            for k, d in acc.items()}
+
+
+def _reaches(value: float, target: float | None) -> bool:
+    return target is not None and value <= target + TIE_TOLERANCE * max(1.0, abs(target))
+
+
+def _signed_rank_p(logs: Sequence[float]) -> float | None:
+    """Two-sided Wilcoxon signed-rank p-value of ``logs`` (zeros dropped); None with < 2 non-zero values."""
+    nonzero = [x for x in logs if abs(x) > TIE_TOLERANCE]
+    if len(nonzero) < 2:
+        return None
+    from scipy.stats import wilcoxon
+
+    p = float(wilcoxon(nonzero, zero_method="wilcox", alternative="two-sided").pvalue)
+    return p if math.isfinite(p) else None
+
+
+def compare_values(cand: dict[str, float | None], other: dict[str, float | None],
+                   optimum: dict[str, float | None]) -> dict[str, Any]:
+    """The candidate-comparison statistics of two solvers' per-instance values (module docstring).
+
+    Parameters
+    ----------
+    cand, other
+        Instance -> value (None: no valid schedule there); the instances
+        compared are those of both mappings.
+    optimum
+        Instance -> proven optimal objective, or else the best proven lower
+        bound (missing or None: neither known). Both values reaching it makes
+        the instance a both-optimal win.
+
+    Returns
+    -------
+    dict
+        The counts, ``win_share``, ``ratio_n``, ``geomean_ratio`` and
+        ``wilcoxon_p`` (None where undefined).
+    """
+    names = sorted(set(cand) & set(other))
+    out = {"instances": len(names), "wins": 0, "ties": 0, "losses": 0, "both_optimal": 0, "only_candidate": 0,
+           "only_other": 0, "neither": 0}
+    logs: list[float] = []
+    for name in names:
+        c, o = cand[name], other[name]
+        if c is None or o is None:
+            kind = "neither" if c is None and o is None else ("only_other" if c is None else "only_candidate")
+            out[kind] += 1
+            out[{"neither": "ties", "only_other": "losses", "only_candidate": "wins"}[kind]] += 1
+            continue
+        opt = optimum.get(name)
+        if _reaches(c, opt) and _reaches(o, opt):
+            out["both_optimal"] += 1
+            out["wins"] += 1
+            continue
+        tol = TIE_TOLERANCE * max(1.0, abs(c), abs(o))
+        out["wins" if c < o - tol else "losses" if o < c - tol else "ties"] += 1
+        if c > 0 and o > 0:
+            logs.append(math.log(c / o))
+    out["win_share"] = out["wins"] / len(names) if names else None
+    out["ratio_n"] = len(logs)
+    out["geomean_ratio"] = math.exp(math.fsum(logs) / len(logs)) if logs else None
+    out["wilcoxon_p"] = _signed_rank_p(logs)
+    return out
+
+
+def candidate_comparison(records: Sequence[dict], candidate: str, reference: dict[str, Reference] | None = None,
+                         lower_bounds: dict[str, float] | None = None) -> list[dict[str, Any]]:
+    """One row per (suite, time limit, other solver): the candidate against it (module docstring).
+
+    A pure function of the records and the tables. Only (suite, time limit)
+    pairs where the candidate has records give rows; columns
+    :data:`VERSUS_COLUMNS`. The value both must reach to count as optimal is
+    the instance's proven optimum, else its best lower bound: the largest
+    ``bound`` of its records and of ``lower_bounds`` (instance name or file
+    name -> a proven bound).
+    """
+    refs = instance_references(records, reference)
+    means = _strict_means(records)
+    lower_bounds = lower_bounds or {}
+    best_bound: dict[tuple[str, str], float] = {}
+    for r in records:
+        key = (r["suite"], r["instance"])
+        found = [b for b in (r.get("bound"), lower_bounds.get(r["instance"]),
+                             lower_bounds.get(r.get("instance_file", ""))) if b is not None]
+        if found:
+            best_bound[key] = max(found + ([best_bound[key]] if key in best_bound else []))
+    rows = []
+    for suite, t, solver in sorted(means):
+        if solver == candidate or (suite, t, candidate) not in means:
+            continue
+        optimum = {name: (ref.optimal if ref.optimal is not None else best_bound.get((s, name)))
+                   for (s, name), ref in refs.items() if s == suite}
+        stats = compare_values(means[(suite, t, candidate)], means[(suite, t, solver)], optimum)
+        rows.append({"suite": suite, "time_limit_s": t, "candidate": candidate, "other": solver, **stats})
+    return rows
 
 
 def summarize(records: Sequence[dict], reference: dict[str, Reference] | None = None) -> dict[str, Any]:
