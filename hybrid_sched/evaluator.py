@@ -16,10 +16,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
+
+if TYPE_CHECKING:
+    from hybrid_sched.timed import Conflict, Execution
 
 Routes = tuple[tuple[int, ...], ...]
 
@@ -33,17 +37,41 @@ class Violation:
 
     ``constraint`` is ``balance`` (amount ``T_max - zeta * T_avg``),
     ``deadline`` (amount: the task's tardiness), ``assignment`` (amount 1 per
-    unserved task) or ``timetable`` (a reported time differs from the earliest
-    timetable; amount: the difference).
+    unserved task), ``timetable`` (a reported time differs from the earliest
+    timetable; amount: the difference), ``conflict`` (conflicts.md section 3,
+    amount 1 per conflict: ``kind``, both AGVs in ``agvs``, the ``node`` or
+    ``edge`` and each AGV's interval in ``times``; ``agv`` is the first AGV) or
+    ``timed_path`` (a rule of conflicts.md section 2 broken, amount 1, said in
+    ``detail``).
     """
 
     constraint: str
     amount: float
     task: str | None = None
     agv: str | None = None
+    kind: str | None = None
+    agvs: tuple[str, str] | None = None
+    node: str | None = None
+    edge: tuple[str, str] | None = None
+    times: tuple[tuple[float, float | None], tuple[float, float | None]] | None = None
+    detail: str | None = None
 
     def to_dict(self) -> dict:
-        return {"constraint": self.constraint, "amount": self.amount, "task": self.task, "agv": self.agv}
+        out: dict[str, Any] = {"constraint": self.constraint, "amount": self.amount, "task": self.task,
+                               "agv": self.agv}
+        if self.constraint == "conflict":
+            out.update(kind=self.kind, agvs=list(self.agvs or ()), node=self.node,
+                       edge=None if self.edge is None else list(self.edge),
+                       times=[list(t) for t in self.times or ()])
+        elif self.constraint == "timed_path":
+            out["detail"] = self.detail
+        return out
+
+    @classmethod
+    def of_conflict(cls, c: Conflict) -> Violation:
+        """The violation of constraint ``conflict`` that reports ``c``."""
+        return cls("conflict", 1.0, agv=c.agvs[0], kind=c.kind, agvs=c.agvs, node=c.node, edge=c.edge,
+                   times=c.times)
 
 
 @dataclass(frozen=True)
@@ -65,7 +93,13 @@ class Evaluation:
     tardiness
         Per task (0 for unserved tasks or tasks without a due time).
     violations
-        Broken hard constraints and unserved tasks.
+        Broken hard constraints and unserved tasks (with ``conflicts: "avoid"`` also
+        conflicts and broken timed-path rules).
+    execution
+        The execution the figures come from (:func:`evaluate_executed`), None for the
+        earliest timetable (:func:`evaluate`).
+    conflicts
+        The conflicts of ``execution`` (conflicts.md section 3).
     """
 
     routes: Routes
@@ -78,6 +112,8 @@ class Evaluation:
     tardiness: np.ndarray
     metrics: dict[str, float | None]
     violations: tuple[Violation, ...]
+    execution: Execution | None = None
+    conflicts: tuple[Conflict, ...] = ()
 
     @property
     def objective(self) -> float:
@@ -198,7 +234,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     """
     plan = _check_routes(ci, routes)
     inst = ci.instance
-    obj, con = inst.objective, inst.constraints
+    con = inst.constraints
     n, m = ci.num_tasks, ci.num_agvs
 
     nan = math.nan
@@ -225,6 +261,20 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
         finish[a] = t
         agv_dist[a] = travelled
 
+    return _figures(ci, plan, ps, pe, ds, cp, finish, agv_dist)
+
+
+def _figures(ci: CompiledInstance, plan: Routes, ps: list, pe: list, ds: list, cp: list, finish: list,
+             agv_dist: list, earliest: Evaluation | None = None) -> Evaluation:
+    """Every figure of spec section 4 from the task times, ``T_a`` and the distance per AGV.
+
+    With ``earliest`` (an executed plan, conflicts.md section 4) the balance terms
+    (``balance_ratio``, the soft balance term of P, hard balance) are those of the
+    earliest timetable of the same orders; without it they come from ``finish``.
+    """
+    inst = ci.instance
+    obj, con = inst.objective, inst.constraints
+    n, m = ci.num_tasks, ci.num_agvs
     completion = np.array(cp)
     served = ~np.isnan(completion)
     num_served = int(served.sum())
@@ -233,6 +283,11 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     t_avg = t_sum / m
     # T_max / T_avg, as T_max * m / sum(T_a): T_avg itself can underflow to 0 for subnormal times.
     balance_ratio = t_max * m / t_sum if t_sum > 0 else 1.0
+    bal_max, bal_avg = t_max, t_avg
+    if earliest is not None:  # the balance of how the work is split, never of the waiting
+        balance_ratio = earliest.metrics["balance_ratio"]
+        bal_max = float(earliest.metrics["makespan"])  # type: ignore[arg-type]
+        bal_avg = float(earliest.metrics["mean_agv_completion"])  # type: ignore[arg-type]
     mean_completion = float(completion[served].mean()) if num_served else 0.0
 
     due = ci.due
@@ -248,7 +303,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
 
     # Penalty degree P (spec section 4): inequalities max(0, g)^a, equalities |h|^b.
     penalty = 0.0
-    g_balance = balance_gap(t_max, t_avg, con.zeta)
+    g_balance = balance_gap(bal_max, bal_avg, con.zeta)
     if con.balance == "soft" and g_balance > 0:
         penalty += g_balance**con.a
     for a in range(m):
@@ -276,7 +331,7 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
         throughput = None
 
     violations: list[Violation] = []
-    if con.balance == "hard" and g_balance > HARD_TOLERANCE * max(1.0, t_max):
+    if con.balance == "hard" and g_balance > HARD_TOLERANCE * max(1.0, bal_max):
         violations.append(Violation("balance", float(g_balance)))
     if con.deadlines == "hard":
         for j in range(n):
@@ -302,6 +357,89 @@ def evaluate(ci: CompiledInstance, routes: Sequence[Sequence[int]]) -> Evaluatio
     for arr in arrays:
         arr.setflags(write=False)
     return Evaluation(plan, *arrays, metrics=metrics, violations=tuple(violations))
+
+
+def evaluate_executed(ci: CompiledInstance, routes: Sequence[Sequence[int]], execution: Execution) -> Evaluation:
+    """Every figure of an executed plan (conflicts.md section 4), its conflicts and broken timed-path rules.
+
+    Task times come from ``execution.task_times``, the distance from every edge
+    run of the timed paths (parking moves included), ``T_a`` from the executed
+    times (the completion of the AGV's last task; with ``return_to_start`` the
+    arrival of its last stay, where it parks at its start; ``available_at`` for
+    an AGV without tasks), and the balance from the earliest timetable of the
+    same orders (:func:`evaluate`). Two more metrics: ``conflicts`` and
+    ``execution_delay`` (the executed minus the earliest completions, summed).
+
+    Parameters
+    ----------
+    ci
+        The compiled instance (a graph or grid map).
+    routes
+        ``routes[a]``: task indices of AGV ``a`` in service order.
+    execution
+        The timed paths and executed task times (:mod:`hybrid_sched.timed`).
+
+    Returns
+    -------
+    Evaluation
+        With ``execution`` and ``conflicts`` set; a conflict is a violation of
+        constraint ``conflict``, a broken rule of section 2 one of ``timed_path``.
+    """
+    from hybrid_sched.timed import find_conflicts, path_problems_by_agv
+
+    earliest = evaluate(ci, routes)
+    plan = earliest.routes
+    inst = ci.instance
+    n, m = ci.num_tasks, ci.num_agvs
+    nan = math.nan
+    ps, pe, ds, cp = [nan] * n, [nan] * n, [nan] * n, [nan] * n
+    for j in (j for r in plan for j in r):
+        tt = execution.task_times.get(j)
+        if tt is None:  # a broken rule (reported below); the figures keep the earliest times
+            ps[j], pe[j], ds[j], cp[j] = (float(x[j]) for x in (earliest.pickup_start, earliest.pickup_end,
+                                                                 earliest.delivery_start, earliest.completion))
+        else:
+            ps[j], pe[j], ds[j], cp[j] = tt.pickup_start, tt.pickup_end, tt.delivery_start, tt.completion
+    finish = [0.0] * m
+    agv_dist = [0.0] * m
+    paths = execution.paths
+    for a, route in enumerate(plan):
+        agv = inst.agvs[a]
+        path = paths[a] if a < len(paths) else []
+        agv_dist[a] = _path_distance(ci, agv.speed, path)
+        if not route:
+            finish[a] = agv.available_at
+        elif inst.constraints.return_to_start and path:
+            finish[a] = max(float(path[-1].arrive), cp[route[-1]])
+        else:
+            finish[a] = cp[route[-1]]
+    ev = _figures(ci, plan, ps, pe, ds, cp, finish, agv_dist, earliest)
+    conflicts = tuple(find_conflicts(ci, paths)) if len(paths) == m else ()
+    problems = path_problems_by_agv(ci, plan, execution)
+    violations = list(ev.violations)
+    violations += [Violation.of_conflict(c) for c in conflicts]
+    violations += [Violation("timed_path", 1.0, agv=inst.agvs[a].id if a is not None else None, detail=msg)
+                   for a, msg in problems]
+    served = ~np.isnan(ev.completion)
+    delay = float(np.sum(ev.completion[served] - earliest.completion[served]))
+    metrics = dict(ev.metrics)
+    metrics["conflicts"] = len(conflicts)
+    metrics["execution_delay"] = delay
+    return Evaluation(plan, ev.pickup_start, ev.pickup_end, ev.delivery_start, ev.completion, ev.agv_finish,
+                      ev.agv_distance, ev.tardiness, metrics, tuple(violations), execution, conflicts)
+
+
+def _path_distance(ci: CompiledInstance, speed: float, path) -> float:
+    """Length of every edge run of a timed path (of parallel edges, the one whose time fits)."""
+    total = 0.0
+    for s, nxt in zip(path, path[1:]):
+        if s.depart is None or s.node == nxt.node:
+            continue
+        lengths = ci.lane_lengths(s.node, nxt.node)
+        if lengths:
+            run = (nxt.arrive - s.depart) * speed
+            total += min(lengths, key=lambda x: abs(x - run))
+    return total
 
 
 # -- how plans rank ---------------------------------------------------------------------

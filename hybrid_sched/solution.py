@@ -18,7 +18,8 @@ from pydantic import ValidationError
 from hybrid_sched import schema
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.errors import InvalidSolutionError, SolverBugError
-from hybrid_sched.evaluator import Evaluation, Violation, evaluate
+from hybrid_sched.evaluator import Evaluation, Violation, evaluate, evaluate_executed
+from hybrid_sched.timed import Execution, Stay, TaskTimes
 
 Status = Literal["optimal", "feasible", "infeasible", "unknown"]
 STATUSES: tuple[str, ...] = ("optimal", "feasible", "infeasible", "unknown")
@@ -82,6 +83,8 @@ def build_solution(
     runtime_s: float = 0.0,
     seed: int = 0,
     stats: dict[str, Any] | None = None,
+    execution: Execution | None = None,
+    deadline: float | None = None,
 ) -> Solution:
     """Evaluate a solver's plan and label it honestly: the one place that decides the status.
 
@@ -106,6 +109,15 @@ def build_solution(
         A proven lower bound on the optimal objective, or None. An
         ``optimal`` claim's bound must be within :data:`OPTIMALITY_GAP` of
         the objective (None: the objective itself).
+    execution, deadline
+        Only with ``constraints.conflicts: "avoid"`` (conflicts.md): the executed
+        plan, or None to have :func:`hybrid_sched.execute.execute` make one from
+        ``routes`` (by ``deadline``, a ``time.monotonic()`` value). The claim is
+        checked against the earliest timetable (a solver's proof is about the
+        conflict-free plan), the figures come from the execution: a claimed
+        ``optimal`` stays so only when the executed objective is within the gap
+        of the bound (else ``feasible`` with the bound); a conflict or a broken
+        timed-path rule makes the plan ``unknown`` with its violations.
 
     Raises
     ------
@@ -118,6 +130,18 @@ def build_solution(
     if status is not NO_PROOF and status not in STATUSES:
         raise ValueError(f"solver {solver!r}: unknown status {status!r}")
     stats = dict(stats or {})
+    if routes is not None and ci.instance.constraints.conflicts == "avoid":
+        return _build_executed(ci, solver, routes, status, bound=bound, runtime_s=runtime_s, seed=seed,
+                               stats=stats, execution=execution, deadline=deadline)
+    if execution is not None:
+        raise ValueError(f"solver {solver!r}: an execution was given but constraints.conflicts is 'off'")
+    status, ev, bound = _checked_claim(ci, solver, routes, status, bound)
+    return Solution(ci.instance.name, solver, status, ev, bound, float(runtime_s), int(seed), stats)  # type: ignore[arg-type]
+
+
+def _checked_claim(ci: CompiledInstance, solver: str, routes: Sequence[Sequence[int]] | None, status: str | None,
+                   bound: float | None) -> tuple[str, Evaluation | None, float | None]:
+    """The status, earliest-timetable evaluation and bound of a solver's claim; raises on a contradiction."""
     ev = None if routes is None else evaluate(ci, routes)
     if status is NO_PROOF:
         status = "feasible" if ev is not None and ev.is_valid else "unknown"
@@ -143,7 +167,37 @@ def build_solution(
     if status == "optimal" and not _within_gap(ev.objective, bound):  # type: ignore[union-attr]
         raise SolverBugError(f"solver {solver!r} claimed 'optimal' with bound {bound} below its objective "
                              f"{ev.objective} by more than the gap {OPTIMALITY_GAP:g}")  # type: ignore[union-attr]
-    return Solution(ci.instance.name, solver, status, ev, bound, float(runtime_s), int(seed), stats)  # type: ignore[arg-type]
+    return status, ev, bound
+
+
+def _build_executed(ci: CompiledInstance, solver: str, routes: Sequence[Sequence[int]], status: str | None, *,
+                    bound: float | None, runtime_s: float, seed: int, stats: dict[str, Any],
+                    execution: Execution | None, deadline: float | None) -> Solution:
+    """:func:`build_solution` with ``conflicts: "avoid"``: the claim checked on the earliest timetable, executed."""
+    claimed, _, bound = _checked_claim(ci, solver, routes, status, bound)
+    given = execution is not None
+    if execution is None:
+        from hybrid_sched.execute import execute  # the executor loads only for conflict-aware instances
+
+        execution = execute(ci, routes, deadline=deadline, seed=seed)
+    ev = evaluate_executed(ci, routes, execution)
+    if claimed == "infeasible":
+        final = "infeasible"
+    elif not ev.is_valid:
+        if given and status == "feasible":
+            v = ev.violations[0]
+            raise SolverBugError(f"solver {solver!r} claimed 'feasible' for its execution but the evaluator finds "
+                                 f"a broken constraint: {v.constraint}" + (f" ({v.detail})" if v.detail else ""))
+        final = "unknown"
+    elif claimed == "optimal" and _within_gap(ev.objective, bound):
+        final = "optimal"
+    elif claimed == "unknown":  # an older caller's explicit 'unknown' stands, as without conflicts
+        final = "unknown"
+    else:
+        final = "feasible"
+    if execution.stats:
+        stats["execution"] = dict(execution.stats)
+    return Solution(ci.instance.name, solver, final, ev, bound, float(runtime_s), int(seed), stats)  # type: ignore[arg-type]
 
 
 def _within_gap(objective: float, bound: float | None) -> bool:
@@ -159,6 +213,10 @@ def solution_to_dict(
     Node paths (optional in the format) are computed with A*; when
     ``deadline`` (a ``time.monotonic()`` value) passes while they are being
     computed, every path is left out and ``stats.paths_omitted`` says why.
+    An executed plan (``conflicts: "avoid"``) carries each AGV's
+    ``timed_path`` instead of per-task paths (conflicts.md section 2 lets
+    them be left out; an executed leg need not be a shortest path, which a
+    per-task ``path`` must be).
     """
     import time
 
@@ -166,6 +224,8 @@ def solution_to_dict(
     inst = ci.instance
     routes = []
     ev = sol.evaluation
+    if ev is not None and ev.execution is not None:
+        paths = False
     for a, agv in enumerate(inst.agvs):
         tasks = []
         if ev is not None:
@@ -186,7 +246,11 @@ def solution_to_dict(
                         entry["path"] = ci.leg_path(pos, t.pickup, t.delivery)
                 pos = t.delivery
                 tasks.append(entry)
-        routes.append({"agv": agv.id, "tasks": tasks})
+        route: dict[str, Any] = {"agv": agv.id, "tasks": tasks}
+        if ev is not None and ev.execution is not None:
+            route["timed_path"] = [[st.node, float(st.arrive), None if st.depart is None else float(st.depart)]
+                                   for st in ev.execution.paths[a]]
+        routes.append(route)
     if ev is None:
         unassigned = [t.id for t in inst.tasks]
     else:
@@ -288,17 +352,20 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
             raise InvalidSolutionError(f"unassigned[{ui}]: unknown task {tid!r}", source)
         if tid in seen:
             raise InvalidSolutionError(f"unassigned[{ui}]: task {tid!r} is also served by {seen[tid]!r}", source)
-    ev = evaluate(ci, orders)
     problems: list[str] = []
     extra: list[Violation] = []
+    execution = _file_execution(ci, m, orders, task_index, problems, extra)
+    ev = evaluate(ci, orders) if execution is None else evaluate_executed(ci, orders, execution)
     tol = TIMETABLE_TOLERANCE
     for ri, r in enumerate(m.routes):
         pos = inst.agvs[ri].start
         for ti, st in enumerate(r.tasks):
             j = task_index[st.task]
             t = inst.tasks[j]
-            for name, want in (("pickup_start", ev.pickup_start[j]), ("pickup_end", ev.pickup_end[j]),
-                               ("delivery_start", ev.delivery_start[j]), ("completion", ev.completion[j])):
+            earliest = (("pickup_start", ev.pickup_start[j]), ("pickup_end", ev.pickup_end[j]),
+                        ("delivery_start", ev.delivery_start[j]), ("completion", ev.completion[j]))
+            # an executed plan's times are checked against its stays (ev.violations), not the earliest timetable
+            for name, want in earliest if execution is None else ():
                 got = getattr(st, name)
                 if not _close(got, float(want), tol):
                     problems.append(
@@ -318,10 +385,14 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
         if served:
             problems.append("metrics: missing (null) although the solution has routes")
     else:
-        for name in schema.METRIC_NAMES:
+        for name in schema.METRIC_NAMES + (schema.CONFLICT_METRIC_NAMES if execution is not None else ()):
             got, want = getattr(m.metrics, name), ev.metrics[name]
             if not _close(got, want, tol):
                 problems.append(f"metrics.{name}: reported {got} but the evaluator computes {want}")
+        if inst.constraints.conflicts == "off":
+            for name in schema.CONFLICT_METRIC_NAMES:
+                if getattr(m.metrics, name) is not None:
+                    problems.append(f"metrics.{name}: given, but constraints.conflicts is 'off' (no such metric)")
     if m.metrics is None and not served:
         # No schedule at all (``infeasible``, or ``unknown`` with nothing found): there is no
         # timetable whose objective or violations could be reported; solution_to_dict writes
@@ -335,10 +406,18 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
             problems.append("objective: missing (null) although the solution has a schedule")
         elif not _close(m.objective, ev.objective, tol):
             problems.append(f"objective: reported {m.objective} but the evaluator computes {ev.objective}")
-        reported = sorted((v.constraint, v.task or "", v.agv or "") for v in m.violations)
-        actual = sorted((v.constraint, v.task or "", v.agv or "") for v in ev.violations)
+        reported = sorted(_violation_key(v) for v in m.violations)
+        actual = sorted(_violation_key(v) for v in ev.violations)
         if reported != actual:
-            problems.append(f"violations: reported {reported} but the evaluator finds {actual}")
+            # each conflict or broken timed-path rule not reported comes first, named in full
+            listed = set(reported)
+            unreported = [f"conflict: {c.describe()}" for c in ev.conflicts
+                          if _violation_key(Violation.of_conflict(c)) not in listed]
+            unreported += [v.detail or "" for v in ev.violations
+                           if v.constraint == "timed_path" and _violation_key(v) not in listed]
+            problems[:0] = unreported
+            short = lambda keys: sorted(k[:3] for k in keys)  # noqa: E731
+            problems.append(f"violations: reported {short(reported)} but the evaluator finds {short(actual)}")
     if m.status in ("optimal", "feasible") and (ev.violations or extra):
         problems.append(f"status: {m.status!r} but the schedule breaks a hard constraint or leaves tasks unserved")
     if m.status == "infeasible" and ev.is_valid and not extra:
@@ -352,6 +431,46 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
         problems.append(f"bound: {m.bound} differs from the objective {ev.objective} by more than the gap "
                         f"{OPTIMALITY_GAP:g} although status is 'optimal'")
     return SolutionCheck(ev, tuple(problems), tuple(ev.violations) + tuple(extra))
+
+
+def _violation_key(v: Any) -> tuple:
+    """What two violations must share to be the same: constraint, task, AGV and, for conflicts, kind, place, times."""
+    key: tuple = (v.constraint, v.task or "", v.agv or "")
+    if v.constraint == "conflict":
+        times = tuple(tuple("inf" if x is None else f"{x:.9g}" for x in t) for t in v.times or ())
+        key += (v.kind or "", tuple(v.agvs or ()), v.node or "", tuple(v.edge or ()), times)
+    return key
+
+
+def _file_execution(ci: CompiledInstance, m: Any, orders: list[list[int]], task_index: dict[str, int],
+                    problems: list[str], extra: list[Violation]) -> Execution | None:
+    """The execution a solution file states (its timed paths and task times), None when it states none.
+
+    With ``conflicts: "avoid"`` every route of a schedule carries a ``timed_path``; one missing is a
+    problem and a violation. With ``"off"`` a timed path is a problem (it would do nothing).
+    """
+    inst = ci.instance
+    has_schedule = m.metrics is not None or any(orders)
+    if inst.constraints.conflicts == "off" or not has_schedule:
+        for ri, r in enumerate(m.routes):
+            if r.timed_path is not None:
+                why = ("constraints.conflicts is 'off'" if inst.constraints.conflicts == "off"
+                       else "the solution has no schedule")
+                problems.append(f"routes[{ri}] ({schema.display_id(r.agv)}).timed_path: given, but {why}")
+        return None
+    missing = [ri for ri, r in enumerate(m.routes) if r.timed_path is None]
+    for ri in missing:
+        agv = inst.agvs[ri].id
+        problems.append(f"routes[{ri}] ({schema.display_id(agv)}).timed_path: missing; with constraints.conflicts "
+                        "'avoid' every route carries its timed path (conflicts.md section 2)")
+        extra.append(Violation("timed_path", 1.0, agv=agv, detail="timed_path missing"))
+    if missing:
+        return None
+    paths = [[Stay(node, float(arrive), None if depart is None else float(depart))
+              for node, arrive, depart in r.timed_path] for r in m.routes]
+    times = {task_index[st.task]: TaskTimes(st.pickup_start, st.pickup_end, st.delivery_start, st.completion)
+             for r in m.routes for st in r.tasks}
+    return Execution(paths, times)
 
 
 def _path_problem(ci: CompiledInstance, path: list[str], source: str, pickup: str, delivery: str) -> str | None:

@@ -148,7 +148,7 @@ def find_conflicts(ci, paths: Sequence[Sequence[Stay]]) -> list[Conflict]:
     def add(kind: str, a: int, b: int, node, edge_a, edge_b, ta, tb) -> None:
         if a > b:
             a, b, ta, tb, edge_a = b, a, tb, ta, edge_b
-        times = tuple((x, None if y == math.inf else y) for x, y in (ta, tb))
+        times = tuple((float(x), None if y == math.inf else float(y)) for x, y in (ta, tb))
         found.append((max(ta[0], tb[0]), Conflict(kind, (ids[a], ids[b]), node, edge_a, times)))
 
     for node, stays in at.items():
@@ -207,42 +207,48 @@ def path_problems(ci, routes: Sequence[Sequence[int]], execution: Execution) -> 
     list[str]
         ``[]`` when every timed path and every task time keeps the rules.
     """
+    return [msg for _, msg in path_problems_by_agv(ci, routes, execution)]
+
+
+def path_problems_by_agv(ci, routes: Sequence[Sequence[int]], execution: Execution) -> list[tuple[int | None, str]]:
+    """:func:`path_problems` with the index of the AGV each message is about (None: the whole execution)."""
     inst = ci.instance
-    problems: list[str] = []
+    problems: list[tuple[int | None, str]] = []
     if len(execution.paths) != len(inst.agvs):
-        return [f"timed paths: {len(execution.paths)} given, expected one per AGV ({len(inst.agvs)})"]
+        return [(None, f"timed paths: {len(execution.paths)} given, expected one per AGV ({len(inst.agvs)})")]
     for a, (agv, path, route) in enumerate(zip(inst.agvs, execution.paths, routes)):
-        where = f"routes[{a}] ({agv.id}): timed_path"
+        where = f"routes[{a}] ({agv.id}).timed_path"
+        bad: list[str] = []  # this AGV's messages
         if not path:
-            problems.append(f"{where} is empty; it must start with a stay at {agv.start!r}")
+            problems.append((a, f"{where}: is empty; it must start with a stay at {agv.start!r}"))
             continue
         first = path[0]
         if first.node != agv.start or first.arrive != 0:
-            problems.append(f"{where}[0]: [{first.node!r}, {first.arrive:g}, ...] must be at start "
-                            f"{agv.start!r} with arrive 0")
+            bad.append(f"{where}[0]: [{first.node!r}, {first.arrive:g}, ...] must be at start {agv.start!r} "
+                       "with arrive 0")
         if first.depart is not None and not _leq(agv.available_at, first.depart):
-            problems.append(f"{where}[0]: depart {first.depart:g} is before available_at {agv.available_at:g}")
+            bad.append(f"{where}[0]: depart {first.depart:g} is before available_at {agv.available_at:g}")
         for k, (s, nxt) in enumerate(zip(path, path[1:])):
             if s.depart is None:
-                problems.append(f"{where}[{k}]: depart null before the last stay")
+                bad.append(f"{where}[{k}]: depart null before the last stay")
                 break
             if not _leq(s.arrive, s.depart):
-                problems.append(f"{where}[{k}]: depart {s.depart:g} is before arrive {s.arrive:g}")
+                bad.append(f"{where}[{k}]: depart {s.depart:g} is before arrive {s.arrive:g}")
             lengths = ci.lane_lengths(s.node, nxt.node) if s.node != nxt.node else ()
             if not lengths:
-                problems.append(f"{where}[{k + 1}]: no map edge {s.node!r} -> {nxt.node!r}")
+                bad.append(f"{where}[{k + 1}]: no map edge {s.node!r} -> {nxt.node!r}")
                 continue
             want = [s.depart + length / agv.speed for length in lengths]
             if not any(_close(nxt.arrive, w) for w in want):
-                problems.append(f"{where}[{k + 1}]: arrive {nxt.arrive:g} at {nxt.node!r}, expected "
-                                f"{want[0]:g} (depart {s.depart:g} + length {lengths[0]:g} / speed {agv.speed:g})")
+                bad.append(f"{where}[{k + 1}]: arrive {nxt.arrive:g} at {nxt.node!r}, expected {want[0]:g} "
+                           f"(depart {s.depart:g} + length {lengths[0]:g} / speed {agv.speed:g})")
         last = path[-1]
         if last.depart is not None:
-            problems.append(f"{where}[{len(path) - 1}]: the last stay must have depart null (parked)")
-        if inst.constraints.return_to_start and route and last.node != agv.start:
-            problems.append(f"{where}[{len(path) - 1}]: parks at {last.node!r}, return_to_start asks for "
-                            f"{agv.start!r}")
-        problems += _task_problems(ci, a, path, route, execution.task_times)
+            bad.append(f"{where}[{len(path) - 1}]: the last stay must have depart null (parked)")
+        if inst.constraints.return_to_start and last.node != agv.start:
+            bad.append(f"{where}[{len(path) - 1}]: parks at {last.node!r}; return_to_start asks for {agv.start!r}")
+        bad += _task_problems(ci, a, path, route, execution.task_times)
+        problems += [(a, msg) for msg in bad]
     return problems
 
 
