@@ -270,8 +270,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
     return generate_from_args(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every command."""
+def build_parser(solve_only: bool = False) -> argparse.ArgumentParser:
+    """The argument parser of every command (``solve_only``: without those that import their own modules)."""
     p = _Parser(prog="hybrid-sched", description="Schedule fleets of AGVs: which vehicle carries which "
                 "transport task, in what order, at what time.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
@@ -313,6 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
                         description="List every solver of the registry (entry points hybrid_sched.solvers) "
                         "with a one-line description.")
     sv.set_defaults(func=cmd_solvers)
+    if solve_only:  # the commands below import their modules (70 ms); solve's --time-limit counts start-up
+        return p
 
     try:
         from hybrid_sched.generate import add_generate_arguments
@@ -345,6 +347,18 @@ def build_parser() -> argparse.ArgumentParser:
                         "inconsistent.")
     add_plot_arguments(pl)
     pl.set_defaults(func=cmd_plot)
+
+    # view: one self-contained HTML page (hybrid_sched/view.py; its top level imports only the stdlib)
+    from hybrid_sched.view import add_view_arguments, cmd_view
+
+    vw = sub.add_parser("view", help="write a solution as one self-contained HTML page (map, AGVs over time, Gantt)",
+                        description="Check SOLUTION against INSTANCE with the evaluator, then write one HTML file "
+                        "(CSS, JavaScript and data inline; it works offline) showing the map with the AGVs moving "
+                        "along their timed paths (play, pause, time slider, speed), the Gantt chart per AGV, the "
+                        "conflicts and the late tasks. Without timed paths it draws the earliest timetable. Exit 2 "
+                        "when the file is bad or inconsistent.")
+    add_view_arguments(vw)
+    vw.set_defaults(func=cmd_view)
 
     # train: the IPPO trainer (rl/train_cli.py parses without torch; rl.train is imported when it runs)
     from rl.train_cli import add_train_arguments, cmd_train
@@ -397,7 +411,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # (a test process imports this module at collection, long before its first call)
         _T0 = time.monotonic()
     _CALLS += 1
-    parser = build_parser()
+    words = [w for w in (sys.argv[1:] if argv is None else argv) if not w.startswith("-")]
+    parser = build_parser(solve_only=words[:1] == ["solve"])
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
