@@ -403,10 +403,11 @@ def evaluate_executed(ci: CompiledInstance, routes: Sequence[Sequence[int]], exe
     finish = [0.0] * m
     agv_dist = [0.0] * m
     paths = execution.paths
+    lanes: dict = {}  # lane lengths looked up once per node pair
     for a, route in enumerate(plan):
         agv = inst.agvs[a]
         path = paths[a] if a < len(paths) else []
-        agv_dist[a] = _path_distance(ci, agv.speed, path)
+        agv_dist[a] = _path_distance(ci, agv.speed, path, lanes)
         if not route:
             finish[a] = agv.available_at
         elif inst.constraints.return_to_start and path:
@@ -429,14 +430,19 @@ def evaluate_executed(ci: CompiledInstance, routes: Sequence[Sequence[int]], exe
                       ev.agv_distance, ev.tardiness, metrics, tuple(violations), execution, conflicts)
 
 
-def _path_distance(ci: CompiledInstance, speed: float, path) -> float:
+def _path_distance(ci: CompiledInstance, speed: float, path, lanes: dict) -> float:
     """Length of every edge run of a timed path (of parallel edges, the one whose time fits)."""
     total = 0.0
     for s, nxt in zip(path, path[1:]):
         if s.depart is None or s.node == nxt.node:
             continue
-        lengths = ci.lane_lengths(s.node, nxt.node)
-        if lengths:
+        pair = (s.node, nxt.node)
+        lengths = lanes.get(pair)
+        if lengths is None:
+            lengths = lanes[pair] = ci.lane_lengths(*pair)
+        if len(lengths) == 1:
+            total += lengths[0]
+        elif lengths:
             run = (nxt.arrive - s.depart) * speed
             total += min(lengths, key=lambda x: abs(x - run))
     return total

@@ -11,10 +11,11 @@ and the conflict test of every pair of AGVs (:func:`find_conflicts`).
 from __future__ import annotations
 
 import math
-from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 TIME_RTOL = 1e-9
 """Relative tolerance of the timing equalities of a timed path (conflicts.md section 2)."""
@@ -114,10 +115,12 @@ def _end(depart: float | None) -> float:
 def find_conflicts(ci, paths: Sequence[Sequence[Stay]]) -> list[Conflict]:
     """Every conflict of conflicts.md section 3 between two different AGVs.
 
-    Stays are grouped by node and edge runs by undirected edge; each group is
-    swept in time order, comparing a stay (run) only with the earlier ones of
-    other AGVs that may still overlap it, so the cost is about linear in the
-    number of stays plus the number of conflicts.
+    Stays are grouped by node and edge runs by undirected edge, each group in
+    time order. A vectorised pass finds the groups where some stay (run) starts
+    before an earlier one of the group has ended (plus the clearance); only
+    those are swept in Python, comparing a stay (run) with the earlier ones that
+    may still overlap it. The cost is about linear in the number of stays plus
+    the number of conflicts.
 
     Parameters
     ----------
@@ -134,15 +137,25 @@ def find_conflicts(ci, paths: Sequence[Sequence[Stay]]) -> list[Conflict]:
     inst = ci.instance
     c = float(inst.constraints.clearance)
     ids = [a.id for a in inst.agvs]
-    at: dict[str, list[tuple[float, float, int]]] = defaultdict(list)
-    runs: dict[tuple[str, str], list[tuple[float, float, int, str, str]]] = defaultdict(list)
+    code: dict[str, int] = {}
+    names: list[str] = []
+    node_of, arrive, depart, agv_of = [], [], [], []
     for a, path in enumerate(paths):
-        for k, s in enumerate(path):
-            at[s.node].append((float(s.arrive), _end(s.depart), a))
-            if k + 1 < len(path) and s.depart is not None:
-                nxt = path[k + 1]
-                key = (s.node, nxt.node) if s.node <= nxt.node else (nxt.node, s.node)
-                runs[key].append((float(s.depart), float(nxt.arrive), a, s.node, nxt.node))
+        for s in path:
+            k = code.get(s.node)
+            if k is None:
+                k = code[s.node] = len(names)
+                names.append(s.node)
+            node_of.append(k)
+            arrive.append(s.arrive)
+            depart.append(math.inf if s.depart is None else s.depart)
+            agv_of.append(a)
+    if not node_of:
+        return []
+    node_arr = np.array(node_of, dtype=np.int64)
+    arr = np.array(arrive, dtype=float)
+    dep = np.array(depart, dtype=float)
+    agv = np.array(agv_of, dtype=np.int64)
     found: list[tuple[float, Conflict]] = []
 
     def add(kind: str, a: int, b: int, node, edge_a, edge_b, ta, tb) -> None:
@@ -151,32 +164,70 @@ def find_conflicts(ci, paths: Sequence[Sequence[Stay]]) -> list[Conflict]:
         times = tuple((float(x), None if y == math.inf else float(y)) for x, y in (ta, tb))
         found.append((max(ta[0], tb[0]), Conflict(kind, (ids[a], ids[b]), node, edge_a, times)))
 
-    for node, stays in at.items():
-        stays.sort()
+    # node: a stay meets an earlier one (arrive1 <= arrive) of its node iff arrive < depart1 + c
+    order = np.lexsort((dep, arr, node_arr))
+    for lo, hi in _overlapping_groups(node_arr[order], arr[order], dep[order] + c):
+        sel = order[lo:hi]
+        node = names[int(node_arr[sel[0]])]
         active: list[tuple[float, float, int]] = []
-        for arrive, depart, a in stays:
-            # an earlier stay (arrive1 <= arrive) conflicts iff arrive < depart1 + c
-            active = [s for s in active if arrive < s[1] + c]
+        for arrive2, depart2, a in zip(arr[sel].tolist(), dep[sel].tolist(), agv[sel].tolist()):
+            active = [st for st in active if arrive2 < st[1] + c]
             for a1, d1, b in active:
                 if b != a:
-                    add("node", b, a, node, None, None, (a1, d1), (arrive, depart))
-            active.append((arrive, depart, a))
-    for edge_runs in runs.values():
-        edge_runs.sort()
-        active_runs: list[tuple[float, float, int, str, str]] = []
-        for d2, a2, a, u2, v2 in edge_runs:
-            # an earlier run (d1 <= d2) can meet this one only while it is still on the edge (a1 > d2)
-            active_runs = [r for r in active_runs if r[1] > d2]
-            for d1, a1, b, u1, v1 in active_runs:
-                if b == a:
-                    continue
-                if u1 != u2:  # opposite directions: the open intervals (d1, a1), (d2, a2) overlap
-                    add("head-on", b, a, None, (u1, v1), (u2, v2), (d1, a1), (d2, a2))
-                elif d1 < d2 and a1 > a2:  # same direction: the one that left first arrives later
-                    add("overtaking", b, a, None, (u1, v1), (u2, v2), (d1, a1), (d2, a2))
-            active_runs.append((d2, a2, a, u2, v2))
+                    add("node", b, a, node, None, None, (a1, d1), (arrive2, depart2))
+            active.append((arrive2, depart2, a))
+    # edges: the run from stay i to stay i + 1 of one AGV (the next stay is of the same AGV)
+    run = np.flatnonzero((agv[:-1] == agv[1:]) & np.isfinite(dep[:-1]))
+    if len(run):
+        u, v = node_arr[run], node_arr[run + 1]
+        edge = np.minimum(u, v) * len(names) + np.maximum(u, v)
+        d_run, a_run = dep[run], arr[run + 1]
+        order = np.lexsort((a_run, d_run, edge))
+        # an earlier run (d1 <= d2) can meet this one only while it is still on the edge (a1 > d2)
+        for lo, hi in _overlapping_groups(edge[order], d_run[order], a_run[order]):
+            sel = order[lo:hi]
+            active_runs: list[tuple[float, float, int, int, int]] = []
+            for d2, a2, a, u2, v2 in zip(d_run[sel].tolist(), a_run[sel].tolist(), agv[run[sel]].tolist(),
+                                         u[sel].tolist(), v[sel].tolist()):
+                active_runs = [r for r in active_runs if r[1] > d2]
+                for d1, a1, b, u1, v1 in active_runs:
+                    if b == a:
+                        continue
+                    e1, e2 = (names[u1], names[v1]), (names[u2], names[v2])
+                    if u1 != u2:  # opposite directions: the open intervals (d1, a1), (d2, a2) overlap
+                        add("head-on", b, a, None, e1, e2, (d1, a1), (d2, a2))
+                    elif d1 < d2 and a1 > a2:  # same direction: the one that left first arrives later
+                        add("overtaking", b, a, None, e1, e2, (d1, a1), (d2, a2))
+                active_runs.append((d2, a2, a, u2, v2))
     found.sort(key=lambda x: (x[0], x[1].kind, x[1].agvs, x[1].node or "", x[1].edge or ("", "")))
     return [f for _, f in found]
+
+
+def _overlapping_groups(group: np.ndarray, start: np.ndarray, end: np.ndarray) -> list[tuple[int, int]]:
+    """``(lo, hi)`` of every group (runs of equal ``group``, each sorted by ``start``) where an entry starts
+    before an earlier entry of its group ends (``start < end`` of that one)."""
+    n = len(group)
+    if n < 2:
+        return []
+    first = np.ones(n, dtype=bool)
+    first[1:] = group[1:] != group[:-1]
+    gid = np.cumsum(first) - 1
+    # the largest end of the earlier entries of the same group: a prefix maximum of (group, rank of end)
+    rank_order = np.argsort(end, kind="stable")
+    rank = np.empty(n, dtype=np.int64)
+    rank[rank_order] = np.arange(n)
+    key = gid * n + rank
+    prefix = np.maximum.accumulate(key)
+    prev = np.empty(n, dtype=np.int64)
+    prev[0] = -1
+    prev[1:] = prefix[:-1]
+    has = ~first & (prev >= gid * n)
+    prior_end = np.where(has, end[rank_order[np.clip(prev - gid * n, 0, n - 1)]], -np.inf)
+    hit = has & (start < prior_end)
+    starts = np.flatnonzero(first)
+    ends = np.append(starts[1:], n)
+    groups = np.unique(gid[hit])
+    return [(int(starts[g]), int(ends[g])) for g in groups]
 
 
 # -- section 2: the rules of a timed path ------------------------------------------------
@@ -214,6 +265,7 @@ def path_problems_by_agv(ci, routes: Sequence[Sequence[int]], execution: Executi
     """:func:`path_problems` with the index of the AGV each message is about (None: the whole execution)."""
     inst = ci.instance
     problems: list[tuple[int | None, str]] = []
+    lanes: dict[tuple[str, str], tuple[float, ...]] = {}  # lane lengths looked up once per node pair
     if len(execution.paths) != len(inst.agvs):
         return [(None, f"timed paths: {len(execution.paths)} given, expected one per AGV ({len(inst.agvs)})")]
     for a, (agv, path, route) in enumerate(zip(inst.agvs, execution.paths, routes)):
@@ -228,20 +280,26 @@ def path_problems_by_agv(ci, routes: Sequence[Sequence[int]], execution: Executi
                        "with arrive 0")
         if first.depart is not None and not _leq(agv.available_at, first.depart):
             bad.append(f"{where}[0]: depart {first.depart:g} is before available_at {agv.available_at:g}")
+        speed = agv.speed
         for k, (s, nxt) in enumerate(zip(path, path[1:])):
-            if s.depart is None:
+            d, arrive = s.depart, nxt.arrive
+            if d is None:
                 bad.append(f"{where}[{k}]: depart null before the last stay")
                 break
-            if not _leq(s.arrive, s.depart):
-                bad.append(f"{where}[{k}]: depart {s.depart:g} is before arrive {s.arrive:g}")
-            lengths = ci.lane_lengths(s.node, nxt.node) if s.node != nxt.node else ()
+            if d < s.arrive and not _leq(s.arrive, d):
+                bad.append(f"{where}[{k}]: depart {d:g} is before arrive {s.arrive:g}")
+            pair = (s.node, nxt.node)
+            lengths = lanes.get(pair)
+            if lengths is None:
+                lengths = lanes[pair] = ci.lane_lengths(*pair) if s.node != nxt.node else ()
             if not lengths:
                 bad.append(f"{where}[{k + 1}]: no map edge {s.node!r} -> {nxt.node!r}")
                 continue
-            want = [s.depart + length / agv.speed for length in lengths]
-            if not any(_close(nxt.arrive, w) for w in want):
-                bad.append(f"{where}[{k + 1}]: arrive {nxt.arrive:g} at {nxt.node!r}, expected {want[0]:g} "
-                           f"(depart {s.depart:g} + length {lengths[0]:g} / speed {agv.speed:g})")
+            want = d + lengths[0] / speed
+            if abs(arrive - want) > TIME_RTOL * max(1.0, abs(arrive), abs(want)) and not any(
+                    _close(arrive, d + length / speed) for length in lengths[1:]):
+                bad.append(f"{where}[{k + 1}]: arrive {arrive:g} at {nxt.node!r}, expected {want:g} "
+                           f"(depart {d:g} + length {lengths[0]:g} / speed {speed:g})")
         last = path[-1]
         if last.depart is not None:
             bad.append(f"{where}[{len(path) - 1}]: the last stay must have depart null (parked)")
