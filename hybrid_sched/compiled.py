@@ -49,6 +49,10 @@ SECONDS_PER_NODE_BFS = 1.0e-7
 """Estimated CPU seconds per map node of one breadth-first row (scipy, quiet machine: 12 ms on 150k nodes)."""
 SECONDS_PER_NODE_DIJKSTRA = 4.0e-7
 """Estimated CPU seconds per map node of one Dijkstra row (scipy: 37 ms on 100k nodes)."""
+PLAIN_BFS_MAX_CELLS = 2500
+"""Grids of at most this many cells are searched in plain Python, without scipy: importing
+``scipy.sparse.csgraph`` takes 0.2 s on a quiet 2-core machine and 0.4-0.9 s on a loaded one, more than
+every search of such a grid (about 1 ms each); ``solve --time-limit`` counts it."""
 
 
 class DistanceDeadline(HybridSchedError):
@@ -71,7 +75,7 @@ class MapGraph:
     nodes); graph node ``i`` is ``map.nodes[i]``.
     """
 
-    csr: Any
+    _csr: Any
     unit: bool
     symmetric: bool
     width: int = 0
@@ -79,10 +83,20 @@ class MapGraph:
     _index: dict[str, int] | None = None
     free: np.ndarray | None = None  # grids: free-cell mask, row-major
     _edges: dict = field(default_factory=dict, repr=False)  # graphs: (u, v) -> length, made when first asked
+    _neighbours: list | None = None  # small grids: each cell's free 4-neighbours, ascending (plain searches)
+
+    @property
+    def csr(self):
+        """The adjacency as a ``scipy.sparse`` CSR matrix (a small grid's is made when first asked)."""
+        if self._csr is None:
+            object.__setattr__(self, "_csr", _grid_csr(self.free.reshape(-1, self.width)))
+        return self._csr
 
     @property
     def num_nodes(self) -> int:
-        return int(self.csr.shape[0])
+        if self._neighbours is not None:
+            return len(self._neighbours)
+        return int(self._csr.shape[0])
 
     def index(self, node: str) -> int:
         if self._index is not None:
@@ -158,8 +172,25 @@ class MapGraph:
             return float(np.count_nonzero(edge[:k])), (path[k], path[k + 1])
         return float(np.count_nonzero(edge & ~same)), None
 
+    def _plain_bfs(self, source: int) -> tuple[np.ndarray, np.ndarray]:
+        """Breadth-first ``(order, pred)`` as scipy's ``breadth_first_order`` gives them (neighbours ascending)."""
+        nbrs = self._neighbours
+        pred = [-9999] * len(nbrs)
+        order = [source]
+        seen = bytearray(len(nbrs))
+        seen[source] = 1
+        for u in order:  # the list grows while it is read: a queue
+            for v in nbrs[u]:
+                if not seen[v]:
+                    seen[v] = 1
+                    pred[v] = u
+                    order.append(v)
+        return np.array(order, dtype=np.int32), np.array(pred, dtype=np.int32)
+
     def search(self, source: int, predecessors: bool = False):
         """One search from ``source``: ``(order, pred)`` on unit maps, ``(dist, pred)`` otherwise."""
+        if self._neighbours is not None:
+            return self._plain_bfs(int(source))
         from scipy.sparse.csgraph import breadth_first_order, dijkstra
 
         if self.unit:
@@ -168,30 +199,49 @@ class MapGraph:
 
     def reached(self, source: int) -> np.ndarray:
         """Boolean mask of the nodes reachable from ``source``."""
+        mask = np.zeros(self.num_nodes, dtype=bool)
+        if self._neighbours is not None:
+            mask[self._plain_bfs(int(source))[0]] = True
+            return mask
         from scipy.sparse.csgraph import breadth_first_order
 
-        mask = np.zeros(self.num_nodes, dtype=bool)
         mask[breadth_first_order(self.csr, int(source), directed=True, return_predecessors=False)] = True
         return mask
 
 
-def build_map_graph(inst: Instance) -> MapGraph:
-    """The sparse adjacency of a graph or grid map (linear in its size)."""
+def _grid_edges(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both directions ``(u, v)`` of every edge between free 4-neighbour cells of a grid (row-major cells)."""
+    h, w = free.shape
+    idx = np.arange(h * w, dtype=np.int64).reshape(h, w)
+    right = free[:, :-1] & free[:, 1:]
+    down = free[:-1, :] & free[1:, :]
+    u = np.concatenate([idx[:, :-1][right], idx[:-1, :][down]])
+    v = np.concatenate([idx[:, 1:][right], idx[1:, :][down]])
+    return np.concatenate([u, v]), np.concatenate([v, u])
+
+
+def _grid_csr(free: np.ndarray):
     from scipy.sparse import csr_matrix
 
+    uu, vv = _grid_edges(free)
+    return csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(free.size, free.size))
+
+
+def build_map_graph(inst: Instance) -> MapGraph:
+    """The sparse adjacency of a graph or grid map (linear in its size)."""
     mp = inst.map
     if mp.kind == "grid":
         rows = mp.grid or ()
         h, w = len(rows), len(rows[0])
         free = (np.frombuffer("".join(rows).encode("ascii"), dtype=np.uint8) == ord(".")).reshape(h, w)
-        idx = np.arange(h * w, dtype=np.int64).reshape(h, w)
-        right = free[:, :-1] & free[:, 1:]
-        down = free[:-1, :] & free[1:, :]
-        u = np.concatenate([idx[:, :-1][right], idx[:-1, :][down]])
-        v = np.concatenate([idx[:, 1:][right], idx[1:, :][down]])
-        uu, vv = np.concatenate([u, v]), np.concatenate([v, u])
-        csr = csr_matrix((np.ones(len(uu)), (uu, vv)), shape=(h * w, h * w))
-        return MapGraph(csr, unit=True, symmetric=True, width=w, free=free.ravel())
+        if h * w <= PLAIN_BFS_MAX_CELLS:  # no scipy (see PLAIN_BFS_MAX_CELLS); its CSR is made if asked for
+            uu, vv = _grid_edges(free)
+            order = np.lexsort((vv, uu))
+            nbrs: list[list[int]] = [[] for _ in range(h * w)]
+            for a, b in zip(uu[order].tolist(), vv[order].tolist()):
+                nbrs[a].append(b)
+            return MapGraph(None, unit=True, symmetric=True, width=w, free=free.ravel(), _neighbours=nbrs)
+        return MapGraph(_grid_csr(free), unit=True, symmetric=True, width=w, free=free.ravel())
     if mp.kind != "graph":
         raise ValueError("a euclidean map has no sparse graph")
     ids = tuple(nd.id for nd in mp.nodes)
@@ -216,6 +266,8 @@ def build_map_graph(inst: Instance) -> MapGraph:
     first = np.ones(len(u), dtype=bool)
     first[1:] = (u[1:] != u[:-1]) | (v[1:] != v[:-1])
     u, v, w = u[first], v[first], w[first]
+    from scipy.sparse import csr_matrix
+
     csr = csr_matrix((w, (u, v)), shape=(n, n))
     symmetric = (csr != csr.T).nnz == 0
     return MapGraph(csr, unit=bool(len(w) == 0 or np.all(w == 1.0)), symmetric=bool(symmetric), ids=ids,
@@ -315,8 +367,6 @@ class KeyDistances:
 
     def _make_rows(self, keys: list[int]) -> None:
         """Compute the rows of ``keys`` (not cached yet) in blocks, checking the deadline before each."""
-        from scipy.sparse.csgraph import dijkstra
-
         g, cols = self._graph, self._key_index
         assert g is not None and cols is not None
         if g.unit:
@@ -324,6 +374,8 @@ class KeyDistances:
                 self._check_deadline()
                 self._store(k, self._bfs_row(int(cols[k])))
             return
+        from scipy.sparse.csgraph import dijkstra
+
         block = max(1, int((1 << 27) // (8 * g.num_nodes)))  # at most 128 MiB of full rows at a time
         for s in range(0, len(keys), block):
             self._check_deadline()
@@ -709,8 +761,6 @@ def _unreachable(inst: Instance, g: MapGraph, key_nodes: list[str], cols: np.nda
     One breadth-first search from key node 0; on a directed map also the strong
     components and one search from the first key node outside key 0's component.
     """
-    from scipy.sparse.csgraph import connected_components
-
     def first_missing(i: int) -> int | None:
         reach = g.reached(int(cols[i]))[cols]
         bad = np.flatnonzero(~reach)
@@ -721,6 +771,8 @@ def _unreachable(inst: Instance, g: MapGraph, key_nodes: list[str], cols: np.nda
     if j is not None:
         pair = (0, j)
     elif not g.symmetric:
+        from scipy.sparse.csgraph import connected_components
+
         _, label = connected_components(g.csr, directed=True, connection="strong")
         outside = np.flatnonzero(label[cols] != label[cols[0]])
         if len(outside):

@@ -7,7 +7,9 @@ incumbent by a plan the evaluator scores better, valid before invalid):
 1. **Rule.** The shortest-distance-first schedule is the first incumbent, and
    what is returned if anything later fails (the exception is logged and
    recorded in ``stats["errors"]``; the best incumbent so far is kept).
-2. **Proposals** (switch ``policy``). The IPPO policy, in numpy
+2. **Proposals** (switch ``policy``; not on instances that CP-SAT solves
+   whole, :meth:`solvers.portfolio.SearchPortfolio.whole`: there the
+   hint comes from local search and the time goes to the proof). The IPPO policy, in numpy
    (:func:`rl.np_policy.load_policy`, no torch import) when that module is
    there, else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds
    left: importing torch costs 2-6 s), decodes one greedy and ``samples``
@@ -15,13 +17,17 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    :data:`POLICY_SHARE` of the time left; it is skipped when loading it
    (:data:`POLICY_LOAD_S`) plus the estimated greedy rollout
    (:data:`GREEDY_S_BASE` + :data:`GREEDY_S_PER_TASK2` ``n^2``) would not
-   fit, and ``K`` shrinks to what the time after the greedy rollout affords
+   fit (the estimate is scaled by how much slower than :data:`POLICY_LOAD_S`
+   the loading was, and checked again after it), and ``K`` shrinks to what
+   the time after the greedy rollout affords
    (:func:`samples_per_greedy`). The per-task AGV preferences
    ``P[j, a]`` are the frequencies with which task ``j`` went to AGV ``a``
    across the finished rollouts (the policy's action probabilities are
    conditional on a partial plan, so these are the marginals of its
    samples). Every rollout is a candidate.
-3. **QP repair** (switch ``qp``, :mod:`rl.repair_qp`, OSQP). ``P`` projected
+3. **QP repair** (switch ``qp``, off in ``hybrid``: in the ablation it never
+   improved on the best rollout, ``docs/results.md``; on in ``hybrid-qp``;
+   :mod:`rl.repair_qp`, OSQP). ``P`` projected
    onto the continuous relaxation with work prices, zeta-balance and
    due-capacity rows, rounded by argmax, sequenced in the order of the best
    rollout; a candidate. The slack prices of the balance and due rows are
@@ -29,9 +35,10 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    JSON has them (:func:`multiplier_weights`; see there for the shipped
    model).
 4. **Search** (:class:`solvers.portfolio.SearchPortfolio`, which needs no
-   policy): switch ``ls``, a local-search portfolio from the distinct starts
-   (the best rollout, the greedy rollout, the QP plan, the rule) and later
-   local-search turns; switch ``mip``, CP-SAT on the whole instance (at most
+   policy): switch ``ls``, a local-search portfolio from the best distinct
+   starts, the rule plan always among them with the ``ls`` solver's random
+   stream (so the search ``ls`` makes is one arm), then local search from the
+   incumbent; switch ``mip``, CP-SAT on the whole instance (at most
    :data:`solvers.portfolio.FULL_MAX_TASKS` tasks; its proof gives
    ``optimal``) or large-neighbourhood search over route suffixes
    (:mod:`solvers.lns`), whose ``confidence`` strategy frees the tasks
@@ -51,11 +58,12 @@ the *full* instance infeasible. ``stats["stop_reason"]`` is ``optimal``,
 :func:`hybrid_sched.evaluator.plan_key` (violations, then the evaluator's
 objective: what the benchmark measures).
 
-Ablation variants (registry names): ``hybrid`` (all four switches),
+Variants (registry names): ``hybrid`` (policy, local search, CP-SAT),
+``hybrid-qp`` (all four switches), ``hybrid-nopolicy`` (local search and
+CP-SAT from the rule plan), ``hybrid-nomip`` (policy + local search),
 ``hybrid-rl`` (policy only: best of greedy + K samples), ``hybrid-rl-qp``,
-``hybrid-rl-mip`` (policy + CP-SAT, no QP, no local search),
-``hybrid-nols`` (policy + QP + CP-SAT) and ``hybrid-nomip`` (policy + QP +
-local search).
+``hybrid-rl-mip`` (policy + CP-SAT, no local search) and ``hybrid-nols``
+(policy + QP + CP-SAT).
 """
 
 
@@ -71,21 +79,24 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_sched._platform import process_age_s
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate
 from hybrid_sched.solution import NO_PROOF, Solution, build_solution
 from solvers.base import Budget
 from solvers.incumbent import Incumbent
 from solvers.lns import MAX_FREE_TASKS, STRATEGIES  # noqa: F401  (re-exported: the constructor's limits)
-from solvers.portfolio import RESERVE_S, SearchPortfolio, Timeline
+from solvers.portfolio import FULL_MAX_TASKS, LNS_MIN_LIMIT_S, RESERVE_S, SearchPortfolio, Timeline
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
 MIN_TORCH_BUDGET_S = 6.0
 """Without the numpy policy, the torch policy is loaded only with at least this many seconds left."""
-POLICY_SHARE = 0.35
-"""Largest share of the time left that decoding the policy's rollouts may take."""
+POLICY_SHARE = 0.15
+"""Largest share of the time left that the policy stage (loading and rollouts) may take (0.35 until the
+ablation in benchmarks/hybrid-ablation: under load the loading and a 200-task greedy rollout took 5 of 10 s,
+and local search from the rule plan gained more with that time)."""
 POLICY_LOAD_S = 0.3
 """Estimated seconds to import the numpy policy and read the checkpoint in a fresh process (measured
 0.23-0.28 s in bench cells)."""
@@ -133,7 +144,9 @@ def multiplier_weights(meta: dict | None) -> tuple[float, float]:
 
 
 class HybridSolver:
-    """Rule, policy proposals, QP repair, then :class:`solvers.portfolio.SearchPortfolio`; see the module docstring.
+    """Rule plan, policy proposals, then local search and CP-SAT (:class:`solvers.portfolio.SearchPortfolio`).
+
+    See the module docstring.
 
     Parameters
     ----------
@@ -144,12 +157,12 @@ class HybridSolver:
     neighbourhood, free_tasks, strategies
         The LNS settings of :class:`solvers.portfolio.SearchPortfolio`.
     policy, qp, ls, mip
-        The switches of the pipeline (default: the class attributes, all on for ``hybrid``).
+        The switches of the pipeline (default: the class attributes; ``hybrid``: all but ``qp``).
     """
 
     name = "hybrid"
     use_policy = True
-    use_qp = True
+    use_qp = False  # no gain in the ablation (docs/results.md); the variant hybrid-qp has it
     use_ls = True
     use_mip = True
 
@@ -173,7 +186,8 @@ class HybridSolver:
     def search(self) -> SearchPortfolio:
         """The policy-free search stages with this solver's switches and LNS settings."""
         return SearchPortfolio(ls=self.use_ls, mip=self.use_mip, neighbourhood=self.neighbourhood,
-                               free_tasks=self.free_tasks, strategies=self.strategies)
+                               free_tasks=self.free_tasks, strategies=self.strategies,
+                               lns_min_limit_s=LNS_MIN_LIMIT_S)
 
     # ------------------------------------------------------------ the policy
     def load(self, allow_torch: bool = True) -> None:
@@ -211,8 +225,11 @@ class HybridSolver:
         n = ci.num_tasks
         estimate = GREEDY_S_BASE + GREEDY_S_PER_TASK2 * n * n
         share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
-        load_s = 0.0 if self._policy is not None else POLICY_LOAD_S
-        if estimate + load_s > share * (budget.remaining() - RESERVE_S):
+        loaded = self._policy is not None
+        load_s = 0.0 if loaded else POLICY_LOAD_S
+        # the stage as a whole (loading included) ends within its share of the time left
+        stage_end = time.monotonic() + share * max(0.0, budget.remaining() - RESERVE_S)
+        if time.monotonic() + estimate + load_s > stage_end:
             stats["rl"] = {
                 "skipped": "loading the policy and its greedy rollout would not fit in its share of the time",
                 "greedy_estimate_s": round(estimate, 4),
@@ -220,7 +237,10 @@ class HybridSolver:
             return None, None, None
         try:
             torch_ok = budget.remaining() >= MIN_TORCH_BUDGET_S or "torch" in sys.modules
+            load_start = time.monotonic()
             self.load(allow_torch=torch_ok)
+            if not loaded:  # a loaded machine: the rollout slows down as the loading did
+                estimate *= max(1.0, (time.monotonic() - load_start) / POLICY_LOAD_S)
         except Exception as exc:  # the pipeline goes on without the policy
             msg = "".join(traceback.format_exception_only(type(exc), exc)).strip()
             stats["errors"].append(f"model load: {msg}")
@@ -229,11 +249,13 @@ class HybridSolver:
         kind, agent, cfg, meta = self._policy
         from rl.decode import decode
 
-        stats["rl"] = rl = {"policy": kind, "model_ready_s": round(time.perf_counter() - t0, 4)}
+        stats["rl"] = rl = {"policy": kind, "model_ready_s": round(time.perf_counter() - t0, 4),
+                            "greedy_estimate_s": round(estimate, 4)}
         start = time.monotonic()
-        left = max(0.0, budget.remaining() - RESERVE_S)
-        deadline = start + min(left, max(share * left, 1.5 * estimate))
-        rl["greedy_estimate_s"] = round(estimate, 4)
+        deadline = min(start + max(0.0, budget.remaining() - RESERVE_S), stage_end)
+        if start + estimate > deadline:
+            rl["skipped"] = "the greedy rollout would not fit in the stage's share of the time after loading"
+            return None, None, meta
         runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)
         greedy_s = time.monotonic() - start
         # The K samples run as one batch (rollouts unfinished at the deadline are lost), so K shrinks
@@ -290,7 +312,10 @@ class HybridSolver:
         search = self.search()
         best = Incumbent()
         best.offer(ci, rule_routes, "rule")
-        stats: dict = {"rule_objective": best.ev.objective, "checkpoint": str(self.checkpoint), "errors": [],
+        first_s = process_age_s()  # the first incumbent, in seconds since the process started
+        search.start(ci, budget)  # OR-Tools' import runs beside the policy and the first local search
+        stats: dict = {"rule_objective": best.ev.objective, "first_incumbent_s": round(first_s, 4),
+                       "checkpoint": str(self.checkpoint), "errors": [],
                        "switches": {"policy": self.use_policy, "qp": self.use_qp, "ls": self.use_ls,
                                     "mip": self.use_mip},
                        **search.new_stats(), "stop_reason": "time_limit", "timeline": []}
@@ -315,12 +340,15 @@ class HybridSolver:
                 search: SearchPortfolio):
         """The policy's stages (proposals, QP), then the policy-free search from their candidates."""
         n = ci.num_tasks
-        search.start(ci, budget)  # OR-Tools' import runs beside the policy stages
         mark = Timeline(stats["timeline"], best, t0)
         mark("rule")
         rule_routes = best.routes
         pref = order = meta = None
-        if self.use_policy and n:
+        if self.use_policy and n and search.whole(ci):
+            # CP-SAT proves these: its hint comes from local search, and the policy's load and
+            # rollouts would take from the time that makes the proof
+            stats["rl"] = {"skipped": f"at most {FULL_MAX_TASKS} tasks: CP-SAT solves the whole instance"}
+        elif self.use_policy and n:
             pref, order, meta = self._proposals(ci, budget, seed, best, stats, t0)
             mark("policy")
         candidates = [best.routes] + ([order[2]] if order is not None and order[2] is not None else [])
@@ -334,39 +362,56 @@ class HybridSolver:
             mark("qp")
         if not (self.use_ls or self.use_mip):
             return ("", None)
-        return search.run(ci, budget, seed, best, stats, mark, candidates + [rule_routes], pref=pref)
+        # the rule plan first: the portfolio keeps it as one arm (the ls solver's start)
+        return search.run(ci, budget, seed, best, stats, mark, [rule_routes] + candidates, pref=pref)
+
+
+class HybridQpSolver(HybridSolver):
+    """Variant: ``hybrid`` with the QP allocation repair of the policy's preferences (out of the default: no gain)."""
+
+    name = "hybrid-qp"
+    use_qp = True
+
+
+class HybridNoPolicySolver(HybridSolver):
+    """Ablation: ``hybrid`` without the policy (the rule plan is the only start)."""
+
+    name = "hybrid-nopolicy"
+    use_policy = False
 
 
 class HybridRlSolver(HybridSolver):
     """Ablation: the policy's proposals only (best of greedy + K samples)."""
 
     name = "hybrid-rl"
-    use_qp = use_ls = use_mip = False
+    use_ls = use_mip = False
 
 
 class HybridRlQpSolver(HybridSolver):
     """Ablation: the policy's proposals and the QP repair."""
 
     name = "hybrid-rl-qp"
+    use_qp = True
     use_ls = use_mip = False
 
 
 class HybridRlMipSolver(HybridSolver):
-    """Ablation: the policy's proposals and CP-SAT (no QP, no local search)."""
+    """Ablation: the policy's proposals and CP-SAT (no local search)."""
 
     name = "hybrid-rl-mip"
-    use_qp = use_ls = False
+    use_ls = False
 
 
 class HybridNoLsSolver(HybridSolver):
     """Ablation: policy, QP and CP-SAT, without local search."""
 
     name = "hybrid-nols"
+    use_qp = True
     use_ls = False
 
 
 class HybridNoMipSolver(HybridSolver):
-    """Ablation: policy, QP and local search, without CP-SAT."""
+    """Ablation: policy and local search, without CP-SAT."""
 
     name = "hybrid-nomip"
     use_mip = False

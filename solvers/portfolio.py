@@ -8,11 +8,16 @@ and improves the incumbent (:class:`Incumbent`) within ``budget.remaining()``:
    relocate / swap / 2-opt* / or-opt with a batched evaluator, never worse):
    a portfolio of slices (:data:`PORTFOLIO_SHARE` of the time left in all,
    at least :data:`PORTFOLIO_MIN_S` each, so only the best starts when time
-   is short) from the distinct starts, as its outcome varies with the start
-   and its random moves more than the starts' objectives say; then, taking
-   turns with CP-SAT, from the incumbent and from the portfolio's runner-up
-   (an elite start; when a turn from either yields a new incumbent, the
-   other plan becomes the elite).
+   is short, at most :data:`PORTFOLIO_MAX_STARTS`) from the best distinct
+   starts, as its outcome varies with the start and its random moves more
+   than the starts' objectives say. The first start (the caller's rule plan)
+   is always one of them when two or more run, drawing from the ``ls``
+   solver's random stream; with one start no slice runs, and the search that
+   follows from it is the ``ls`` solver's own. Then local search goes on from
+   the incumbent to the end of the budget, or, with LNS on, taking turns
+   with CP-SAT, from the incumbent and from the portfolio's runner-up (an
+   elite start; when a turn from either yields a new incumbent, the other
+   plan becomes the elite).
 2. **CP-SAT** (switch ``mip``, :class:`solvers.cpsat.CpSatSolver`, always
    hinted with the current plan through ``hint_routes``).
 
@@ -30,9 +35,10 @@ and improves the incumbent (:class:`Incumbent`) within ``budget.remaining()``:
      (:data:`LNS_BURST_SHARE` of the time limit), then a local-search slice
      :data:`LS_LNS_RATIO` times as long from the incumbent or the elite.
      ``stats["lns"]`` counts tries, accepted moves and gain per strategy.
-   * above :data:`LNS_MAX_TASKS` tasks (with local search on) there is no
-     LNS: local search runs uninterrupted (measured on 1000 tasks at 10 s:
-     4-6x lower than with LNS turns);
+   * above :data:`LNS_MAX_TASKS` tasks, or under ``lns_min_limit_s`` seconds
+     of time limit (the ``hybrid`` solver: :data:`LNS_MIN_LIMIT_S`), with
+     local search on, there is no LNS: local search runs uninterrupted
+     (measured on 1000 tasks at 10 s: 4-6x lower than with LNS turns);
    * OR-Tools takes 0.5-1.2 s to import on the loaded 2-core machine: with
      at least :data:`BACKGROUND_IMPORT_MIN_S` seconds left, :meth:`start`
      imports it in a background thread (call it before the caller's own
@@ -82,11 +88,13 @@ BACKGROUND_IMPORT_MIN_S = 4.0
 PORTFOLIO_MIN_S = 0.4
 """Shortest local-search slice of the portfolio: fewer starts (the best ones) when time is short."""
 PORTFOLIO_SHARE = 0.3
+"""Share of the time left for the local-search slices from the distinct starts."""
+PORTFOLIO_MAX_STARTS = 3
+"""Most starts of the portfolio: the best, the rule plan (the ``ls`` solver's start), the next best."""
 PORTFOLIO_WHOLE_MAX_S = 3.0
 """Seconds at most of the portfolio before a whole-instance CP-SAT solve (<= FULL_MAX_TASKS tasks): the
 proof comes from CP-SAT, so a long limit (``--time-limit 1e9``) does not hold it back (3 s: the share of a
 10 s limit is 2.7 s)."""
-"""Share of the time left for the local-search slices from the distinct starts."""
 FULL_SHARE = 0.6
 """With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
 to local search when it does not prove optimality)."""
@@ -97,12 +105,18 @@ LNS_BURST_SHARE = 0.06
 LS_LNS_RATIO = 1.5
 """A local-search turn lasts this many times an LNS burst."""
 LNS_MAX_TASKS = 500
+"""Above this many tasks (with local search on) no LNS: local search runs uninterrupted."""
+LNS_MIN_LIMIT_S = 20.0
+"""The ``hybrid`` solver's ``lns_min_limit_s``: under this time limit (with local search on, above
+FULL_MAX_TASKS tasks) no LNS, local search runs uninterrupted. Measured (benchmarks/hybrid-ablation, 50
+and 200 tasks, 10 s): without the LNS turns the hybrid ended lower on 9 of 15 instances, higher on 1
+(Wilcoxon p = 0.006); at 60 s on 200-1000 tasks the hybrid with LNS turns beat ls on 6 of 7
+(benchmarks/hybrid-final/large-60s)."""
 DETERMINISTIC_LS_BATCHES = 500
 """With ``Budget.deterministic``: scored batches of each local-search slice (a clock-free stop, so the
 same seed gives the same plan on a loaded machine; the clock still ends a slice that runs past it)."""
 DETERMINISTIC_STARTS = 4
 """With ``Budget.deterministic``: portfolio starts kept (otherwise sized by the time left)."""
-"""Above this many tasks (with local search on) no LNS: local search runs uninterrupted."""
 MAX_SUBSOLVE_S = 1.0
 """Longest time one LNS sub-solve may take."""
 TIMELINE_MAX = 12
@@ -155,10 +169,13 @@ class SearchPortfolio:
         Initial number of tasks an LNS move frees (grows up to :data:`MAX_FREE_TASKS`).
     strategies
         LNS neighbourhood strategies taken in turn (a subset of :data:`STRATEGIES`).
+    lns_min_limit_s
+        Under this time limit no LNS turns (with local search on, above :data:`FULL_MAX_TASKS` tasks;
+        the ``hybrid`` solver passes :data:`LNS_MIN_LIMIT_S`).
     """
 
     def __init__(self, ls: bool = True, mip: bool = True, neighbourhood: int = 2, free_tasks: int = 8,
-                 strategies: tuple[str, ...] = STRATEGIES) -> None:
+                 strategies: tuple[str, ...] = STRATEGIES, lns_min_limit_s: float = 0.0) -> None:
         if neighbourhood < 1:
             raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
         if not 1 <= free_tasks <= MAX_FREE_TASKS:
@@ -167,6 +184,7 @@ class SearchPortfolio:
         if not strategies or any(s not in STRATEGIES for s in strategies):
             raise ValueError(f"strategies: must be a non-empty subset of {STRATEGIES}, got {strategies}")
         self.use_ls, self.use_mip = bool(ls), bool(mip)
+        self.lns_min_limit_s = float(lns_min_limit_s)
         self.neighbourhood, self.free_tasks, self.strategies = int(neighbourhood), int(free_tasks), strategies
         self._importer: threading.Thread | None = None
         self._elite: Routes | None = None
@@ -175,14 +193,32 @@ class SearchPortfolio:
         """The counters :meth:`run` fills (``lns`` per strategy); merge them into the solver's stats."""
         return {"lns": {s: {"tries": 0, "accepted": 0, "gain": 0.0} for s in self.strategies}}
 
+    def whole(self, ci: CompiledInstance) -> bool:
+        """Whether CP-SAT gets the whole instance (at most :data:`FULL_MAX_TASKS` tasks, or one AGV)."""
+        return self.use_mip and (ci.num_tasks <= FULL_MAX_TASKS or ci.num_agvs <= 1)
+
+    def lns_off(self, ci: CompiledInstance, budget: Budget) -> str:
+        """Why local search takes the LNS turns' time on an instance too large for one CP-SAT solve ('' if not)."""
+        if not self.use_mip or self.whole(ci) or not self.use_ls:
+            return ""
+        if ci.num_tasks > LNS_MAX_TASKS:
+            return f"LNS off above {LNS_MAX_TASKS} tasks: local search takes the time"
+        if budget.time_limit_s < self.lns_min_limit_s:
+            return f"LNS off under a {self.lns_min_limit_s:g} s limit: local search takes the time"
+        return ""
+
     def start(self, ci: CompiledInstance, budget: Budget) -> None:
-        """Start importing OR-Tools in the background when CP-SAT will run and there is ample time."""
+        """Start importing OR-Tools in the background when CP-SAT will run.
+
+        Always for a whole-instance solve (CP-SAT proves those: it is not skipped because the import
+        would not fit after the caller's own stages), else only with ample time left.
+        """
         self._importer = None
-        if (self.use_mip and not (self.use_ls and ci.num_tasks > LNS_MAX_TASKS)
+        if (self.use_mip and not self.lns_off(ci, budget)
                 and "ortools.sat.python.cp_model" not in sys.modules
-                and budget.remaining() > BACKGROUND_IMPORT_MIN_S):
+                and (self.whole(ci) or budget.remaining() > BACKGROUND_IMPORT_MIN_S)):
             # measured: the main thread keeps ~85 % of its speed beside the import. Not a daemon (an
-            # interpreter exiting mid-import can abort), so only with ample time left.
+            # interpreter exiting mid-import can abort); the CLI and the bench workers end with os._exit.
             self._importer = threading.Thread(target=_import_cp_model, name="portfolio-ortools-import")
             self._importer.start()
 
@@ -194,84 +230,108 @@ class SearchPortfolio:
         ``confidence`` LNS strategy. Returns the proof (see the module docstring).
         """
         rng = np.random.default_rng(seed) if rng is None else rng
-        n = ci.num_tasks
         self._elite = None
         improve = _local_search() if self.use_ls else None
         if self.use_ls and improve is None:
             stats["errors"].append("local search: solvers.local_search is not available")
-        whole = n <= FULL_MAX_TASKS or ci.num_agvs <= 1
-        if improve is not None:
-            cap = PORTFOLIO_WHOLE_MAX_S if whole and self.use_mip else None
-            self._portfolio(ci, improve, starts, budget, rng, best, stats, cap)
-            mark("ls")
-        if not self.use_mip:
+        if self.whole(ci):
             if improve is not None:
-                self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+                self._portfolio(ci, improve, starts, budget, rng, best, stats, PORTFOLIO_WHOLE_MAX_S)
                 mark("ls")
-                if budget.deterministic and budget.remaining() > RESERVE_S:
-                    stats["stop_reason"] = "iterations"  # every slice ended on its batch cap, not the clock
-            return ("", None)
-        if n > LNS_MAX_TASKS and improve is not None:
-            # measured (bench medium-large, 10 s): on 1000 tasks local search alone ended 4-6x lower
-            # than with LNS turns, which cut its runs short; CP-SAT moves of <= 12 tasks barely move
-            # such a plan
-            stats["mip"] = f"LNS off above {LNS_MAX_TASKS} tasks: local search takes the time"
-            self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
-            mark("ls")
-            return ("", None)
-        if not self.ortools_ready(budget, stats):
-            if improve is not None:
-                self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
-                mark("ls")
-            return ("", None)
-        if whole:
-            proof = self.full(ci, budget, seed, best, stats, mark)
+            proof: tuple[str, float | None] = ("", None)
+            if self.ortools_ready(budget, stats, wait=True):
+                proof = self.full(ci, budget, seed, best, stats, mark)
             if not proof[0] and improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
                 self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
                 mark("ls")
             return proof
-        return self.lns(ci, budget, seed, best, stats, pref, rng, improve, mark)
+        if improve is not None:
+            rng = self._portfolio(ci, improve, starts, budget, rng, best, stats, seed=seed)
+            mark("ls")
+        off = self.lns_off(ci, budget) if improve is not None else ""
+        if off:
+            # measured: on 1000 tasks at 10 s local search alone ended 4-6x lower than with LNS turns,
+            # which cut its runs short; on 50-200 tasks at 10 s see LNS_MIN_LIMIT_S
+            stats["mip"] = off
+        elif (self.use_mip and improve is not None and self._importer is None
+              and "ortools.sat.python.cp_model" not in sys.modules):
+            # an import now (0.5-1.2 s) would take what local search gains most from
+            stats["mip"] = f"LNS not started: OR-Tools not imported, under {BACKGROUND_IMPORT_MIN_S:g} s at the start"
+        elif self.use_mip and self.ortools_ready(budget, stats):
+            return self.lns(ci, budget, seed, best, stats, pref, rng, improve, mark)
+        if improve is not None:
+            self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+            mark("ls")
+            if not self.use_mip and budget.deterministic and budget.remaining() > RESERVE_S:
+                stats["stop_reason"] = "iterations"  # every slice ended on its batch cap, not the clock
+        return ("", None)
 
     def _portfolio(self, ci, improve, starts, budget: Budget, rng, best: Incumbent, stats: dict,
-                   max_s: float | None = None) -> None:
-        """A short local-search slice from each distinct start (``max_s`` seconds at most in all); the
-        runner-up becomes the elite."""
-        starts = list(dict.fromkeys(as_plan(c) for c in starts))
+                   max_s: float | None = None, seed: int | None = None):
+        """A local-search slice from each of the best distinct starts (``max_s`` seconds at most in all);
+        the runner-up becomes the elite. Returns the random generator to go on with.
+
+        The best start always runs; with two slices or more the first of ``starts`` (the caller's rule
+        plan) runs too, and with ``seed`` its slice draws from ``default_rng(seed)``: the ``ls`` solver's
+        own start and random stream, so that the search ``ls`` would make is one of the arms. With
+        ``seed`` and one start only, no slice runs: the caller's local search from the incumbent is the
+        whole search (a slice and a restart would cut it in two); the generator returned is then the
+        ``ls`` solver's stream when that start is the rule plan, and the same after the rule plan's arm
+        made the incumbent.
+        """
+        distinct = list(dict.fromkeys(as_plan(c) for c in starts))
+        own = distinct[0] if distinct else None
         total = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S)
         if max_s is not None:
             total = min(total, max_s)
         # each slice at least PORTFOLIO_MIN_S (shorter ones gain less than one longer run): the best starts first
-        keep = max(1, min(len(starts), int(total / PORTFOLIO_MIN_S)))
+        keep = max(1, min(len(distinct), PORTFOLIO_MAX_STARTS, int(total / PORTFOLIO_MIN_S)))
         if budget.deterministic:  # not sized by the clock: the same starts on any machine
-            keep = min(len(starts), DETERMINISTIC_STARTS)
-        starts = sorted(starts, key=lambda r: plan_key(evaluate(ci, r)))[:keep]
-        stats["portfolio_starts"] = len(starts)
-        per = total / len(starts)
+            keep = min(len(distinct), DETERMINISTIC_STARTS)
+        ranked = sorted(distinct, key=lambda r: plan_key(evaluate(ci, r)))
+        chosen = ranked[:1] + ([own] if keep >= 2 and own != ranked[0] else [])
+        chosen += [r for r in ranked[1:] if r not in chosen][:keep - len(chosen)]
+        stats["portfolio_starts"] = len(chosen)
+        own_rng = np.random.default_rng(seed) if seed is not None else rng
+        if seed is not None and len(chosen) == 1:
+            self._elite = None
+            return own_rng if chosen[0] == own else rng
+        per = total / max(1, len(chosen))
         results = []
-        for routes in starts:
+        lead = rng
+        for routes in chosen:
             left = budget.remaining() - RESERVE_S
             if left <= 0:
                 break
-            out = self.ls(ci, improve, routes, budget, rng, best, stats, min(1.0, per / left))
+            before = best.routes
+            arm_rng = own_rng if routes == own else rng
+            out = self.ls(ci, improve, routes, budget, arm_rng, best, stats, min(1.0, per / left))
             if out is not None:
                 results.append(as_plan(out))
+                if best.routes != before:
+                    lead = arm_rng  # the arm that made the incumbent: the search goes on with its stream
         # the runner-up of the portfolio stays an elite start: later local-search turns alternate
         # between the incumbent and it (a start that converges slower can end in a better basin)
         others = sorted((r for r in set(results) if r != best.routes), key=lambda r: plan_key(evaluate(ci, r)))
         self._elite = others[0] if others else None
+        return lead
 
-    def ortools_ready(self, budget: Budget, stats: dict) -> bool:
-        """Import OR-Tools' CP-SAT when there is time for it and a solve after it (timed in stats)."""
+    def ortools_ready(self, budget: Budget, stats: dict, wait: bool = False) -> bool:
+        """Import OR-Tools' CP-SAT when there is time for it and a solve after it (timed in stats).
+
+        With ``wait`` (a whole-instance solve) and no background import, the import is made even with
+        less than :data:`MIN_MIP_S` seconds left, as long as :data:`MIN_SUBSOLVE_S` remain.
+        """
         importer = self._importer
         if importer is not None:
             start = time.monotonic()
-            importer.join(timeout=max(0.0, budget.remaining() - RESERVE_S))
+            importer.join(timeout=max(0.0, budget.remaining() - RESERVE_S - MIN_SUBSOLVE_S))
             stats["ortools_import_wait_s"] = round(time.monotonic() - start, 4)
             if importer.is_alive():
                 stats["mip"] = "not started: OR-Tools was still importing"
                 return False
         if "ortools.sat.python.cp_model" not in sys.modules:
-            if budget.remaining() < MIN_MIP_S + RESERVE_S:
+            if budget.remaining() < (MIN_SUBSOLVE_S if wait else MIN_MIP_S) + RESERVE_S:
                 stats["mip"] = f"not started: less than {MIN_MIP_S:g} s left before importing OR-Tools"
                 return False
             start = time.monotonic()

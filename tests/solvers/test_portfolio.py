@@ -1,0 +1,119 @@
+"""The hybrid's search portfolio: the ls solver's search is one of its arms; CP-SAT gets small instances; start-up."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import solvers.portfolio as portfolio
+from hybrid_sched.compiled import PLAIN_BFS_MAX_CELLS, compile_instance
+from hybrid_sched.generate import GeneratorConfig, generate_instance
+from hybrid_sched.instance import load_instance, parse_instance
+from rl.hybrid import HybridSolver
+from solvers.base import Budget
+from solvers.incumbent import Incumbent, as_plan
+from solvers.portfolio import SearchPortfolio
+from solvers.rule import dispatch_shortest_first
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL_GRID = ROOT / "instances" / "small" / "small-05-wh12x16-t12a4-return.json"
+TINY = ROOT / "instances" / "tiny" / "tiny-06-wh-t6a3-paperlike.json"
+
+
+def _generated(num_tasks: int, num_agvs: int, seed: int, rows: int = 12, cols: int = 16):
+    cfg = GeneratorConfig(map="warehouse", num_tasks=num_tasks, num_agvs=num_agvs, seed=seed, rows=rows, cols=cols)
+    return compile_instance(parse_instance(generate_instance(cfg), "<generated>"))
+
+
+class _Recorder:
+    """Stands in for ``solvers.local_search.improve``: records each call's start, random state and deadline."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def __call__(self, ci, routes, deadline, rng, **kw):
+        self.calls.append((as_plan(routes), rng.bit_generator.state, deadline))
+        return as_plan(routes)
+
+
+def _run(ci, starts, budget, seed, monkeypatch, **switches):
+    rec = _Recorder()
+    monkeypatch.setattr(portfolio, "_local_search", lambda: rec)
+    best = Incumbent()
+    for r in starts:
+        best.offer(ci, r, "start")
+    search = SearchPortfolio(**switches)
+    stats = {"errors": [], **search.new_stats()}
+    search.run(ci, budget, seed, best, stats, lambda stage: None, starts)
+    return rec.calls, stats
+
+
+def test_one_start_is_the_ls_solvers_search(monkeypatch):
+    """With the rule plan as the only start, one local search runs: from it, with ``default_rng(seed)``, to the end."""
+    ci = _generated(30, 4, 1)
+    assert ci.num_tasks > portfolio.FULL_MAX_TASKS
+    rule = as_plan(dispatch_shortest_first(ci))
+    budget = Budget(time_limit_s=2.0)
+    calls, stats = _run(ci, [rule], budget, 7, monkeypatch, mip=False)
+    assert len(calls) == 1
+    routes, state, deadline = calls[0]
+    assert routes == rule and state == np.random.default_rng(7).bit_generator.state
+    assert deadline >= budget.deadline - portfolio.RESERVE_S - 0.5  # the whole budget, not a slice of it
+    assert stats["portfolio_starts"] == 1
+
+
+def test_the_rule_plans_arm_keeps_the_ls_stream_beside_a_better_start(monkeypatch):
+    """A better start runs first; the rule plan still gets an arm, with the ls solver's random stream."""
+    ci = _generated(30, 4, 2)
+    rule = as_plan(dispatch_shortest_first(ci))
+    better = as_plan(portfolio._local_search()(ci, rule, float("inf"), np.random.default_rng(0), max_iters=30))
+    budget = Budget(time_limit_s=30.0)
+    calls, stats = _run(ci, [rule, better], budget, 5, monkeypatch, mip=False)
+    assert stats["portfolio_starts"] == 2
+    assert [c[0] for c in calls[:2]] == [better, rule]
+    assert calls[1][1] == np.random.default_rng(5).bit_generator.state
+
+
+def test_whole_instances_go_to_cpsat_without_the_policy():
+    """At most FULL_MAX_TASKS tasks: no policy stage, CP-SAT solves the whole instance (and proves tiny ones)."""
+    ci = load_instance(TINY)
+    sol = HybridSolver().solve(ci, Budget(time_limit_s=5.0), seed=0)
+    assert "skipped" in sol.stats["rl"] and "CP-SAT" in sol.stats["rl"]["skipped"]
+    assert sol.stats["full"]["status"] == "optimal" and sol.status == "optimal"
+
+
+def test_qp_is_out_of_the_default_and_in_hybrid_qp():
+    from solvers import get_solver
+
+    assert not get_solver("hybrid").use_qp and get_solver("hybrid-qp").use_qp
+    assert not get_solver("hybrid-nopolicy").use_policy
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_plain_grid_search_is_scipys_breadth_first_search(seed):
+    """Small grids are searched without scipy: the same order and predecessors as ``breadth_first_order``."""
+    from scipy.sparse.csgraph import breadth_first_order
+
+    ci = _generated(10, 3, seed, rows=20, cols=24)
+    g = ci.map_graph
+    assert g.num_nodes <= PLAIN_BFS_MAX_CELLS and g._neighbours is not None
+    for source in range(0, g.num_nodes, 5):
+        order, pred = g.search(source)
+        ref_order, ref_pred = breadth_first_order(g.csr, source, directed=True, return_predecessors=True)
+        assert np.array_equal(order, ref_order) and np.array_equal(pred, ref_pred)
+
+
+def test_small_grid_solve_imports_neither_scipy_nor_torch(tmp_path):
+    """``solve`` on a small grid: no scipy (plain searches), no torch (numpy policy), no OSQP (no QP)."""
+    out = tmp_path / "sol.json"
+    code = ("import sys; from hybrid_sched import cli; "
+            f"rc = cli.main(['solve', {str(SMALL_GRID)!r}, '--solver', 'hybrid-nomip', '--time-limit', '1', "
+            f"'--output', {str(out)!r}]); "
+            "print(rc, sorted(m for m in ('scipy', 'torch', 'osqp') if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, timeout=120)
+    assert proc.stdout.split("\n")[0] == "0 []", (proc.stdout, proc.stderr)
+    assert out.is_file()
