@@ -71,6 +71,7 @@ log = logging.getLogger(__name__)
 
 MAP_KINDS = ("warehouse", "graph", "euclidean")
 MODES = ("hard", "soft", "off")
+TIME_UNITS = ("s", "min", "h")
 PRESETS = ("paper",)
 
 
@@ -88,6 +89,8 @@ class GeneratorConfig:
     """Seed of ``numpy.random.default_rng``."""
     name: str | None = None
     """Instance name; default built from the map, the sizes and the seed."""
+    time_unit: str = "s"
+    """Unit of every time in the file: ``s``, ``min`` or ``h`` (it changes only ``throughput_per_hour``)."""
 
     rows: int = 20
     """Warehouse: grid rows (including the free border ring)."""
@@ -162,7 +165,8 @@ class GeneratorConfig:
 
 OPTION_NAMES = {
     "map": "--map", "num_tasks": "--tasks", "num_agvs": "--agvs", "seed": "--seed", "name": "--name",
-    "rows": "--rows", "cols": "--cols", "shelf_density": "--shelf-density", "shelf_depth": "--shelf-depth",
+    "time_unit": "--time-unit", "rows": "--rows", "cols": "--cols", "shelf_density": "--shelf-density",
+    "shelf_depth": "--shelf-depth",
     "block_len": "--block-len", "num_stations": "--stations", "num_depots": "--depots",
     "storage_fraction": "--storage-fraction", "num_nodes": "--nodes", "extent": "--extent",
     "radius": "--radius", "one_way": "--one-way", "detour": "--detour", "release_horizon": "--release-horizon",
@@ -241,6 +245,8 @@ def validate_config(cfg: GeneratorConfig) -> None:
 
     if cfg.map not in MAP_KINDS:
         raise _bad("map", f"must be one of {', '.join(MAP_KINDS)} (got {cfg.map!r})")
+    if cfg.time_unit not in TIME_UNITS:
+        raise _bad("time_unit", f"must be one of {', '.join(TIME_UNITS)} (got {cfg.time_unit!r})")
     for name in ("balance", "deadlines"):
         if getattr(cfg, name) not in MODES:
             raise _bad(name, f"must be one of {', '.join(MODES)} (got {getattr(cfg, name)!r})")
@@ -540,7 +546,7 @@ def generate_instance(cfg: GeneratorConfig) -> dict[str, Any]:
     doc = {
         "format": INSTANCE_FORMAT,
         "name": cfg.name or default_name(cfg),
-        "time_unit": "s",
+        "time_unit": cfg.time_unit,
         "map": site["map"],
         "agvs": agvs,
         "tasks": tasks,
@@ -620,6 +626,7 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, metavar="N",
                    help="random seed (default 0); with --count, the first of the seeds")
     g.add_argument("--name", help="instance name (default e.g. wh20x20-t10-a3-s0); with --count, a prefix")
+    g.add_argument("--time-unit", choices=TIME_UNITS, help="unit of the times in the file (default s)")
     w = parser.add_argument_group("warehouse map")
     w.add_argument("--rows", type=int, metavar="N", help="grid rows with the border ring (default 20)")
     w.add_argument("--cols", type=int, metavar="N", help="grid columns with the border ring (default 20)")

@@ -50,6 +50,9 @@ releases and services
     services U(0, 2) or U(1, 3) each 1/2; weights 1 (1/2) or U(1, 3).
 return to start
     on with probability 3/10.
+time unit
+    ``s`` 4/5, ``min`` 1/10, ``h`` 1/10 (drawn last; it changes only the
+    throughput figure).
 
 The estimated work per AGV is ``n / m`` tasks of two services and two legs of
 the map's mean distance at the mean speed (warehouse: ``(rows + cols) / 3``;
@@ -247,6 +250,7 @@ def sample_config(rng: np.random.Generator, num_tasks: int | tuple[int, int], nu
 
     seed = int(rng.integers(TRAINING_SEEDS.start, TRAINING_SEEDS.stop))
     cfg["seed"] = seed
+    cfg["time_unit"] = _pick(rng, ("s", "min", "h"), (0.8, 0.1, 0.1))
     cfg.update(overrides)
     return GeneratorConfig(**cfg)
 
@@ -301,7 +305,7 @@ def suite_config(spec: SuiteSpec, index: int) -> GeneratorConfig:
 
 
 SETTINGS_COLUMNS = (
-    "instance", "seed", "map", "num_tasks", "num_agvs", "rows", "cols", "num_nodes", "shelf_density",
+    "instance", "seed", "map", "time_unit", "num_tasks", "num_agvs", "rows", "cols", "num_nodes", "shelf_density",
     "storage_fraction", "one_way", "detour", "balance", "zeta", "deadlines", "tightness", "release_horizon",
     "w_makespan", "w_mean_completion", "w_distance", "alpha", "k", "mu", "a", "b", "return_to_start",
     "max_distance", "speed", "available_at", "service", "weight",

@@ -90,12 +90,14 @@ def test_sampler_covers_every_setting_and_never_zeroes_every_weight():
         seen["due"].add(cfg.tightness is not None)
         seen["speed"].add(cfg.speed[0] != cfg.speed[1])
         seen["avail"].add(cfg.available_at[1] > 0)
+        seen["time_unit"].add(cfg.time_unit)
         if cfg.balance == "hard":
             assert cfg.zeta >= 1.5
         if cfg.deadlines == "hard" and cfg.tightness is not None:
             assert cfg.tightness[0] >= 3.0 and cfg.release_horizon > 0
     assert seen["map"] == {"warehouse", "graph", "euclidean"}
     assert seen["balance"] == seen["deadlines"] == {"hard", "soft", "off"}
+    assert seen["time_unit"] == {"s", "min", "h"}
     assert seen["k"] == {"integer", "real"} and {1.0, 2.0} <= seen["k_int"]
     for key in ("w_makespan", "w_mean_completion", "w_distance", "alpha", "return", "range", "release", "due",
                 "speed", "avail"):
