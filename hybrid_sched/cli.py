@@ -240,6 +240,40 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_execute(args: argparse.Namespace) -> int:
+    """Execute a solution's task orders on the map: collision-free timed paths (conflicts.md), the solution
+    written with them and the executed figures; exit 0 collision-free, 4 unresolved conflicts, 2 bad input."""
+    from hybrid_sched.errors import display_source
+    from hybrid_sched.instance import load_instance
+    from hybrid_sched.jsonio import read_json_file
+    from hybrid_sched.solution import NO_PROOF, build_solution, check_solution, solution_to_dict
+
+    _one_of_stdin(args.instance, args.solution)
+    _check_output(args.output)
+    deadline = _T0 + args.time_limit - OUTPUT_RESERVE_S
+    ci = load_instance(args.instance, deadline=deadline)
+    if ci.instance.constraints.conflicts != "avoid":
+        raise InputError("constraints.conflicts: is 'off', so AGVs never meet and there is nothing to execute "
+                         "(set it to 'avoid', conflicts.md section 1)", args.instance)
+    doc = read_json_file(args.solution)
+    # the orders, checked as `evaluate` checks them (format, instance, AGVs, tasks); its figures are replaced
+    orders = check_solution(ci, doc, args.solution).evaluation.routes
+    from hybrid_sched.execute import execute
+
+    execution = execute(ci, orders, deadline=deadline, seed=args.seed)
+    origin = {k: doc.get(k) for k in ("solver", "status", "objective", "bound")}
+    sol = build_solution(ci, str(doc.get("solver") or "unknown"), orders, NO_PROOF, execution=execution,
+                         runtime_s=float(execution.stats.get("runtime_s", 0.0)), seed=args.seed,
+                         stats={"executed_from": origin})
+    _emit(solution_to_dict(ci, sol), args.output)
+    ev = sol.evaluation
+    m = ev.metrics
+    print(f"{display_source(args.solution)}: executed, {sol.status}, objective {m['objective']:.6g}, "
+          f"conflicts {m['conflicts']}, execution delay {m['execution_delay']:.6g} "
+          f"({sol.runtime_s:.2f} s)", file=sys.stderr)
+    return sol.exit_code
+
+
 def _plain(text: str) -> str:
     """A docstring line without its reST markup (````x````, ``:func:`x```) and pointers to the module docstring."""
     import re
@@ -308,6 +342,20 @@ def build_parser(solve_only: bool = False) -> argparse.ArgumentParser:
     e.add_argument("solution", help="solution file (- for standard input)")
     e.add_argument("--output", "-o", help="write the report here instead of stdout (checked first)")
     e.set_defaults(func=cmd_evaluate)
+
+    x = sub.add_parser("execute", help="execute a solution's task orders: collision-free timed paths",
+                       description="Read the task orders of SOLUTION, plan every AGV's movement on the map of "
+                       "INSTANCE (constraints.conflicts 'avoid') with the executor (prioritised safe-interval path "
+                       "planning), and write the solution with each AGV's timed_path and the executed figures. "
+                       "Exit 0 collision-free, 4 when conflicts stay unresolved (still written), 2 bad input.")
+    x.add_argument("instance", help="instance file with constraints.conflicts 'avoid' (- for standard input)")
+    x.add_argument("solution", help="solution file whose task orders are executed (- for standard input)")
+    x.add_argument("--output", "-o", help="write the executed solution here (default stdout; checked first)")
+    x.add_argument("--time-limit", type=_positive_float, default=60.0,
+                   help="wall-clock seconds for the whole command (default 60); AGVs not planned by then "
+                   "keep paths that ignore the others, and their conflicts are reported")
+    x.add_argument("--seed", type=_seed, default=0, help="breaks ties between AGVs of equal priority (default 0)")
+    x.set_defaults(func=cmd_execute)
 
     sv = sub.add_parser("solvers", help="list the registered solvers, one line each",
                         description="List every solver of the registry (entry points hybrid_sched.solvers) "
