@@ -14,8 +14,8 @@
   const unit = meta.time_unit;
   const horizon = Math.max(meta.horizon || 0, 1e-9);
   const $ = (id) => document.getElementById(id);
-  const fmt = (x) => (x === null || x === undefined) ? "-" : (Math.abs(x) >= 1e5 || Number.isInteger(x) ? String(x)
-    : Number(x.toPrecision(6)).toString());
+  const fmt = (x) => (x === null || x === undefined) ? "-" : (Number.isInteger(x) ? String(x)
+    : Number(x.toPrecision(Math.abs(x) >= 1e5 ? 9 : 6)).toString());
   const color = (a) => PALETTE[a % PALETTE.length];
 
   // -- decoded paths: per AGV, node numbers and absolute times of its waypoints --------------------------
@@ -304,7 +304,7 @@
       mctx.fillStyle = color(a);
       mctx.fill();
       if (state) {
-        mctx.lineWidth = Math.max(1.5, r * 0.35);
+        mctx.lineWidth = Math.max(1.5, r * 0.25);
         mctx.strokeStyle = state === 2 ? "#000000" : "#999999";
         mctx.stroke();
       }
@@ -382,7 +382,7 @@
         const [ps, , , c] = task.times;
         const isLate = task.tardiness > 0;
         g.strokeStyle = isLate ? RED : "#666666";
-        g.lineWidth = isLate ? 2 : 0.5;
+        g.lineWidth = isLate ? (rowH >= 8 ? 2 : 1) : 0.5;
         g.strokeRect(gx(ps), y, Math.max(0.5, gx(c) - gx(ps)), bar);
         if (isLate && task.due !== null) {
           g.beginPath();
