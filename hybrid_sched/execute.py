@@ -9,7 +9,8 @@ table (:mod:`hybrid_sched.reservations`):
    service), ..., and a parking node: its start with ``return_to_start``,
    else the first node *out of the way* it can hold for ever: no task's
    pickup or delivery, no AGV's start, no neighbour of a parked AGV, and one
-   whose neighbours stay joined without it (the AGV blocks no aisle).
+   whose neighbours stay joined without it (the AGV blocks no aisle); where
+   none is left (a small map), the first node it can hold for ever.
 2. Priorities come from the schedule: the AGV whose earliest (conflict-free)
    finishing time is latest is planned first, so the critical AGV keeps its
    timing; AGVs without tasks last. Until it is planned, an AGV holds its start
@@ -50,7 +51,9 @@ from hybrid_sched.timed import Execution, Stay, TaskTimes, find_conflicts
 log = logging.getLogger(__name__)
 
 MAX_REPRIORITISE_PER_AGV = 4
-"""Re-prioritisations allowed per AGV (on average) before the rest falls back to unresolved paths."""
+"""Re-prioritisations allowed per AGV (on average) in one pass over the fleet."""
+RANDOM_RESTARTS = 8
+"""Passes from a random order tried when the first pass leaves AGVs unplanned (deadline permitting)."""
 
 
 @dataclass(eq=False)
@@ -211,6 +214,92 @@ def _heuristic(md: _MapData, goals: Sequence[Goal], speed: float, park_dist: lis
     return h_graph
 
 
+# -- prioritised planning ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Fleet:
+    """What planning one AGV needs, per AGV (instance order)."""
+
+    md: _MapData
+    starts: list[int]
+    avail: list[float]
+    speed: list[float]
+    goals: list[list[Goal]]
+    heur: list
+    eligible: list[bool]
+    clearance: float
+
+
+@dataclass
+class _Attempt:
+    plans: dict[int, Plan]
+    order: list[int]
+    moved: int
+    expansions: int
+    timed_out: bool
+
+
+def _anywhere(v: int) -> bool:
+    return True
+
+
+def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None) -> _Attempt:
+    """Plan the AGVs one at a time in ``order``; a failed AGV moves to half its position (back-off)."""
+    md = fleet.md
+    starts, avail = fleet.starts, fleet.avail
+    m = len(order)
+    table = Reservations(fleet.clearance, len(md.neighbours))
+    free_from = table.free_from
+    undirected = md.undirected
+    eligible = fleet.eligible
+
+    def parkable(v: int) -> bool:  # out of the way, and no AGV parked next to it (no walls of parked AGVs)
+        if not eligible[v]:
+            return False
+        for w in undirected[v]:
+            ff = free_from.get(w)
+            if ff and ff[-1] == INF:
+                return False
+        return True
+
+    for a in order:
+        table.add_stay(starts[a], 0.0, avail[a], a)  # held until it is planned
+    plans: dict[int, Plan] = {}
+    expansions = moved = pos = 0
+    timed_out = False
+    while pos < m:
+        a = order[pos]
+        table.remove_stay(starts[a], 0.0, a)
+        try:
+            p = plan_goals(md.neighbours, table, starts[a], avail[a], fleet.speed[a], fleet.goals[a], fleet.heur[a],
+                           deadline=deadline, parkable=parkable)
+            if p is None and fleet.goals[a][-1].node < 0:  # no node out of the way to hold: park where it can
+                p = plan_goals(md.neighbours, table, starts[a], avail[a], fleet.speed[a], fleet.goals[a],
+                               fleet.heur[a], deadline=deadline, parkable=_anywhere)
+        except PlanTimeout:
+            timed_out = True
+            break
+        if p is not None:
+            expansions += p.expansions
+            plans[a] = p
+            table.add_path(p.nodes, p.arrive, p.depart, a)
+            pos += 1
+            continue
+        table.add_stay(starts[a], 0.0, avail[a], a)
+        if pos == 0 or moved >= MAX_REPRIORITISE_PER_AGV * m:
+            break
+        moved += 1
+        q = pos // 2
+        for b in order[q:pos]:  # plan these again after ``a``
+            pb = plans.pop(b)
+            table.remove_path(pb.nodes, pb.arrive, pb.depart, b)
+            table.add_stay(starts[b], 0.0, avail[b], b)
+        order = order[:q] + [a] + order[q:pos] + order[pos + 1:]
+        pos = q
+    return _Attempt(plans, order, moved, expansions, timed_out)
+
+
 # -- the executor ---------------------------------------------------------------------------
 
 
@@ -259,55 +348,23 @@ def execute(ci: CompiledInstance, routes: Sequence[Sequence[int]], *, deadline: 
     busy = sorted((a for a in range(m) if plan_routes[a]), key=lambda a: (-float(ideal.agv_finish[a]), ties[a], a))
     order = busy + [a for a in range(m) if not plan_routes[a]]
 
-    table = Reservations(float(inst.constraints.clearance), len(md.neighbours))
-    free_from = table.free_from
-    undirected = md.undirected
-
-    def parkable(v: int) -> bool:  # out of the way, and no AGV parked next to it (no walls of parked AGVs)
-        if not eligible[v]:
-            return False
-        for w in undirected[v]:
-            ff = free_from.get(w)
-            if ff and ff[-1] == INF:
-                return False
-        return True
-
-    for a in range(m):
-        table.add_stay(starts[a], 0.0, avail[a], a)  # held until it is planned
-    plans: dict[int, Plan] = {}
-    expansions = 0
-    moved = 0
-    timed_out = False
-    pos = 0
-    while pos < m:
-        a = order[pos]
-        table.remove_stay(starts[a], 0.0, a)
-        try:
-            p = plan_goals(md.neighbours, table, starts[a], avail[a], speed[a], goals[a], heur[a], deadline=deadline,
-                           parkable=parkable)
-        except PlanTimeout:
-            table.add_stay(starts[a], 0.0, avail[a], a)
-            timed_out = True
-            break
-        if p is not None:
-            expansions += p.expansions
-            plans[a] = p
-            table.add_path(p.nodes, p.arrive, p.depart, a)
-            pos += 1
-            continue
-        table.add_stay(starts[a], 0.0, avail[a], a)
-        if pos == 0 or moved >= MAX_REPRIORITISE_PER_AGV * m:
-            break
-        moved += 1
-        q = pos // 2
-        for b in order[q:pos]:  # plan these again after ``a``
-            pb = plans.pop(b)
-            table.remove_path(pb.nodes, pb.arrive, pb.depart, b)
-            table.add_stay(starts[b], 0.0, avail[b], b)
-        order = order[:q] + [a] + order[q:pos] + order[pos + 1:]
-        pos = q
+    fleet = _Fleet(md, starts, avail, speed, goals, heur, eligible, float(inst.constraints.clearance))
+    attempt = _plan_in_order(fleet, order, deadline)
+    moved, expansions, timed_out = attempt.moved, attempt.expansions, attempt.timed_out
+    restarts = 0
+    while len(attempt.plans) < m and not timed_out and restarts < RANDOM_RESTARTS:
+        restarts += 1  # a fresh start from a random order: the back-off only moves one AGV at a time
+        shuffled = order[:]
+        rng.shuffle(shuffled)
+        again = _plan_in_order(fleet, shuffled, deadline)
+        moved += again.moved
+        expansions += again.expansions
+        timed_out = again.timed_out
+        if len(again.plans) > len(attempt.plans):
+            attempt = again
+    plans, order = attempt.plans, attempt.order
     fallbacks = [a for a in order if a not in plans]
-    empty = Reservations(float(inst.constraints.clearance), len(md.neighbours))
+    empty = Reservations(fleet.clearance, len(md.neighbours))
     for a in fallbacks:  # a path that keeps every rule of section 2 but ignores the other AGVs
         p = plan_goals(md.neighbours, empty, starts[a], avail[a], speed[a], goals[a], heur[a],
                        parkable=eligible.__getitem__)
@@ -328,6 +385,7 @@ def execute(ci: CompiledInstance, routes: Sequence[Sequence[int]], *, deadline: 
     stats = {
         "runtime_s": time.monotonic() - t0,
         "reprioritised": moved,
+        "restarts": restarts,
         "fallbacks": len(fallbacks),
         "expansions": expansions,
         "timed_out": timed_out,

@@ -107,6 +107,8 @@ def plan_goals(
     Plan or None
         None when no collision-free path exists against ``table`` (or the cap was hit).
     """
+    if deadline is not None and time.monotonic() > deadline:
+        raise PlanTimeout
     first = table.interval_at(start, 0.0)
     if first is None or first[2] < available_at:
         return None
