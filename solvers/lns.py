@@ -19,18 +19,26 @@ are freed (the same stretch of time). The sub-instance is solved by CP-SAT
 hinted with the current suffixes (:func:`lns_move`); the move is accepted
 only when the *full* plan ranks better (:func:`hybrid_sched.evaluator.plan_key`;
 makespan and balance are global).
+
+:func:`search` runs the moves: a selector (:mod:`solvers.guidance`) picks
+each move's strategy and size and is told its reward (per cent of the
+objective gained per second of sub-solve); a (neighbourhood, sub-plan) pair
+already tried is not tried again; between bursts of moves the caller's
+local-search turn runs.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate
 from solvers.base import Budget
+from solvers.guidance import DEFAULT_SELECTOR, Arm, Candidate, History, Selector, candidate_features, make_selector
 from solvers.incumbent import Incumbent
 
 STRATEGIES = ("confidence", "latest", "random")
@@ -168,3 +176,146 @@ def lns_move(ci: CompiledInstance, agvs: list[int], keep: dict, best: Incumbent,
     if best.offer(ci, routes, f"lns:{strategy}"):
         return max(before - best.ev.objective, 1e-12)
     return 0.0
+
+
+def move_reward(gain: float, before: float, seconds: float) -> float:
+    """A move's reward: ``gain`` in per cent of the objective ``before`` it, per second of sub-solve."""
+    return 100.0 * gain / max(abs(before), 1e-9) / max(seconds, 1e-3)
+
+
+@dataclass
+class LnsContext:
+    """What a selector sees at a move (:class:`solvers.guidance.Context`): the incumbent and the history."""
+
+    ci: CompiledInstance
+    best: Incumbent
+    pref: np.ndarray | None
+    rng: np.random.Generator
+    history: History
+
+    @property
+    def num_agvs(self) -> int:
+        return self.ci.num_agvs
+
+    def propose(self, arm: Arm) -> Candidate:
+        """The neighbourhood ``arm`` frees from the incumbent now, with its features."""
+        agvs, keep = pick_neighbourhood(arm.strategy, self.ci, self.best, self.pref, arm.agvs, arm.free, self.rng)
+        return Candidate(arm, agvs, keep, self.features(arm, agvs, keep))
+
+    def features(self, arm: Arm, agvs: list[int], keep: dict[int, int]) -> np.ndarray:
+        return candidate_features(self.ci, self.best.ev, self.best.routes, arm, agvs, keep, self.history)
+
+
+def search(ci: CompiledInstance, budget: Budget, seed: int, best: Incumbent, stats: dict, rng: np.random.Generator,
+           *, selector: Selector | str = DEFAULT_SELECTOR, pref=None, strategies: tuple[str, ...] = STRATEGIES,
+           agvs: int = 2, free: int = 8, slice_s: float = 1.0, burst_s: float = float("inf"),
+           ls_turn: Callable[[bool], None] | None = None, mark: Callable[[str], None] | None = None,
+           reserve_s: float = 0.05, min_subsolve_s: float = 0.1,
+           log: Callable[[dict], None] | None = None) -> str:
+    """LNS moves chosen by ``selector`` until the budget ends, ``ls_turn`` every ``burst_s`` seconds.
+
+    Parameters
+    ----------
+    best
+        The incumbent: every move is offered to it (:func:`lns_move`).
+    stats
+        Receives ``stats["lns"][strategy]`` (tries, accepted, gain),
+        ``stats["lns_final"]`` (the last size, the tries) and
+        ``stats["lns_selector"]``.
+    rng
+        All randomness of the moves and of the selector.
+    selector
+        A :class:`solvers.guidance.Selector` or the name of one
+        (:data:`solvers.guidance.SELECTORS`); the default is
+        :data:`solvers.guidance.DEFAULT_SELECTOR`.
+    pref
+        ``(n, m)`` AGV preferences per task (the ``confidence`` strategy), or None.
+    strategies
+        The strategies of the arms.
+    agvs, free
+        The first size of the round robin.
+    slice_s
+        Longest sub-solve.
+    burst_s, ls_turn
+        After ``burst_s`` seconds of moves, ``ls_turn(False)`` (the caller's local-search turn) runs;
+        when no new neighbourhood is left, ``ls_turn(True)`` (a turn with all the time left) ends the
+        search.
+    mark
+        Called with ``"lns:<strategy>"`` after each accepted move (the caller's timeline).
+    log
+        Called with one dict per finished move (features, reward, seconds): the training log of
+        :mod:`solvers.guidance_train`.
+
+    Returns
+    -------
+    str
+        Why the moves ended: ``"iterations"`` (``budget.iterations`` moves),
+        ``"exhausted"`` (no new neighbourhood) or ``""`` (the clock).
+    """
+    m = ci.num_agvs
+    if isinstance(selector, str):
+        selector = make_selector(selector, strategies, m, agvs, free, MAX_FREE_TASKS)
+    history = History()
+    ctx = LnsContext(ci, best, pref, rng, history)
+    rec = stats.setdefault("lns", {})
+    for s in strategies:
+        rec.setdefault(s, {"tries": 0, "accepted": 0, "gain": 0.0})
+    stats["lns_selector"] = selector.name
+    tried: set = set()
+    skips = turn = tries = 0
+    reason = ""
+    arm = Arm(strategies[0], min(agvs, m), free)
+    burst_start = time.monotonic()
+    while budget.remaining() > reserve_s + min_subsolve_s:
+        if ls_turn is not None and time.monotonic() - burst_start >= burst_s:
+            ls_turn(False)
+            burst_start = time.monotonic()
+            continue
+        if budget.iterations is not None and tries >= budget.iterations:
+            reason = "iterations"
+            break
+        if selector.exhausted(skips):
+            reason = "exhausted"
+            if ls_turn is not None:
+                ls_turn(True)  # the rest of the time to local search (it ends by its own stall rule)
+            break
+        choice = selector.choose(ctx, rng)
+        turn += 1
+        if isinstance(choice, Candidate):
+            arm, hood, keep = choice.arm, choice.agvs, choice.keep
+        else:
+            arm = choice
+            hood, keep = pick_neighbourhood(arm.strategy, ci, best, pref, arm.agvs, arm.free, rng)
+        key = (tuple(hood), tuple(keep[a] for a in hood), tuple(best.routes[a] for a in hood))
+        if key in tried or not any(len(best.routes[a]) > keep[a] for a in hood):
+            skips += 1
+            selector.skip(arm)
+            continue
+        tried.add(key)
+        skips = 0
+        tries += 1
+        features = None
+        if log is not None:
+            features = choice.features if isinstance(choice, Candidate) else ctx.features(arm, hood, keep)
+        time_s = min(slice_s, budget.remaining() - reserve_s)
+        before = best.ev.objective
+        start = time.monotonic()
+        gain = lns_move(ci, hood, keep, best, time_s, budget, seed + turn, arm.strategy)
+        spent = time.monotonic() - start
+        # under Budget.deterministic the reward divides by the slice, not by a clock reading
+        reward = move_reward(gain, before, time_s if budget.deterministic else spent)
+        selector.update(arm, reward)
+        history.record(arm, reward)
+        r = rec[arm.strategy]
+        r["tries"] += 1
+        if gain > 0:
+            r["accepted"] += 1
+            r["gain"] += gain
+            if mark is not None:
+                mark(f"lns:{arm.strategy}")
+        if log is not None:
+            log({"strategy": arm.strategy, "agvs": arm.agvs, "free": arm.free, "features": features.tolist(),
+                 "gain": gain, "before": before, "seconds": round(spent, 4), "slice_s": round(time_s, 4),
+                 "reward": reward, "move": tries})
+    stats["lns_final"] = {"agvs": arm.agvs, "free_tasks": arm.free, "tries": tries}
+    return reason

@@ -48,7 +48,14 @@ Local optima and perturbation (iterated local search)
     relocations, and continues. A new local optimum replaces the current one
     when its objective is within ``(1 + accept_eps)`` of the best (same
     number of violations), else the search goes back to the best; the best
-    plan found is kept.
+    plan found is kept. Which perturbation and how large (``perturb``):
+    ``"random"`` draws them (ruins 80 %: strings or a seed and its nearest
+    neighbours, half each; a size uniform in 2 .. the cap; else 2-4 random
+    relocations); ``"thompson"`` samples an arm of :data:`PERTURB_ARMS`
+    (kind x size half) by Thompson sampling (:class:`solvers.guidance.Thompson`)
+    on the reward "per cent of the objective the next local optimum gains
+    over the one before the perturbation, per thousand plans scored" (a
+    count, not a clock: the same seed and cap give the same plan).
 
 Time and determinism
     The deadline is checked before every batch, and a batch is shrunk so
@@ -74,7 +81,9 @@ from hybrid_sched.batch_eval import batch_evaluate, plan_keys
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import is_better
 from hybrid_sched.solution import Solution, build_solution
+from solvers import executed
 from solvers.base import Budget
+from solvers.guidance import Arm, Thompson
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +97,11 @@ ENUMERATE_MAX = 4000
 """Largest full neighbourhood (moves of every kind) enumerated each pass."""
 
 MOVES = ("relocate", "swap", "two_opt_star", "or_opt", "reverse")
+PERTURBATIONS = ("random", "thompson")
+"""How :meth:`LocalSearch._perturb` picks a perturbation (see the module docstring)."""
+PERTURB_ARMS = tuple(Arm(kind, 0, half) for kind in ("strings", "ring") for half in (0, 1)) + (Arm("relocate", 0, 0),)
+"""Arms of ``perturb="thompson"``: a ruin of strings or of a seed's neighbours, with a size in the lower (0) or
+upper (1) half of 2 .. the cap, or a few random relocations."""
 _REL, _SWP, _TWO, _ORO, _REV = range(5)
 
 Routes = tuple[tuple[int, ...], ...]
@@ -145,6 +159,8 @@ class LocalSearch:
         Sampled batches sized by :meth:`_sample_size` (else always the
         largest); the largest batch (default by instance size: 512 up to 30
         tasks, 256 up to 100, 128 up to 300, else 64).
+    perturb
+        One of :data:`PERTURBATIONS`: how a perturbation and its size are chosen.
     """
 
     def __init__(self, ci: CompiledInstance, routes: Sequence[Sequence[int]], deadline: float,
@@ -154,7 +170,8 @@ class LocalSearch:
                  kick_every: int = 25, stall_optima: int | None = None,
                  shift_share: tuple[float, float] = (0.15, 0.15),
                  adaptive_batch: bool = True, time_weight: float = 0.0,
-                 move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None) -> None:
+                 move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None,
+                 perturb: str = "random") -> None:
         self.ci = ci
         self.n, self.m = ci.num_tasks, ci.num_agvs
         self.deadline = deadline
@@ -172,6 +189,10 @@ class LocalSearch:
         self.adaptive_batch = adaptive_batch
         self.time_weight = time_weight
         self.mix = np.cumsum(np.asarray(move_mix, dtype=float) / float(np.sum(move_mix))).tolist()
+        if perturb not in PERTURBATIONS:
+            raise ValueError(f"perturb: expected one of {PERTURBATIONS}, got {perturb!r}")
+        self.perturber = Thompson((), ci.num_agvs, arms=PERTURB_ARMS) if perturb == "thompson" else None
+        self.last_arm: Arm | None = None
         n, m = self.n, self.m
         if len(routes) != m:
             raise ValueError(f"routes: {len(routes)} routes, expected one per AGV ({m})")
@@ -640,9 +661,16 @@ class LocalSearch:
         served = [t for t in range(n) if self.route_of[t] < m]
         if not served:
             return False
-        u = rng.random()
-        if u < 0.8:
-            size = int(rng.integers(2, max(3, min(int(n * self.ruin_share), self.ruin_max)) + 1))
+        cap = max(3, min(int(n * self.ruin_share), self.ruin_max))
+        if self.perturber is None:
+            u = rng.random()
+            kind = "strings" if u < 0.8 * self.string_share else "ring" if u < 0.8 else "relocate"
+            size = int(rng.integers(2, cap + 1)) if kind != "relocate" else 0
+        else:
+            arm = self.last_arm = self.perturber.choose(None, rng)
+            kind, mid = arm.strategy, (2 + cap) // 2
+            size = int(rng.integers(2, mid + 1) if arm.free == 0 else rng.integers(mid, cap + 1))
+        if kind != "relocate":
             if self.since_best and self.since_best % self.kick_every == 0:
                 size = max(size, min(n, 2 * self.ruin_max, max(3, int(0.8 * n))))  # a kick out of a deep basin
             if rng.random() < 0.5:  # late tasks and the last AGV's tasks are drawn more often
@@ -652,7 +680,7 @@ class LocalSearch:
             else:
                 seed = served[int(rng.integers(len(served)))]
             near = self.succ_nn[seed] + self.pred_nn[seed]
-            if u >= 0.8 * self.string_share:  # the seed and its nearest neighbours
+            if kind == "ring":  # the seed and its nearest neighbours
                 ring = [seed] + [v for v in near if self.route_of[v] < m]
                 removed = list(dict.fromkeys(ring))[:size]
             else:  # strings (consecutive tasks) of the routes around the seed
@@ -755,9 +783,12 @@ class LocalSearch:
         self.best, self.best_key = [list(r) for r in self.cur], self.cur_key
         self.stats["input_objective"] = float(obj[0])
         self.stats["input_violations"] = int(nv[0])
+        ref: tuple[tuple[float, float], int] | None = None  # the local optimum before the last perturbation
         while True:
             self._descend()
             self._note_best()
+            if self.perturber is not None and ref is not None and self.last_arm is not None:
+                self.perturber.update(self.last_arm, self._perturb_reward(*ref))
             if self._capacity(1) == 0:
                 break
             self.stats["local_optima"] += 1
@@ -769,6 +800,8 @@ class LocalSearch:
                 self._set_current_plan(self.best)
                 if self._capacity(1) == 0:
                     break
+            ref = (self.cur_key, self.stats["evaluations"])
+            self.last_arm = None
             if not self._perturb():
                 break
         self.stats["best_objective"] = self.best_key[1]
@@ -776,6 +809,15 @@ class LocalSearch:
         self.stats["search_s"] = time.perf_counter() - t0
         self.stats["batch_cost_ms"] = [round(1e3 * (self.c0 or 0.0), 3), round(1e3 * (self.c1 or 0.0), 4)]
         return self._result(self.best)
+
+    def _perturb_reward(self, key: tuple[float, float], evaluations: int) -> float:
+        """Per cent of the objective the local optimum now gains over ``key``, per thousand plans scored since."""
+        cost = max(1, self.stats["evaluations"] - evaluations) / 1000.0
+        if self.cur_key[0] < key[0]:
+            return 100.0 / cost  # fewer violations: as much as a whole objective
+        if self.cur_key[0] > key[0] or self.cur_key[1] >= key[1]:
+            return 0.0
+        return 100.0 * (key[1] - self.cur_key[1]) / max(abs(key[1]), 1e-9) / cost
 
     def _set_current_plan(self, plan: list[list[int]]) -> None:
         """Go back to ``plan`` (the best), rescoring it for the drawing weights."""
@@ -838,6 +880,9 @@ class LocalSearchSolver:
         if too_big:
             return fallback_solution(ci, budget, self.name, too_big, seed=seed, t0=t0)
         routes = dispatch_shortest_first(ci, deadline=budget.deadline)
+        exec_start = None
+        if executed.avoids_conflicts(ci):  # conflicts.md: the budget's last part scores plans through the executor
+            budget, exec_start = executed.reserve(ci, routes, budget)
         iters = budget.iterations
         if iters is None and budget.deterministic:
             iters = self.deterministic_iters
@@ -850,6 +895,11 @@ class LocalSearchSolver:
                         stats.get("batches", 0), iters)
         from hybrid_sched.evaluator import evaluate
 
+        execution = None
+        if exec_start is not None:
+            best, execution = executed.finish(ci, best, exec_start, seed, stats)
         status = "feasible" if evaluate(ci, best).is_valid else "unknown"
+        if execution is not None:
+            status = None  # NO_PROOF: build_solution judges the execution
         return build_solution(ci, self.name, best, status, runtime_s=time.perf_counter() - t0, seed=seed,
-                              stats=stats)
+                              stats=stats, execution=execution)
