@@ -1,254 +1,169 @@
 """OR-Tools' vehicle routing solver as the strong heuristic peer.
 
-Each task is a pickup-and-delivery pair of routing nodes served by one
-vehicle, the delivery right after its pickup
-(``AddPickupAndDelivery`` + same vehicle + ``NextVar(pickup) == delivery``).
-Every AGV has its own start node and its own end node: at its start when
-``return_to_start``, else a free end (zero travel from anywhere).
+The model (:mod:`solvers.routing_model`) has one routing node per task, exact
+for a plan up to the rounding of times to integer steps, except for the
+balance term and range exponents ``a != 1``, which it does not price.
 
-Dimensions, at a resolution of :data:`TIME_RES` integer steps per time unit
-(and :data:`DIST_RES` per length unit):
-
-- ``time``: per-vehicle transits (service at the node left + travel at the
-  AGV's speed); the cumul of a pickup node is the pickup start (lower bound:
-  the release), of a delivery node the delivery start; the start cumul is
-  fixed to ``available_at``. Due times are soft upper bounds on the delivery
-  (completion minus delivery service), hard ones under ``deadlines: hard``.
-  The makespan is a global span cost.
-- ``completion`` (only when the mean-completion weight is non-zero): a copy of
-  ``time`` whose delivery cumuls carry a linear cost.
-- ``distance`` (only when some AGV has a ``max_distance``): the range, a soft
-  upper bound on the end cumul priced by ``mu`` (the range is soft in spec
-  section 4).
-
-Arc costs are the distance weight times the length. When that weight is 0 a
-tie-break of :data:`TIE_BREAK` per length unit is used instead, so that
-guided local search has arc costs to penalise.
-
-What the routing model does not express exactly: tardiness with ``k != 1``
-(priced linearly), the balance term (not priced; a ``hard`` balance is not
-enforced), penalty exponents ``a != 1`` (priced linearly), and the cost
-scaling rounds weights to integers. This only steers the search: the routing
-time dimension lets vehicles wait, so the solver's own times are ignored;
-the task orders of its routes are re-timed with the earliest timetable and
-scored by the evaluator. The plan returned is the better valid one of the
-routing plan and the rule plan that seeds it.
+The search starts from ``first_solution`` (default
+``LOCAL_CHEAPEST_COST_INSERTION``, which inserts each task where the model's
+whole cost rises least; ``"RULE"`` starts from the rule plan instead) and
+improves it with guided local search. A solution callback decodes every plan
+the search visits and scores it with the evaluator; the plan returned is the
+best of them and of the rule plan under the one ranking
+(:func:`hybrid_sched.evaluator.plan_key`), so the terms the model does not
+price still choose the plan. A hard balance is not enforced by the model: the
+evaluator checks it, and a plan that breaks it is returned ``unknown`` with
+its violation.
 
 The routing solver is deterministic for a model: the seed is recorded and
 otherwise unused, and it runs on one thread whatever ``budget.workers`` is.
-The search stops at the time limit or, when ``budget.iterations`` is set, after
-that many solutions (``solution_limit``, reproducible run to run);
-``stats["stop_reason"]`` says which.
-It never claims ``optimal`` or ``infeasible``.
+The search stops at the time limit, after ``stall_solutions`` solutions in a
+row without a lower routing cost, or, when ``budget.iterations`` is set,
+after that many solutions (``solution_limit``, reproducible run to run);
+``stats["stop_reason"]`` says which. It never claims ``optimal`` or
+``infeasible``.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import time
-
-import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.errors import SolverBugError
-from hybrid_sched.evaluator import Evaluation, evaluate
 from hybrid_sched.solution import NO_PROOF, Solution, build_solution
 from solvers.base import Budget
-from solvers.rule import dispatch_shortest_first
+from solvers.incumbent import Incumbent
+from solvers.routing_model import COST_RES, TIE_BREAK, TIME_RES, build_model
+from solvers.rule import dispatch_shortest_first, fallback_solution, oversize
 
 log = logging.getLogger(__name__)
 
-TIME_RES = 100
-"""Integer time steps per time unit in the routing model."""
-
-DIST_RES = 100
-"""Integer length steps per length unit in the distance dimension."""
-
-COST_RES = 10_000
-"""Integer cost steps per objective unit."""
-
-TIE_BREAK = 1e-3
-"""Arc cost per length unit when the objective has no distance weight."""
-
 TIME_MARGIN_S = 0.15
 """Seconds kept back from the budget for model building, extraction and evaluation."""
+
+RULE_START = "RULE"
+"""``first_solution`` value that starts the search from the rule plan."""
+
+INSERTION_S_PER_STEP = 5e-6
+"""Seconds per step of the cost-based insertion heuristics, ``n (n + m) (1 + n / m)`` steps in all (each task
+tried at every position of every route, each try timed along its route): 200 tasks on 20 AGVs took 2.0 s
+at load 8 on this project's 2-core machine. They do not watch the time limit, so they run only when this
+estimate fits in :data:`INSERTION_SHARE` of the time left; otherwise the search starts from the rule plan."""
+
+INSERTION_SHARE = 0.5
+"""Share of the time left that the estimated insertion time may take."""
+
+_COST_INSERTIONS = {"LOCAL_CHEAPEST_COST_INSERTION", "BEST_INSERTION", "PARALLEL_CHEAPEST_INSERTION",
+                    "SEQUENTIAL_CHEAPEST_INSERTION", "LOCAL_CHEAPEST_INSERTION"}
+
+
+def insertion_seconds(num_tasks: int, num_agvs: int) -> float:
+    """Estimated seconds of a cost-based insertion first solution (:data:`INSERTION_S_PER_STEP`)."""
+    return INSERTION_S_PER_STEP * num_tasks * (num_tasks + num_agvs) * (1 + num_tasks / num_agvs)
 
 _FEASIBLE_STATUSES = {"ROUTING_SUCCESS", "ROUTING_PARTIAL_SUCCESS_LOCAL_OPTIMUM_NOT_REACHED", "ROUTING_OPTIMAL"}
 _NO_PLAN_STATUSES = {"ROUTING_NOT_SOLVED", "ROUTING_FAIL", "ROUTING_FAIL_TIMEOUT", "ROUTING_INFEASIBLE"}
 
 
-def _cost(x: float) -> int:
-    """An objective-unit coefficient as integer cost steps (positive weights stay positive)."""
-    c = int(round(x))
-    return max(c, 1) if x > 0 else c
-
-
 class RoutingSolver:
-    """OR-Tools routing (pickup-and-delivery with time windows), guided local search.
+    """OR-Tools routing, one node per task, guided local search re-scored by the evaluator.
 
     Parameters
     ----------
     metaheuristic
         Name of a ``routing_enums_pb2.LocalSearchMetaheuristic`` value.
     first_solution
-        Name of a ``routing_enums_pb2.FirstSolutionStrategy`` value, used when
-        the rule plan cannot seed the search.
+        Name of a ``routing_enums_pb2.FirstSolutionStrategy`` value, or
+        :data:`RULE_START` to start from the rule plan.
+    stall_solutions
+        The search ends (``stop_reason`` ``"stall"``) after this many solutions in a row without a
+        lower routing cost: nothing is left to do, so a huge time limit does not keep it running
+        (0: never).
+    tie_break
+        Arc cost per length unit when the objective has no distance weight.
+    gls_lambda
+        ``guided_local_search_lambda_coefficient``.
+    lns_time_limit_s
+        ``lns_time_limit`` of the search parameters.
     """
 
     name = "routing"
 
     def __init__(self, metaheuristic: str = "GUIDED_LOCAL_SEARCH",
-                 first_solution: str = "PARALLEL_CHEAPEST_INSERTION", stall_solutions: int = 2000):
+                 first_solution: str = "LOCAL_CHEAPEST_COST_INSERTION", stall_solutions: int = 2000,
+                 tie_break: float = TIE_BREAK, gls_lambda: float = 0.1, lns_time_limit_s: float = 0.1,
+                 disable_scheduling: bool = True, full_propagation: bool = False):
         self.metaheuristic = metaheuristic
         self.first_solution = first_solution
         self.stall_solutions = int(stall_solutions)
-        """The search ends (``stop_reason`` ``"stall"``) after this many solutions in a row without a lower
-        routing cost: nothing is left to do, so a huge time limit does not keep it running (0: never)."""
+        self.tie_break = float(tie_break)
+        self.gls_lambda = float(gls_lambda)
+        self.lns_time_limit_s = float(lns_time_limit_s)
+        self.disable_scheduling = bool(disable_scheduling)
+        self.full_propagation = bool(full_propagation)
 
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
         t0 = time.perf_counter()
-        from solvers.rule import fallback_solution, oversize
-
-        too_big = oversize(ci, budget)  # OR-Tools routing holds a (2n + 2m)^2 callback matrix
+        too_big = oversize(ci, budget)  # OR-Tools routing holds (n + 2m)^2 transit matrices
         if too_big:
             return fallback_solution(ci, budget, self.name, too_big, seed=seed, t0=t0)
-        inst = ci.instance
-        obj, con = inst.objective, inst.constraints
-        n, m = ci.num_tasks, ci.num_agvs
-        D = np.asarray(ci.dist, dtype=float)
-        speed = np.asarray(ci.speed, dtype=float)
 
-        # -- data: routing nodes ------------------------------------------------------
-        # Nodes 2j (pickup of task j) and 2j+1 (its delivery), then one start per AGV,
-        # then one end per AGV. loc[k] is a key node, or -1 for a free end.
-        num_nodes = 2 * n + 2 * m
-        loc = np.full(num_nodes, -1, dtype=np.int64)
-        service = np.zeros(num_nodes)
-        loc[0:2 * n:2] = ci.pickup
-        loc[1:2 * n:2] = ci.delivery
-        service[0:2 * n:2] = ci.pickup_service
-        service[1:2 * n:2] = ci.delivery_service
-        starts = [2 * n + a for a in range(m)]
-        ends = [2 * n + m + a for a in range(m)]
-        loc[starts] = ci.agv_start
-        if con.return_to_start:
-            loc[ends] = ci.agv_start
-        length = np.zeros((num_nodes, num_nodes))
-        known = loc >= 0
-        length[np.ix_(known, known)] = D[np.ix_(loc[known], loc[known])]
-
-        manager = pywrapcp.RoutingIndexManager(num_nodes, m, starts, ends)
-        routing = pywrapcp.RoutingModel(manager)
-        solver = routing.solver()
-        index = [manager.NodeToIndex(k) for k in range(2 * n)]
-
-        # -- arc costs: distance weight (or a tie-break) per length unit --------------
-        per_length = obj.distance if obj.distance > 0 else TIE_BREAK
-        arc = np.rint(length * per_length * COST_RES).astype(np.int64).tolist()
-        arc_cb = routing.RegisterTransitMatrix(arc)
-        routing.SetArcCostEvaluatorOfAllVehicles(arc_cb)
-
-        # -- time dimension: service at the node left plus travel at the AGV's speed --
-        horizon = float(max(ci.available_at.max(), ci.release.max())) + float(
-            ((length.max(axis=0)[: 2 * n] / speed.min()) + service[: 2 * n]).sum()) + float(length.max() / speed.min())
-        cap = int(math.ceil(horizon * TIME_RES)) + 1
-        # One transit matrix per distinct speed (fleets usually share a few speeds).
-        by_speed: dict[float, int] = {}
-        for sp in sorted(set(speed.tolist())):
-            tt = np.rint((service[:, None] + length / sp) * TIME_RES).astype(np.int64)
-            by_speed[sp] = routing.RegisterTransitMatrix(tt.tolist())
-        time_cbs = [by_speed[sp] for sp in speed.tolist()]
-        routing.AddDimensionWithVehicleTransits(time_cbs, cap, cap, False, "time")
-        time_dim = routing.GetDimensionOrDie("time")
-        for a in range(m):
-            t_avail = int(round(ci.available_at[a] * TIME_RES))
-            time_dim.CumulVar(routing.Start(a)).SetRange(t_avail, t_avail)
-        # Makespan: span of the latest end over the earliest (fixed) start.
-        if obj.makespan > 0:
-            time_dim.SetGlobalSpanCostCoefficient(_cost(obj.makespan * COST_RES / TIME_RES))
-
-        # Pickup and delivery: same vehicle, the delivery right after its pickup.
-        for j in range(n):
-            p, d = index[2 * j], index[2 * j + 1]
-            routing.AddPickupAndDelivery(p, d)
-            solver.Add(routing.VehicleVar(p) == routing.VehicleVar(d))
-            solver.Add(routing.NextVar(p) == d)
-            solver.Add(time_dim.CumulVar(p) <= time_dim.CumulVar(d))
-            # Release: the pickup starts no earlier.
-            time_dim.CumulVar(p).SetMin(int(round(ci.release[j] * TIME_RES)))
-
-        # Due times on the delivery start (completion minus the delivery service).
-        if con.deadlines != "off":
-            for j in range(n):
-                if not math.isfinite(ci.due[j]):
-                    continue
-                latest = int(math.floor((ci.due[j] - ci.delivery_service[j]) * TIME_RES + 1e-6))
-                d = index[2 * j + 1]
-                if con.deadlines == "hard":
-                    time_dim.CumulVar(d).SetMax(max(latest, 0))
-                elif obj.alpha * ci.weight[j] > 0:
-                    coef = _cost(obj.alpha * ci.weight[j] * COST_RES / TIME_RES)
-                    time_dim.SetCumulVarSoftUpperBound(d, latest, coef)
-
-        # Mean completion: a copy of the time dimension pricing every delivery start.
-        if obj.mean_completion > 0:
-            routing.AddDimensionWithVehicleTransits(time_cbs, cap, cap, False, "completion")
-            comp_dim = routing.GetDimensionOrDie("completion")
-            coef = _cost(obj.mean_completion / n * COST_RES / TIME_RES)
-            for a in range(m):
-                t_avail = int(round(ci.available_at[a] * TIME_RES))
-                comp_dim.CumulVar(routing.Start(a)).SetRange(t_avail, t_avail)
-            for j in range(n):
-                comp_dim.CumulVar(index[2 * j]).SetMin(int(round(ci.release[j] * TIME_RES)))
-                comp_dim.SetCumulVarSoftUpperBound(index[2 * j + 1], 0, coef)
-
-        # Range: distance dimension, soft upper bound at each AGV's end.
-        limited = [a for a in range(m) if math.isfinite(ci.max_distance[a])]
-        if limited and con.mu > 0:
-            dist_cb = routing.RegisterTransitMatrix(np.rint(length * DIST_RES).astype(np.int64).tolist())
-            dcap = int(math.ceil(length.sum(axis=1).max() * DIST_RES * 2)) + 1
-            routing.AddDimension(dist_cb, 0, dcap, True, "distance")
-            dist_dim = routing.GetDimensionOrDie("distance")
-            coef = _cost(con.mu * COST_RES / DIST_RES)
-            for a in limited:
-                dist_dim.SetCumulVarSoftUpperBound(routing.End(a), int(ci.max_distance[a] * DIST_RES), coef)
-
-        # -- search parameters ------------------------------------------------------------
-        params = pywrapcp.DefaultRoutingSearchParameters()
-        params.first_solution_strategy = getattr(routing_enums_pb2.FirstSolutionStrategy, self.first_solution)
-        params.local_search_metaheuristic = getattr(routing_enums_pb2.LocalSearchMetaheuristic, self.metaheuristic)
-
+        best = Incumbent()
         rule_routes = dispatch_shortest_first(ci)
-        rule_ev = evaluate(ci, rule_routes)
+        best.offer(ci, rule_routes, "rule")
+        model = build_model(ci, tie_break=self.tie_break)
+        routing = model.routing
         stats: dict = {"time_res": TIME_RES, "cost_res": COST_RES, "metaheuristic": self.metaheuristic,
-                       "seed_unused": True}
-        found: Evaluation | None = None
-        status_name = "ROUTING_NOT_SOLVED"
-        hint = None
-        stall = {"best": None, "since": 0, "stopped": False}
+                       "first_solution": self.first_solution, "time_dims": model.num_time_dims,
+                       "exact_release": model.exact_release, "seed_unused": True}
+
+        params = pywrapcp.DefaultRoutingSearchParameters()
+        params.local_search_metaheuristic = getattr(routing_enums_pb2.LocalSearchMetaheuristic, self.metaheuristic)
+        params.guided_local_search_lambda_coefficient = self.gls_lambda
+        params.lns_time_limit.FromMilliseconds(max(1, int(self.lns_time_limit_s * 1000)))
+        params.disable_scheduling_beware_this_may_degrade_performance = self.disable_scheduling
+        params.use_full_propagation = self.full_propagation
+        start = self.first_solution
+        if start in _COST_INSERTIONS and insertion_seconds(ci.num_tasks, ci.num_agvs) > \
+                INSERTION_SHARE * (budget.remaining() - TIME_MARGIN_S):
+            start = RULE_START
+        stats["first_solution"] = start
+        hinted = start == RULE_START
+        if not hinted:
+            params.first_solution_strategy = getattr(routing_enums_pb2.FirstSolutionStrategy, start)
+
+        # Every visited plan is scored by the evaluator; the stall rule counts routing costs.
+        seen = {"solutions": 0, "best_cost": None, "since": 0, "stopped": False, "first_s": None}
+        next_var = [routing.NextVar(i) for i in range(routing.Size())]
 
         def _at_solution() -> None:
+            seen["solutions"] += 1
+            if seen["first_s"] is None:
+                seen["first_s"] = time.perf_counter() - t0
+            best.offer(ci, model.decode(lambda i: next_var[i].Value()), "routing")
             cost = routing.CostVar().Max()
-            if stall["best"] is None or cost < stall["best"]:
-                stall.update(best=cost, since=0)
+            if seen["best_cost"] is None or cost < seen["best_cost"]:
+                seen.update(best_cost=cost, since=0)
                 return
-            stall["since"] += 1
-            if self.stall_solutions and stall["since"] >= self.stall_solutions and not stall["stopped"]:
-                stall["stopped"] = True
+            seen["since"] += 1
+            if self.stall_solutions and seen["since"] >= self.stall_solutions and not seen["stopped"]:
+                seen["stopped"] = True
                 routing.solver().FinishCurrentSearch()
 
         routing.AddAtSolutionCallback(_at_solution)
+        status_name = "ROUTING_NOT_SOLVED"
+        hint = None
         if budget.remaining() > TIME_MARGIN_S:
-            # Closing the model and reading the hint take time on large instances: the search
+            # Closing the model (and reading the hint) takes time on large instances: the search
             # limit is set after them.
             params.time_limit.FromMilliseconds(max(1, int((budget.remaining() - TIME_MARGIN_S) * 1000)))
             routing.CloseModelWithParameters(params)
-            hint_routes = [[index[2 * j + s] for j in r for s in (0, 1)] for r in rule_routes]
-            hint = routing.ReadAssignmentFromRoutes(hint_routes, True)
-            stats["hinted"] = hint is not None
+            if hinted:
+                hint = routing.ReadAssignmentFromRoutes(model.routes_as_indices(rule_routes), True)
+                stats["hinted"] = hint is not None
         left = budget.remaining() - TIME_MARGIN_S
         if left > 0.01:
             params.time_limit.FromMilliseconds(max(1, int(left * 1000)))
@@ -262,37 +177,17 @@ class RoutingSolver:
                 assignment = routing.SolveWithParameters(params)
             searched = time.monotonic() - search_t0
             stats["search_s"] = round(searched, 3)
-            stats["stop_reason"] = "stall" if stall["stopped"] else "time_limit" if searched >= 0.95 * left else \
+            stats["stop_reason"] = "stall" if seen["stopped"] else "time_limit" if searched >= 0.95 * left else \
                 "solution_limit" if budget.iterations is not None else "search_done"
             status_name = routing_enums_pb2.RoutingSearchStatus.Value.Name(routing.status())
             if status_name == "ROUTING_INVALID":
                 raise SolverBugError(f"solver {self.name!r}: OR-Tools rejects the routing model (ROUTING_INVALID)")
             if assignment is not None and status_name in _FEASIBLE_STATUSES:
-                found = evaluate(ci, _extract(routing, manager, assignment, n, m))
+                best.offer(ci, model.decode(lambda i: assignment.Value(routing.NextVar(i))), "routing")
                 stats["routing_cost"] = assignment.ObjectiveValue()
             elif status_name not in _NO_PLAN_STATUSES:
                 log.warning("routing: unexpected status %s", status_name)
-        stats["routing_status"] = status_name
-
-        # The better valid plan of the routing search and its seed; else the best attempt.
-        candidates = [(ev, src) for ev, src in ((found, "routing"), (rule_ev, "rule")) if ev is not None]
-        valid = [(ev, src) for ev, src in candidates if ev.is_valid]
-        ev, src = min(valid, key=lambda c: c[0].objective) if valid else candidates[0]
-        stats["plan_from"] = src
-        return build_solution(ci, self.name, ev.routes, NO_PROOF, runtime_s=time.perf_counter() - t0,
+        stats.update(routing_status=status_name, solutions=seen["solutions"], plan_from=best.source,
+                     first_solution_s=None if seen["first_s"] is None else round(seen["first_s"], 3))
+        return build_solution(ci, self.name, best.routes, NO_PROOF, runtime_s=time.perf_counter() - t0,
                               seed=seed, stats=stats)
-
-
-def _extract(routing, manager, assignment, n: int, m: int) -> tuple[tuple[int, ...], ...]:
-    """Task orders of the routes: every pickup node visited, in order."""
-    routes = []
-    for a in range(m):
-        idx = routing.Start(a)
-        route = []
-        while not routing.IsEnd(idx):
-            node = manager.IndexToNode(idx)
-            if node < 2 * n and node % 2 == 0:
-                route.append(node // 2)
-            idx = assignment.Value(routing.NextVar(idx))
-        routes.append(tuple(route))
-    return tuple(routes)
