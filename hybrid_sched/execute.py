@@ -132,8 +132,8 @@ def _bypassable(md: _MapData, v: int) -> bool:
 def _parking_field(ci: CompiledInstance, md: _MapData) -> tuple[list[bool], list[float]]:
     """Nodes out of the way (no task node, no start, bypassable) and every node's distance to the nearest one.
 
-    When the map has no such node, every node that is no task node or start qualifies, and failing
-    that every node (a tiny map: the re-prioritisation sorts out who parks where).
+    When the map has no such node, every node qualifies (a small map: each AGV parks at the first
+    node it can hold for ever, and the re-prioritisation sorts out who parks where).
     """
     if md.parking is not None:
         return md.parking
@@ -143,9 +143,7 @@ def _parking_field(ci: CompiledInstance, md: _MapData) -> tuple[list[bool], list
     used |= {md.index(t.pickup) for t in inst.tasks} | {md.index(t.delivery) for t in inst.tasks}
     reach = [bool(md.neighbours[v]) or v in used for v in range(n)]
     ok = [reach[v] and v not in used and _bypassable(md, v) for v in range(n)]
-    if not any(ok):
-        ok = [reach[v] and v not in used for v in range(n)]
-    if not any(ok):
+    if not any(ok):  # a node off the tasks that is no bypass may be the one way through: rather any node
         ok = reach
     dist = [INF] * n  # multi-source Dijkstra along reversed edges: distance to the nearest parking node
     heap = [(0.0, v) for v in range(n) if ok[v]]
