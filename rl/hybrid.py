@@ -83,6 +83,7 @@ from hybrid_sched._platform import process_age_s
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate
 from hybrid_sched.solution import NO_PROOF, Solution, build_solution
+from solvers import executed
 from solvers.base import Budget
 from solvers.incumbent import Incumbent
 from solvers.lns import MAX_FREE_TASKS, STRATEGIES  # noqa: F401  (re-exported: the constructor's limits)
@@ -309,6 +310,9 @@ class HybridSolver:
         if too_big or rule_stats:
             return fallback_solution(ci, budget, self.name, too_big or "the time limit cut the rule plan",
                                      seed=seed, t0=t0, routes=rule_routes, stats=rule_stats)
+        exec_start = None
+        if executed.avoids_conflicts(ci):  # conflicts.md: the budget's last part scores plans through the executor
+            budget, exec_start = executed.reserve(ci, rule_routes, budget)
         search = self.search()
         best = Incumbent()
         best.offer(ci, rule_routes, "rule")
@@ -333,8 +337,14 @@ class HybridSolver:
                                   seed=seed, stats=stats)
         if status != "optimal" or bound is None:
             status, bound = NO_PROOF, None  # build_solution decides feasible / unknown
-        return build_solution(ci, self.name, best.routes, status, bound=bound, runtime_s=time.perf_counter() - t0,
-                              seed=seed, stats=stats)
+        routes, execution = best.routes, None
+        if exec_start is not None:  # the conflict-free optimum stays the bound; a changed plan claims no proof
+            routes, execution = executed.finish(ci, best.routes, exec_start, seed, stats)
+            status = status if routes == tuple(tuple(r) for r in best.routes) else NO_PROOF
+            if bound is None:  # CP-SAT's conflict-free bound holds for the executed objective too
+                bound = stats.get("full", {}).get("bound")
+        return build_solution(ci, self.name, routes, status, bound=bound, runtime_s=time.perf_counter() - t0,
+                              seed=seed, stats=stats, execution=execution)
 
     def _search(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, t0: float,
                 search: SearchPortfolio):
