@@ -319,3 +319,102 @@ def test_same_arrival_is_a_node_conflict_not_overtaking():
     assert [(c.kind, c.node, c.times) for c in find_conflicts(ci, paths)] == [("node", "Q", ((2.0, None), (2.0, 2.0)))]
     assert path_problems(ci, [(0,), (1,)], Execution(paths, {0: TaskTimes(0.0, 0.0, 2.0, 2.0),
                                                              1: TaskTimes(0.0, 0.0, 2.5, 2.5)})) == []
+
+
+# -- every solver's schedule against the outside checker (the must-show of issue 11) -------------
+
+GRIDS = [["......", ".@..@.", "......", ".@..@.", "......"], [".....", ".....", "..@..", ".....", "....."]]
+
+
+@st.composite
+def _avoid_instances(draw):
+    """Small conflict-aware instances of both map forms, every clearance, speeds 0.5-2, one-way lanes on graphs."""
+    if draw(st.booleans()):
+        rows = draw(st.sampled_from(GRIDS))
+        mp = {"grid": rows}
+        free = [f"r{r}c{c}" for r, row in enumerate(rows) for c, ch in enumerate(row) if ch == "."]
+    else:
+        n = draw(st.integers(8, 10))
+        nodes = [{"id": f"n{i}", "x": float(i % 4), "y": float(i // 4)} for i in range(n)]
+        edges = [{"from": f"n{i}", "to": f"n{(i + 1) % n}", "length": draw(st.sampled_from([1.0, 1.5, 2.0]))}
+                 for i in range(n)]
+        edges += [{"from": "n0", "to": "n5", "length": 2.0}, {"from": "n2", "to": "n7"},
+                  {"from": f"n{n - 2}", "to": "n3", "bidirectional": False}]
+        mp = {"nodes": nodes, "edges": edges}
+        free = [nd["id"] for nd in nodes]
+    m = draw(st.integers(2, 3))
+    starts = draw(st.lists(st.sampled_from(free), min_size=m, max_size=m, unique=True))
+    num_tasks = draw(st.integers(2, 5))
+    doc = {
+        "format": "hybrid-sched/instance@1", "name": "random-avoid", "map": mp,
+        "agvs": [{"id": f"a{i}", "start": s, "speed": draw(st.sampled_from([0.5, 1.0, 2.0]))}
+                 for i, s in enumerate(starts)],
+        "tasks": [{"id": f"t{j}", "pickup": draw(st.sampled_from(free)), "delivery": draw(st.sampled_from(free)),
+                   "release": draw(st.sampled_from([0.0, 2.0, 5.0])),
+                   "pickup_service": draw(st.sampled_from([0.0, 1.0])),
+                   "due": draw(st.sampled_from([None, 10.0]))} for j in range(num_tasks)],
+        "objective": {"makespan": 1.0, "mean_completion": 0.5, "distance": 0.1},
+        "constraints": {"conflicts": "avoid", "clearance": draw(st.sampled_from([0.5, 1.0, 2.5])),
+                        "return_to_start": draw(st.booleans())},
+    }
+    return doc, compile_instance(parse_instance(doc))
+
+
+@settings(max_examples=25, deadline=None)
+@given(_avoid_instances())
+def test_every_solver_schedule_passes_the_outside_checker(case):
+    """rule and ls with conflicts 'avoid': every file passes the outside checker (figures equal, conflicts listed).
+
+    A ``feasible`` file has no conflict; an ``unknown`` one (conflicts the executor left) lists exactly the
+    conflicts the checker finds.
+    """
+    from solvers.base import Budget
+    from solvers.registry import get_solver
+
+    doc, ci = case
+    for name in ("rule", "ls"):
+        sol = get_solver(name).solve(ci, Budget(time_limit_s=10.0, iterations=30, deterministic=True), 0)
+        out = json.loads(json.dumps(solution_to_dict(ci, sol)))
+        assert outside_check(doc, out) == [], name
+        assert check_solution(ci, out).problems == (), name
+        if sol.status in ("feasible", "optimal"):
+            assert out["metrics"]["conflicts"] == 0 and not out["violations"]
+        else:  # the executor left conflicts: the file says so, and the checker finds the same ones
+            assert sol.status == "unknown" and out["metrics"]["conflicts"] == len(outside_conflicts(doc, out)) > 0
+
+
+AISLES = {
+    "format": "hybrid-sched/instance@1", "name": "aisles",
+    "map": {"grid": ["......", ".@..@.", "......", ".@..@.", "......"]},
+    "agvs": [{"id": "A", "start": "r0c0"}, {"id": "B", "start": "r4c5", "speed": 2.0}, {"id": "C", "start": "r2c2"}],
+    "tasks": [{"id": "t1", "pickup": "r1c2", "delivery": "r4c0"},
+              {"id": "t2", "pickup": "r3c3", "delivery": "r0c5", "release": 2.0},
+              {"id": "t3", "pickup": "r2c0", "delivery": "r2c5", "pickup_service": 1.0},
+              {"id": "t4", "pickup": "r0c3", "delivery": "r4c2"}],
+    "objective": {"makespan": 1.0, "mean_completion": 0.5, "distance": 0.1},
+    "constraints": {"conflicts": "avoid", "clearance": 1.0},
+}
+
+
+def _registered() -> list[str]:
+    from solvers.registry import available
+
+    return available()
+
+
+@pytest.mark.parametrize("name", _registered())
+def test_every_registered_solver_passes_the_outside_checker(name):
+    """Each solver of the registry on a conflict-aware grid: its file passes the outside checker and evaluate."""
+    from solvers.base import Budget
+    from solvers.registry import get_solver
+
+    ci = compile_instance(parse_instance(AISLES))
+    sol = get_solver(name).solve(ci, Budget(time_limit_s=0.5, deterministic=True), 0)
+    out = json.loads(json.dumps(solution_to_dict(ci, sol)))
+    assert all("timed_path" in r for r in out["routes"])
+    assert outside_check(AISLES, out) == []
+    assert check_solution(ci, out).problems == ()
+    if sol.status in ("feasible", "optimal"):
+        assert out["metrics"]["conflicts"] == 0
+    else:
+        assert sol.status == "unknown" and out["metrics"]["conflicts"] == len(outside_conflicts(AISLES, out)) > 0
