@@ -6,6 +6,7 @@ tests/hybrid_sched/test_view_browser.py.
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from pathlib import Path
@@ -20,13 +21,19 @@ TINY = Path(__file__).resolve().parents[2] / "instances" / "tiny"
 DATA = re.compile(r'<script id="data" type="application/json">(.*?)</script>', re.DOTALL)
 
 
-def _brute_doc(name: str, paths: bool = True) -> tuple:
+@functools.cache
+def _rule_text(name: str, paths: bool) -> str:
+    """The rule solver's solution file of a tiny instance (made once per module: the tests only read it)."""
     from hybrid_sched.solution import solution_to_dict
     from solvers import Budget, get_solver
 
     ci = load_instance(TINY / f"{name}.json")
-    sol = get_solver("brute").solve(ci, Budget(time_limit_s=30.0), seed=0)
-    return ci, json.loads(json.dumps(solution_to_dict(ci, sol, paths=paths)))
+    sol = get_solver("rule").solve(ci, Budget(time_limit_s=30.0), seed=0)
+    return json.dumps(solution_to_dict(ci, sol, paths=paths))
+
+
+def _rule_doc(name: str, paths: bool = True) -> tuple:
+    return load_instance(TINY / f"{name}.json"), json.loads(_rule_text(name, paths))
 
 
 def _decode(agv: dict) -> list[tuple[int, float]]:
@@ -64,7 +71,7 @@ NAMES = ["tiny-02-wh-t4a2", "tiny-05-wh-t5a3-return", "tiny-14-graph-t4a2-oneway
 def test_ideal_waypoints_are_at_the_service_nodes_during_service(name, paths):
     """Without timed paths every AGV is at its task's pickup node from pickup_start to pickup_end and at the
     delivery node from delivery_start to completion; it starts at its start node at time 0."""
-    ci, doc = _brute_doc(name, paths=paths)
+    ci, doc = _rule_doc(name, paths=paths)
     data = view_data(ci, doc)
     assert not data["meta"]["timed"] and data["conflicts"] == []
     assert ("per-task paths" if paths else "straight lines") in data["meta"]["notes"][0]
@@ -89,7 +96,7 @@ def test_ideal_waypoints_are_at_the_service_nodes_during_service(name, paths):
 
 def test_gantt_segments_cover_each_route_without_overlap():
     """The Gantt bars of an AGV follow each other in time and end at its last completion (or return)."""
-    ci, doc = _brute_doc("tiny-05-wh-t5a3-return")
+    ci, doc = _rule_doc("tiny-05-wh-t5a3-return")
     data = view_data(ci, doc)
     for a, route in enumerate(doc["routes"]):
         segs = data["agvs"][a]["segments"]
@@ -102,12 +109,9 @@ def test_gantt_segments_cover_each_route_without_overlap():
 
 def test_late_tasks_carry_the_evaluators_tardiness():
     """A task is late on the page exactly when the evaluator gives it tardiness > 0."""
-    from hybrid_sched.solution import check_solution, solution_to_dict
-    from solvers import Budget, get_solver
+    from hybrid_sched.solution import check_solution
 
-    ci = load_instance(TINY / "tiny-02-wh-t4a2.json")
-    sol = get_solver("rule").solve(ci, Budget(time_limit_s=5.0), seed=0)
-    doc_rule = json.loads(json.dumps(solution_to_dict(ci, sol)))
+    ci, doc_rule = _rule_doc("tiny-02-wh-t4a2")
     ev = check_solution(ci, doc_rule).evaluation
     data = view_data(ci, doc_rule)
     assert [t["tardiness"] for t in data["tasks"]] == pytest.approx([float(x) for x in ev.tardiness], abs=1e-6)
@@ -118,7 +122,7 @@ def test_late_tasks_carry_the_evaluators_tardiness():
 def test_page_is_self_contained(name):
     """The page refers to nothing outside itself: no URL, no link or image element, no fetch; a CSP forbids
     any load; the inline data is the view data."""
-    ci, doc = _brute_doc(name)
+    ci, doc = _rule_doc(name)
     data = view_data(ci, doc)
     page = render_html(data)
     assert page.startswith("<!DOCTYPE html>")
@@ -139,7 +143,7 @@ def test_inline_json_cannot_end_the_script():
 
 def test_cli_view_writes_the_page(tmp_path, capsys):
     """`hybrid-sched view SOLUTION --instance INSTANCE --output FILE` writes the page and says where."""
-    ci, doc = _brute_doc("tiny-14-graph-t4a2-oneway")
+    ci, doc = _rule_doc("tiny-14-graph-t4a2-oneway")
     sol = tmp_path / "s.json"
     sol.write_text(json.dumps(doc))
     out = tmp_path / "v.html"
@@ -154,7 +158,7 @@ def test_cli_view_writes_the_page(tmp_path, capsys):
 
 def test_cli_view_refuses_an_inconsistent_file(tmp_path, capsys):
     """A completion that is not the evaluator's: exit 2, one line naming the field, no page."""
-    ci, doc = _brute_doc("tiny-02-wh-t4a2")
+    ci, doc = _rule_doc("tiny-02-wh-t4a2")
     doc["routes"][0]["tasks"][0]["completion"] += 5.0
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(doc))
