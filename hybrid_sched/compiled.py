@@ -49,10 +49,12 @@ SECONDS_PER_NODE_BFS = 1.0e-7
 """Estimated CPU seconds per map node of one breadth-first row (scipy, quiet machine: 12 ms on 150k nodes)."""
 SECONDS_PER_NODE_DIJKSTRA = 4.0e-7
 """Estimated CPU seconds per map node of one Dijkstra row (scipy: 37 ms on 100k nodes)."""
-PLAIN_BFS_MAX_CELLS = 2500
-"""Grids of at most this many cells are searched in plain Python, without scipy: importing
-``scipy.sparse.csgraph`` takes 0.2 s on a quiet 2-core machine and 0.4-0.9 s on a loaded one, more than
-every search of such a grid (about 1 ms each); ``solve --time-limit`` counts it."""
+PLAIN_BFS_MAX_WORK = 20_000
+"""Grids whose cells times key nodes (at most AGVs + 2 tasks) are at most this are searched in plain
+Python, without scipy: importing ``scipy.sparse.csgraph`` takes 0.2 s on a quiet 2-core machine and
+0.4-0.9 s on a loaded one, more than every search of such a grid (a 20 x 20 grid with 28 key nodes:
+2 ms for all rows); ``solve --time-limit`` counts it. Measured on the loaded machine: all 47 rows of a
+2,400-cell grid took 0.56 s in Python, 0.08 s with scipy once imported."""
 
 
 class DistanceDeadline(HybridSchedError):
@@ -234,7 +236,7 @@ def build_map_graph(inst: Instance) -> MapGraph:
         rows = mp.grid or ()
         h, w = len(rows), len(rows[0])
         free = (np.frombuffer("".join(rows).encode("ascii"), dtype=np.uint8) == ord(".")).reshape(h, w)
-        if h * w <= PLAIN_BFS_MAX_CELLS:  # no scipy (see PLAIN_BFS_MAX_CELLS); its CSR is made if asked for
+        if h * w * (len(inst.agvs) + 2 * len(inst.tasks)) <= PLAIN_BFS_MAX_WORK:  # no scipy; CSR made if asked
             uu, vv = _grid_edges(free)
             order = np.lexsort((vv, uu))
             nbrs: list[list[int]] = [[] for _ in range(h * w)]

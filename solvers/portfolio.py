@@ -57,7 +57,6 @@ moves) or ``exhausted`` when one of those ended the search.
 
 from __future__ import annotations
 
-import importlib.util
 import logging
 import sys
 import threading
@@ -71,11 +70,13 @@ from hybrid_sched.evaluator import evaluate, plan_key
 from solvers.base import Budget
 from solvers.incumbent import Incumbent, Routes, as_plan
 from solvers.lns import MAX_FREE_TASKS, STRATEGIES, cpsat_solve, lns_move, pick_neighbourhood
+from solvers.local_search import improve
 
 logger = logging.getLogger(__name__)
 
-RESERVE_S = 0.05
-"""Seconds kept back from the budget for building the solution."""
+RESERVE_S = 0.02
+"""Seconds kept back from the budget for building the solution (the ``ls`` solver's reserve: 0.05 cost the
+hybrid's local search a tenth of its time at a 1 s limit on a loaded machine)."""
 MIN_SUBSOLVE_S = 0.1
 """No CP-SAT sub-solve is started with less time than this left."""
 FULL_MAX_TASKS = 14
@@ -143,16 +144,15 @@ class Timeline:
 def _import_cp_model() -> None:
     try:
         import ortools.sat.python.cp_model  # noqa: F401
+
+        import solvers.cpsat  # noqa: F401  (its models: imported here, not on the clock of the first solve)
     except Exception:  # reported when CP-SAT is first used
         logger.exception("portfolio: importing OR-Tools failed")
 
 
 def _local_search():
-    """``solvers.local_search.improve`` or None when that module is not there."""
-    if importlib.util.find_spec("solvers.local_search") is None:
-        return None
-    from solvers.local_search import improve
-
+    """``solvers.local_search.improve`` (imported with this module: a bench cell imports the solver's module
+    before its clock starts, as it does for the ``ls`` solver)."""
     return improve
 
 
@@ -281,6 +281,10 @@ class SearchPortfolio:
         """
         distinct = list(dict.fromkeys(as_plan(c) for c in starts))
         own = distinct[0] if distinct else None
+        if seed is not None and len(distinct) == 1 and not budget.deterministic:  # nothing to choose from
+            stats["portfolio_starts"] = 1
+            self._elite = None
+            return np.random.default_rng(seed)
         total = PORTFOLIO_SHARE * max(0.0, budget.remaining() - RESERVE_S)
         if max_s is not None:
             total = min(total, max_s)
