@@ -167,6 +167,21 @@ def _human_summary(ci, sol, output: str | None) -> str:
     return "\n".join(lines)
 
 
+def _model_option(args: argparse.Namespace) -> dict:
+    """``{"model_dir": DIR}`` for ``solve --model DIR``: the solvers that read a trained model take it as a
+    ``model_dir`` keyword (the registry passes it on); any other solver refuses the option."""
+    if getattr(args, "model", None) is None:
+        return {}
+    import inspect
+
+    from hybrid_sched.errors import InputError
+    from solvers.registry import solver_class
+
+    if "model_dir" not in inspect.signature(solver_class(args.solver)).parameters:
+        raise InputError(f"--model: solver {args.solver!r} takes no trained model (rl does)")
+    return {"model_dir": args.model}
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     from hybrid_sched.instance import load_instance
     from hybrid_sched.solution import solution_to_dict
@@ -174,7 +189,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
     terminal = _stdout_is_terminal() and args.output != STDIN
     _check_output(args.output)
-    solver = get_solver(args.solver)
+    solver = get_solver(args.solver, **_model_option(args))
     deadline = _T0 + args.time_limit - OUTPUT_RESERVE_S
     ci = load_instance(args.instance, deadline=deadline)
     budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
@@ -328,6 +343,8 @@ def build_parser(solve_only: bool = False) -> argparse.ArgumentParser:
     s.add_argument("--deterministic", action="store_true",
                    help="same seed, same schedule (CP-SAT: one deterministic worker search)")
     s.add_argument("--no-paths", action="store_true", help="leave node paths out of the solution")
+    s.add_argument("--model", metavar="DIR", help="trained policy for rl: a `hybrid-sched train` run folder "
+                   "(its model.safetensors + model.json) or a checkpoint stem (default: the shipped model)")
     s.set_defaults(func=cmd_solve)
 
     v = sub.add_parser("validate", help="check instance files", description="Check instance files against "

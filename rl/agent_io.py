@@ -12,16 +12,25 @@ from __future__ import annotations
 from pathlib import Path
 
 from hybrid_sched.errors import InputError
-from rl.checkpoint import load_checkpoint, model_state
+from rl.checkpoint import load_checkpoint, model_state, resolve_model  # noqa: F401  (re-exported)
 from rl.config import Args, args_from_dict
-from rl.policy import Agent
+from rl.policy import Agent, make_agent
 
 
-def load_agent(stem: str | Path) -> tuple[Agent, Args]:
-    """The policy and training config of a checkpoint (safetensors + JSON, never pickle)."""
+def load_agent(stem: str | Path | None = None, model_dir: str | Path | None = None) -> tuple[Agent, Args]:
+    """The policy and training config of a checkpoint (safetensors + JSON, never pickle).
+
+    ``model_dir`` (a ``hybrid-sched train`` run folder, :func:`resolve_model`) takes the place of ``stem``
+    when given. The network is :class:`rl.policy.Agent` or, for a ``features = "v2"`` checkpoint,
+    :class:`rl.policy.ObjectiveAgent`.
+    """
+    if model_dir is not None:
+        stem = resolve_model(model_dir)
+    if stem is None:
+        raise InputError("load_agent: a checkpoint stem or model_dir is required")
     tensors, meta = load_checkpoint(stem)
     args = args_from_dict(meta.get("config", {}), str(stem))
-    agent = Agent(args.policy_config())
+    agent = make_agent(args.policy_config())
     try:
         agent.load_state_dict(model_state(tensors))
     except RuntimeError as exc:

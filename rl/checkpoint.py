@@ -157,3 +157,29 @@ def restore_optimizer(optimizer: torch.optim.Optimizer, tensors: dict[str, torch
             _, idx, key = name.split("/", 2)
             state.setdefault(int(idx), {})[key] = val
     optimizer.load_state_dict({"state": state, "param_groups": rest["param_groups"]})
+
+
+MODEL_STEM = "model"
+"""The model a ``hybrid-sched train`` run folder holds (``DIR/model.safetensors`` + ``DIR/model.json``)."""
+
+
+def resolve_model(model_dir: str | Path) -> Path:
+    """The checkpoint stem of ``solve --model DIR``: ``DIR/model`` for a run folder, else ``DIR`` as a stem.
+
+    Raises
+    ------
+    InputError
+        When neither ``DIR/model.safetensors`` nor ``DIR.safetensors`` (or ``DIR`` itself) exists.
+    """
+    path = Path(model_dir)
+    if path.is_dir():
+        stem = path / MODEL_STEM
+        if not stem.with_suffix(".safetensors").is_file():
+            raise InputError(f"--model: the folder holds no {MODEL_STEM}.safetensors (a `hybrid-sched train` run "
+                             "folder has one when the run finished)", str(path))
+        return stem
+    if path.suffix in (".safetensors", ".json"):
+        path = path.with_suffix("")
+    if not path.with_suffix(".safetensors").is_file():
+        raise InputError("--model: no such model folder or checkpoint", str(model_dir))
+    return path

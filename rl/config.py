@@ -28,6 +28,9 @@ class PolicyConfig:
         ``C`` of the pointer logits.
     global_state
         Let the decider attend to every AGV (False: the ablation).
+    arch
+        ``v1``: :class:`rl.policy.Agent` over the ``v1`` observation; ``v2``:
+        :class:`rl.policy.ObjectiveAgent` over the objective-aware ``v2`` one.
     """
 
     d_model: int = 64
@@ -36,6 +39,7 @@ class PolicyConfig:
     ff_mult: int = 2
     tanh_clip: float = 10.0
     global_state: bool = True
+    arch: str = "v1"
 
 
 @dataclass
@@ -129,6 +133,12 @@ class Args:
     reward_scale: str = "rule"
     """'rule' (objective of the rule baseline per instance) or a number"""
 
+    features: str = "v1"
+    """observation and network: v1 (Agent) or v2 (ObjectiveAgent, objective-aware, encode once; rl.features)"""
+    hard_violation_cost: float = 0.0
+    """terminal reward: extra -cost (in reward_scale units) per hard constraint the finished plan breaks"""
+    source: str = ""
+    """training instances: '' (the sampler above), a folder of instance files or a JSON generator configuration"""
     d_model: int = 32
     """encoder width"""
     num_heads: int = 4
@@ -166,11 +176,12 @@ class Args:
         return EnvConfig(max_agvs=self.max_agvs, max_tasks=self.max_tasks,
                          reward_mode="structured" if self.structured_reward else
                          "terminal" if self.terminal_reward else "objective",
-                         reward_scale=scale, dynamic_penalty=self.dynamic_penalty)
+                         reward_scale=scale, dynamic_penalty=self.dynamic_penalty, features=self.features,
+                         hard_violation_cost=self.hard_violation_cost)
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(d_model=self.d_model, num_heads=self.num_heads, num_layers=self.num_layers,
-                            ff_mult=self.ff_mult, global_state=self.global_state)
+                            ff_mult=self.ff_mult, global_state=self.global_state, arch=self.features)
 
 
 def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
@@ -203,6 +214,10 @@ def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
 
     if args.sampler not in SOURCES:
         raise InputError(f"config: sampler: expected one of {SOURCES}, got {args.sampler!r}", source)
+    from rl.env import FEATURE_SETS
+
+    if args.features not in FEATURE_SETS:
+        raise InputError(f"config: features: expected one of {FEATURE_SETS}, got {args.features!r}", source)
     if args.reward_scale != "rule":
         try:
             if not float(args.reward_scale) > 0:

@@ -72,6 +72,7 @@ GLOBAL_FEATURES = 5
 CONSTRAINTS = ("balance", "tardiness", "range")
 CLIP = 50.0
 REWARD_MODES = ("objective", "terminal", "structured")
+FEATURE_SETS = ("v1", "v2")
 TASK_REWARD, EARLY_REWARD, IDLE_REWARD = 100.0, 1.0, -0.1  # paper Table 1
 
 
@@ -98,6 +99,15 @@ class EnvConfig:
     invalid_action
         ``raise`` (default) or ``first_valid`` (take the lowest valid action
         instead; only for random-action checkers such as ``check_env``).
+    features
+        ``v1``: the observation above (``agv``, ``task``, ``glob``);
+        ``v2``: static and dynamic parts apart, with every objective weight
+        and constraint mode (:mod:`rl.features`).
+    hard_violation_cost
+        With ``terminal`` rewards, the last step also pays ``-cost`` per hard
+        constraint the finished plan breaks (``len(evaluate(...).violations)``:
+        the first key of :func:`hybrid_sched.evaluator.plan_key`), in units of
+        ``reward_scale``; 0 (default): the objective alone.
     """
 
     max_agvs: int = 8
@@ -106,8 +116,12 @@ class EnvConfig:
     reward_scale: str | float = "rule"
     dynamic_penalty: bool = False
     invalid_action: str = "raise"
+    features: str = "v1"
+    hard_violation_cost: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.features not in FEATURE_SETS:
+            raise ValueError(f"features: expected one of {FEATURE_SETS}, got {self.features!r}")
         if self.reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode: expected one of {REWARD_MODES}, got {self.reward_mode!r}")
         if self.invalid_action not in ("raise", "first_valid"):
@@ -122,6 +136,14 @@ def observation_space(cfg: EnvConfig) -> spaces.Dict:
     """The single-instance observation space."""
     m, n = cfg.max_agvs, cfg.max_tasks
     box = lambda *shape: spaces.Box(-CLIP, CLIP, shape=shape, dtype=np.float32)  # noqa: E731
+    if cfg.features == "v2":
+        from rl import features as f
+
+        return spaces.Dict({
+            "glob_s": box(f.GLOBAL_STATIC), "agv_s": box(m, f.AGV_STATIC), "task_s": box(n, f.TASK_STATIC),
+            "glob_d": box(f.GLOBAL_DYNAMIC), "agv_d": box(m, f.AGV_DYNAMIC), "task_d": box(n, f.TASK_DYNAMIC),
+            "agv_mask": spaces.MultiBinary(m), "task_mask": spaces.MultiBinary(n), "decider": spaces.Discrete(m),
+        })
     return spaces.Dict({
         "agv": box(m, AGV_FEATURES),
         "task": box(n, TASK_FEATURES),
@@ -198,9 +220,11 @@ def pack(ci: CompiledInstance, cfg: EnvConfig, rule: bool = True) -> dict[str, n
         "dp": dp, "dback": dback, "loc_xy": loc_xy, "pick_xy": pick_xy,
         "w_mk": np.float64(obj.makespan), "w_mc": np.float64(obj.mean_completion),
         "w_d": np.float64(obj.distance), "alpha": np.float64(obj.alpha), "k": np.float64(obj.k),
-        "mu": np.float64(con.mu), "a": np.float64(con.a), "zeta": np.float64(con.zeta),
+        "mu": np.float64(con.mu), "a": np.float64(con.a), "b": np.float64(con.b), "zeta": np.float64(con.zeta),
         "bal_on": np.float64(con.balance == "soft"), "bal_track": np.float64(con.balance != "off"),
+        "bal_hard": np.float64(con.balance == "hard"), "dl_hard": np.float64(con.deadlines == "hard"),
         "dl_on": np.float64(con.deadlines != "off"), "rts": np.float64(con.return_to_start),
+        "prio": np.arange(M, dtype=np.float64),
         "scale": np.float64(scale), "rscale": np.float64(rscale), "mean_speed": np.float64(mean_speed),
         "rule_obj": np.float64(rule_obj),
     }
@@ -212,9 +236,19 @@ def stack(packs: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 
 
 # -- observation (shared by both environments) ---------------------------------
-def observe(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfig) -> dict[str, np.ndarray]:
-    """Observation batch from static arrays ``st`` and dynamic state ``dyn`` (leading axis B)."""
+def observe(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfig,
+            static: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Observation batch from static arrays ``st`` and dynamic state ``dyn`` (leading axis B);
+    ``static``: the ``v2`` static features of ``st`` when already computed."""
     M, N = cfg.max_agvs, cfg.max_tasks
+    if cfg.features == "v2":
+        from rl.features import dynamic_features, static_features
+
+        out = {**(static_features(st) if static is None else static), **dynamic_features(st, dyn)}
+        out["agv_mask"] = (np.arange(M)[None, :] < st["m"][:, None]).astype(np.int8)
+        out["task_mask"] = (np.arange(N)[None, :] < st["n"][:, None]).astype(np.int8)
+        out["decider"] = dyn["decider"].astype(np.int64)
+        return out
     B = dyn["t_free"].shape[0]
     rows = np.arange(B)
     agv_real = np.arange(M)[None, :] < st["m"][:, None]
@@ -301,10 +335,13 @@ def action_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: Env
 
 
 def next_decider(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfig) -> np.ndarray:
-    """The active AGV free first (ties: lowest index), per row."""
+    """The active AGV free first (ties: lowest ``st["prio"]`` when given, else lowest index), per row."""
     agv_real = np.arange(cfg.max_agvs)[None, :] < st["m"][:, None]
     t = np.where(dyn["active"] & agv_real, dyn["t_free"], np.inf)
-    return np.argmin(t, axis=1)
+    if "prio" not in st:
+        return np.argmin(t, axis=1)
+    tie = t == t.min(axis=1, keepdims=True)
+    return np.argmin(np.where(tie, st["prio"], np.inf), axis=1)
 
 
 def _obs_row(obs: dict[str, np.ndarray], i: int) -> dict[str, Any]:
@@ -476,7 +513,7 @@ class DispatchEnv(_Multipliers, gym.Env):
         if cfg.reward_mode == "objective":
             reward = (self.prev_f - f_new) / rscale
         elif cfg.reward_mode == "terminal":
-            reward = -ev.objective / rscale if done else 0.0
+            reward = -ev.objective / rscale - cfg.hard_violation_cost * len(ev.violations) if done else 0.0
         else:
             reward = base / rscale
         if cfg.dynamic_penalty:
@@ -497,11 +534,12 @@ def _episode_figures(ev, ret: float, rule_obj: float) -> dict[str, float]:
     m = ev.metrics
     return {"return": ret, "objective": m["objective"], "rel_objective": m["objective"] / rule_obj,
             "makespan": m["makespan"], "mean_completion": m["mean_completion"], "penalty": m["penalty"],
-            "mean_tardiness": m["mean_tardiness"], "valid": float(ev.is_valid)}
+            "mean_tardiness": m["mean_tardiness"], "valid": float(ev.is_valid),
+            "violations": float(len(ev.violations))}
 
 
 EPISODE_KEYS = ("return", "objective", "rel_objective", "makespan", "mean_completion", "penalty",
-                "mean_tardiness", "valid")
+                "mean_tardiness", "valid", "violations")
 
 
 # -- the batched environment -----------------------------------------------------
@@ -560,12 +598,37 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         self.st: dict[str, np.ndarray] = {}
         self.dyn: dict[str, np.ndarray] = {}
 
-    def _load(self, rows: np.ndarray, idx: np.ndarray) -> None:
+    def _augment(self, rows: np.ndarray, aug: np.ndarray) -> None:
+        """Augmentation ``aug`` of slots ``rows``: positions under symmetry ``aug % 8``
+        (:func:`rl.features.transform_xy`) and, for ``aug >= 8``, the AGVs' tie order permuted
+        (seeded by ``aug``): the same instance, other first decisions among equally free AGVs."""
+        from rl.features import SYMMETRIES, transform_xy
+
+        for r, g in zip(rows.tolist(), aug.tolist()):
+            self.slot_aug[r] = g
+            op = g % SYMMETRIES
+            if op:
+                self.st["loc_xy"][r] = transform_xy(self.st["loc_xy"][r], op)
+                self.st["pick_xy"][r] = transform_xy(self.st["pick_xy"][r], op)
+            if g >= SYMMETRIES:
+                m = int(self.st["m"][r])
+                self.st["prio"][r, :m] = np.random.default_rng(g).permutation(m)
+        if self.cfg.features == "v2":  # the static features of the loaded rows, once per episode
+            from rl.features import static_features
+
+            part = static_features({k: v[rows] for k, v in self.st.items()})
+            for k, v in part.items():
+                if k not in self._static:
+                    self._static[k] = np.zeros((self.num_envs,) + v.shape[1:], dtype=v.dtype)
+                self._static[k][rows] = v
+
+    def _load(self, rows: np.ndarray, idx: np.ndarray, aug: np.ndarray | None = None) -> None:
         """Put instances ``idx`` of the pool into slots ``rows`` and reset their state."""
         M = self.cfg.max_agvs
         for k, v in self.pool.items():
             self.st[k][rows] = v[idx]
         self.slot_instance[rows] = idx
+        self._augment(rows, np.zeros(len(rows), dtype=np.int64) if aug is None else aug)
         d = self.dyn
         d["t_free"][rows] = self.st["avail"][rows]
         d["loc"][rows] = np.arange(M)
@@ -580,14 +643,16 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         self.ep_return[rows] = 0.0
         for r in rows.tolist():
             self.routes[r] = [[] for _ in range(M)]
-        d["decider"][rows] = next_decider({"m": self.st["m"][rows]},
+        d["decider"][rows] = next_decider({"m": self.st["m"][rows], "prio": self.st["prio"][rows]},
                                           {"active": d["active"][rows], "t_free": d["t_free"][rows]}, self.cfg)
 
     def _draw(self, count: int) -> np.ndarray:
         return self._rng.integers(len(self.instances), size=count)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Reset every slot; ``options={"instances": [index into the pool per slot]}`` picks them."""
+        """Reset every slot; ``options={"instances": [index into the pool per slot]}`` picks them,
+        ``options={"augment": [augmentation per slot]}`` augments them (see :meth:`_augment`;
+        slots refilled by the autoreset are not augmented)."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         B, M, N = self.num_envs, self.cfg.max_agvs, self.cfg.max_tasks
@@ -601,11 +666,17 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         self.ep_return = np.zeros(B)
         self.routes: list[list[list[int]]] = [[] for _ in range(B)]
         self.slot_instance = np.zeros(B, dtype=np.int64)
+        self.slot_aug = np.zeros(B, dtype=np.int64)
+        self._static: dict[str, np.ndarray] = {}
+        aug = (options or {}).get("augment")
+        aug = None if aug is None else np.asarray(aug, dtype=np.int64)
+        if aug is not None and (aug.shape != (B,) or aug.min() < 0):
+            raise ValueError(f"options['augment']: expected {B} augmentation indices >= 0")
         idx = (options or {}).get("instances")
         idx = self._draw(B) if idx is None else np.asarray(idx, dtype=np.int64)
         if idx.shape != (B,) or idx.min() < 0 or idx.max() >= len(self.instances):
             raise ValueError(f"options['instances']: expected {B} indices into the pool of {len(self.instances)}")
-        self._load(np.arange(B), idx)
+        self._load(np.arange(B), idx, aug)
         return self._observe()
 
     def rule_actions(self) -> np.ndarray:
@@ -620,7 +691,9 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         return np.argmin(np.where(cand, st["release"], np.inf), axis=1)
 
     def _observe(self) -> tuple[dict, dict]:
-        obs = observe(self.st, self.dyn, self.cfg)
+        obs = observe(self.st, self.dyn, self.cfg, self._static or None)
+        if self._static:
+            obs.update({k: v.copy() for k, v in self._static.items()})  # callers may keep observations
         self.mask = action_masks(self.st, self.dyn, self.cfg)
         return obs, {"action_mask": self.mask.copy()}
 
@@ -682,6 +755,11 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
             reward = (self.prev_f - f_new) / st["rscale"]
         elif cfg.reward_mode == "terminal":
             reward = np.where(done, -f_new, 0.0) / st["rscale"]
+            if cfg.hard_violation_cost:
+                broken = np.zeros(B)
+                for r, ev in evs.items():
+                    broken[r] = len(ev.violations)
+                reward = reward - cfg.hard_violation_cost * broken
         else:
             due = st["due"][rows, j]
             early = np.where(np.isfinite(due), np.maximum(0.0, np.where(np.isfinite(due), due, 0.0) - comp), 0.0)
@@ -711,7 +789,7 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
             self._load(done_rows, self._draw(len(done_rows)))
         live = np.flatnonzero(~done)
         if len(live):
-            d["decider"][live] = next_decider({"m": st["m"][live]},
+            d["decider"][live] = next_decider({"m": st["m"][live], "prio": st["prio"][live]},
                                               {"active": d["active"][live], "t_free": d["t_free"][live]}, cfg)
         obs, info = self._observe()
         info["violations"] = c

@@ -114,3 +114,116 @@ class Agent(nn.Module):
 def obs_to_tensors(obs: dict, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
     """Numpy observation batch to tensors."""
     return {k: torch.as_tensor(v, device=device) for k, v in obs.items()}
+
+
+class ObjectiveAgent(nn.Module):
+    """The objective-aware policy over the ``v2`` observation (:mod:`rl.features`): encode once, decode per step.
+
+    The static tokens (one global token with the objective weights and constraint
+    modes, one retire token, the AGVs, the tasks) go through the transformer
+    encoder once per instance (:meth:`encode`); each decision adds the dynamic
+    features to the cached tokens (a two-layer MLP for AGVs and tasks, a linear
+    map for the global token), the deciding AGV with the global token forms the
+    context, one multi-head glimpse over the pending tasks, the AGVs and the
+    retire token refines it, and the pointer ``C tanh(q . k / sqrt(d))`` scores
+    the tasks and retiring (Attention Model / POMO decoder). The critic reads the
+    mean of the real task tokens, the decider and the global token.
+    """
+
+    def __init__(self, cfg: PolicyConfig | None = None) -> None:
+        super().__init__()
+        from rl import features as f
+
+        if cfg is None:
+            cfg = PolicyConfig(arch="v2")
+        self.cfg = cfg
+        d = cfg.d_model
+        self.glob_embed = nn.Linear(f.GLOBAL_STATIC, d)
+        self.agv_embed = nn.Linear(f.AGV_STATIC, d)
+        self.task_embed = nn.Linear(f.TASK_STATIC, d)
+        self.retire = nn.Parameter(torch.randn(d) * 0.1)
+        layer = nn.TransformerEncoderLayer(d, cfg.num_heads, cfg.ff_mult * d, dropout=0.0, batch_first=True,
+                                           norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, cfg.num_layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(d)
+        self.agv_dyn = nn.Sequential(nn.Linear(f.AGV_DYNAMIC, d), nn.ReLU(), nn.Linear(d, d))
+        self.task_dyn = nn.Sequential(nn.Linear(f.TASK_DYNAMIC, d), nn.ReLU(), nn.Linear(d, d))
+        self.glob_dyn = nn.Linear(f.GLOBAL_DYNAMIC, d)
+        self.context = nn.Linear(2 * d, d)
+        self.glimpse_kv = nn.Linear(d, 2 * d)
+        self.glimpse_out = nn.Linear(d, d)
+        self.key = nn.Linear(d, d)
+        self.critic = nn.Sequential(_layer_init(nn.Linear(3 * d, d)), nn.Tanh(), _layer_init(nn.Linear(d, d)),
+                                    nn.Tanh(), _layer_init(nn.Linear(d, 1), std=1.0))
+
+    def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Encoded static tokens (B, 2 + M + N, d): global, retire, AGVs, tasks."""
+        B = obs["agv_s"].shape[0]
+        tokens = torch.cat([self.glob_embed(obs["glob_s"])[:, None], self.retire.expand(B, 1, -1),
+                            self.agv_embed(obs["agv_s"]), self.task_embed(obs["task_s"])], dim=1)
+        real = torch.cat([torch.ones(B, 2, dtype=torch.bool), obs["agv_mask"].bool(), obs["task_mask"].bool()], 1)
+        return self.norm(self.encoder(tokens, src_key_padding_mask=~real))
+
+    def _encode_grouped(self, obs: dict[str, torch.Tensor], group: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`encode` once per distinct ``group`` id (samples of one instance share it)."""
+        if group is None:
+            return self.encode(obs)
+        uniq, inv = torch.unique(group, return_inverse=True)
+        first = torch.full((len(uniq),), len(group), dtype=torch.long)
+        first = first.scatter_reduce(0, inv, torch.arange(len(group)), reduce="amin")
+        static = {k: obs[k][first] for k in ("glob_s", "agv_s", "task_s", "agv_mask", "task_mask")}
+        return self.encode(static)[inv]
+
+    def head(self, h: torch.Tensor, obs: dict[str, torch.Tensor], mask: torch.Tensor):
+        """Masked pointer logits (B, N + 1) and value (B, 1) from encoded tokens ``h`` and the dynamic features."""
+        M = obs["agv_d"].shape[1]
+        B, N = mask.shape[0], mask.shape[1] - 1
+        rows = torch.arange(B)
+        d, H = self.cfg.d_model, self.cfg.num_heads
+        h_glob = h[:, 0] + self.glob_dyn(obs["glob_d"])
+        h_ret = h[:, 1]
+        h_agv = h[:, 2:2 + M] + self.agv_dyn(obs["agv_d"])
+        h_task = h[:, 2 + M:] + self.task_dyn(obs["task_d"])
+        h_dec = h_agv[rows, obs["decider"].long()]
+        q0 = self.context(torch.cat([h_dec, h_glob], dim=-1))
+        tokens = torch.cat([h_task, h_agv, h_ret[:, None]], dim=1)  # (B, N + M + 1, d)
+        seen = torch.cat([mask[:, :N].bool(), obs["agv_mask"].bool(), torch.ones(B, 1, dtype=torch.bool)], dim=1)
+        k, v = self.glimpse_kv(tokens).split(d, dim=-1)
+        hd = d // H
+        score = torch.einsum("bhe,bthe->bht", q0.view(B, H, hd), k.view(B, -1, H, hd)) / math.sqrt(hd)
+        att = torch.softmax(score.masked_fill(~seen[:, None, :], float("-inf")), dim=-1)
+        g = torch.einsum("bht,bthe->bhe", att, v.view(B, -1, H, hd)).reshape(B, d)
+        q = q0 + self.glimpse_out(g)
+        pk = self.key(torch.cat([h_task, h_ret[:, None]], dim=1))
+        logits = self.cfg.tanh_clip * torch.tanh(torch.einsum("bd,bnd->bn", q, pk) / math.sqrt(d))
+        logits = logits.masked_fill(~mask.bool(), torch.finfo(logits.dtype).min)
+        w = obs["task_mask"].float()[:, :, None]
+        pooled = (h_task * w).sum(1) / w.sum(1).clamp_min(1.0)
+        return logits, self.critic(torch.cat([pooled, h_dec, h_glob], dim=-1))
+
+    def logits(self, obs: dict[str, torch.Tensor], mask: torch.Tensor, group: torch.Tensor | None = None):
+        """Masked pointer logits (B, N + 1) and the value (B, 1); ``group`` shares the encoding (see above)."""
+        return self.head(self._encode_grouped(obs, group), obs, mask)
+
+    def get_value(self, obs: dict[str, torch.Tensor], group: torch.Tensor | None = None) -> torch.Tensor:
+        """Critic value (B, 1)."""
+        N = obs["task_mask"].shape[1]
+        mask = torch.cat([~obs["task_d"][..., 9].bool(), torch.ones(len(obs["decider"]), 1, dtype=torch.bool)], 1)
+        return self.logits(obs, mask[:, :N + 1], group)[1]
+
+    def get_action_and_value(self, obs: dict[str, torch.Tensor], action: torch.Tensor | None = None,
+                             mask: torch.Tensor | None = None, greedy: bool = False,
+                             group: torch.Tensor | None = None):
+        """``(action, log_prob, entropy, value)``; samples (or argmax with ``greedy``) when ``action`` is None."""
+        if mask is None:
+            raise ValueError("get_action_and_value: the action mask is required")
+        logits, value = self.logits(obs, mask, group)
+        dist = Categorical(logits=logits)
+        if action is None:
+            action = logits.argmax(dim=-1) if greedy else dist.sample()
+        return action, dist.log_prob(action), dist.entropy(), value
+
+
+def make_agent(cfg: PolicyConfig) -> nn.Module:
+    """The policy network of ``cfg.arch``: :class:`Agent` (``v1``) or :class:`ObjectiveAgent` (``v2``)."""
+    return ObjectiveAgent(cfg) if cfg.arch == "v2" else Agent(cfg)

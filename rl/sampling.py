@@ -137,7 +137,9 @@ class SamplerSpec:
         ``hybrid_sched.generate`` scenarios like ``instances/small``: warehouse
         grids of several sizes, graphs, euclidean maps, speeds, availability,
         return to start, ranges, weights, mean-completion and distance weights,
-        other zeta, k and penalty exponents, hard and off modes).
+        other zeta, k and penalty exponents, hard and off modes) or ``"wide"``
+        (every setting the instance format allows, drawn independently:
+        :func:`wide_config`).
     """
 
     task_range: tuple[int, int] = (3, 20)
@@ -145,7 +147,7 @@ class SamplerSpec:
     source: str = "mix"
 
 
-SOURCES = ("builtin", "paper", "mix")
+SOURCES = ("builtin", "paper", "mix", "wide")
 
 
 def _varied_config(rng: np.random.Generator, spec: SamplerSpec):
@@ -196,6 +198,69 @@ def _varied_config(rng: np.random.Generator, spec: SamplerSpec):
     return replace(cfg, **changes)
 
 
+def _seed(rng: np.random.Generator) -> int:
+    """A generator seed outside the held-out test seeds (``hybrid_sched.suites.is_test_seed`` where it exists)."""
+    try:
+        from hybrid_sched.suites import is_test_seed
+    except ImportError:
+        is_test_seed = None
+    while True:
+        seed = int(rng.integers(2**31))
+        if is_test_seed is None or not is_test_seed(seed):
+            return seed
+
+
+def wide_config(rng: np.random.Generator, num_tasks: int, num_agvs: int):
+    """A ``GeneratorConfig`` with every setting of the instance format drawn independently.
+
+    The three map forms; balance and deadlines each hard / soft / off; ``k`` 1, 2
+    or non-integer; each objective weight zero or not; return to start; range
+    limits; release spreads; due tightness; speeds, availability, task weights,
+    ``zeta``, ``mu``, ``a``, ``b``. ``hybrid_sched.suites.sample_config`` is used
+    instead where it exists (the project's one definition of the distribution).
+    """
+    try:
+        from hybrid_sched.suites import sample_config
+    except ImportError:
+        sample_config = None
+    if sample_config is not None:
+        from dataclasses import replace
+
+        return replace(sample_config(rng, num_tasks, num_agvs), seed=_seed(rng))
+    from hybrid_sched.generate import GeneratorConfig
+
+    u = lambda: float(rng.random())  # noqa: E731
+    pick = lambda *xs: xs[int(rng.integers(len(xs)))]  # noqa: E731
+    kind = pick("warehouse", "warehouse", "graph", "euclidean")
+    rows, cols = pick((10, 12), (12, 16), (16, 20), (20, 20), (24, 30))
+    horizon = pick(0.0, 20.0, 40.0, 60.0, 120.0)
+    cfg = dict(map=kind, num_tasks=num_tasks, num_agvs=num_agvs, seed=_seed(rng), rows=rows, cols=cols,
+               num_nodes=int(rng.integers(12, 36)), extent=pick(30.0, 50.0, 100.0), release_horizon=horizon,
+               storage_fraction=pick(0.0, 0.0, 0.3, 0.5) if kind == "warehouse" else 0.0,
+               one_way=pick(0.0, 0.0, 0.2) if kind == "graph" else 0.0,
+               detour=pick((1.0, 1.0), (1.0, 1.3)) if kind == "graph" else (1.0, 1.0),
+               service=pick((1.0, 3.0), (0.0, 1.0), (2.0, 6.0)),
+               tightness=pick(None, (1.2, 2.0), (1.5, 3.0), (2.0, 5.0), (4.0, 8.0)),
+               weight=pick((1.0, 1.0), (1.0, 1.0), (1.0, 3.0), (0.5, 2.0)),
+               speed=pick((1.0, 1.0), (1.0, 1.0), (0.8, 1.2), (0.5, 1.5)),
+               available_at=pick((0.0, 0.0), (0.0, 0.0), (0.0, 15.0)),
+               w_makespan=pick(1.0, 1.0, 0.0, 0.5, 2.0), w_mean_completion=pick(0.0, 0.0, 0.5, 1.0),
+               w_distance=pick(0.0, 0.0, 0.05, 0.1, 0.5), alpha=pick(1.0, 1.0, 0.5, 2.0, 5.0),
+               k=pick(1.0, 1.0, 2.0, 1.5, float(np.round(rng.uniform(1.0, 3.0), 2))),
+               zeta=pick(1.1, 1.2, 1.5, 2.0), balance=pick("soft", "soft", "hard", "off"),
+               deadlines=pick("soft", "soft", "hard", "off"), return_to_start=u() < 0.25,
+               mu=pick(1.0, 10.0, 100.0), a=pick(1.0, 1.0, 2.0, 1.5), b=pick(1.0, 1.0, 2.0))
+    if cfg["w_makespan"] == 0 and cfg["w_mean_completion"] == 0 and cfg["w_distance"] == 0 \
+            and (cfg["deadlines"] == "off" or cfg["tightness"] is None):
+        cfg["w_makespan"] = 1.0  # a plan needs something to optimise
+    if cfg["deadlines"] == "hard" and (cfg["tightness"] is None or cfg["tightness"][0] < 4.0):
+        cfg["tightness"] = (4.0, 8.0)  # hard deadlines the generator's instances can meet
+    if u() < 0.15:  # range limits: a multiple of the map's size, loose enough to be met mostly
+        cfg["max_distance"] = float(pick(1.5, 2.5, 4.0) * (rows + cols if kind == "warehouse" else 2 * cfg["extent"])
+                                    * max(1.0, num_tasks / num_agvs))
+    return GeneratorConfig(**cfg)
+
+
 def make_sampler(spec: SamplerSpec = SamplerSpec()) -> Callable[[np.random.Generator], CompiledInstance]:
     """A function ``rng -> CompiledInstance`` drawing from ``spec``."""
     if spec.source not in SOURCES:
@@ -212,7 +277,11 @@ def make_sampler(spec: SamplerSpec = SamplerSpec()) -> Callable[[np.random.Gener
         return replace(cfg, num_agvs=int(rng.integers(spec.agv_range[0], spec.agv_range[1] + 1)))
 
     def sample(rng: np.random.Generator) -> CompiledInstance:
-        cfg = paper(rng) if spec.source == "paper" or rng.random() < 0.5 else _varied_config(rng, spec)
+        if spec.source == "wide":
+            cfg = wide_config(rng, int(rng.integers(spec.task_range[0], spec.task_range[1] + 1)),
+                              int(rng.integers(spec.agv_range[0], spec.agv_range[1] + 1)))
+        else:
+            cfg = paper(rng) if spec.source == "paper" or rng.random() < 0.5 else _varied_config(rng, spec)
         doc = generate_instance(cfg)
         return compile_instance(parse_instance(doc, doc["name"]), doc["name"])
 
@@ -223,4 +292,85 @@ def sample_pool(seed: int, size: int, spec: SamplerSpec = SamplerSpec()) -> list
     """``size`` instances drawn with ``np.random.default_rng(seed)``."""
     rng = np.random.default_rng(seed)
     sample = make_sampler(spec)
+    return [sample(rng) for _ in range(size)]
+
+
+def _draw_field(rng: np.random.Generator, key: str, value, source: str):
+    """One value of a generator-configuration field: fixed, ``{"choice": [...]}``, ``{"uniform": [lo, hi]}``
+    or ``{"integers": [lo, hi]}`` (inclusive)."""
+    from hybrid_sched.errors import InputError
+
+    if not isinstance(value, dict):
+        return tuple(value) if isinstance(value, list) else value
+    if len(value) != 1 or next(iter(value)) not in ("choice", "uniform", "integers"):
+        raise InputError(f"{key}: expected a value or one of {{choice | uniform | integers: [...]}}, got {value!r}",
+                         source)
+    how, arg = next(iter(value.items()))
+    if not isinstance(arg, list) or not arg or (how != "choice" and len(arg) != 2):
+        raise InputError(f"{key}.{how}: expected a list" + ("" if how == "choice" else " [low, high]"), source)
+    if how == "choice":
+        pick = arg[int(rng.integers(len(arg)))]
+        return tuple(pick) if isinstance(pick, list) else pick
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in arg) or arg[0] > arg[1]:
+        raise InputError(f"{key}.{how}: expected numbers low <= high, got {arg!r}", source)
+    if how == "integers":
+        return int(rng.integers(int(arg[0]), int(arg[1]) + 1))
+    return round(float(rng.uniform(arg[0], arg[1])), 3)
+
+
+def config_source_sampler(doc: dict, source: str) -> Callable[[np.random.Generator], CompiledInstance]:
+    """``rng -> CompiledInstance`` from a JSON generator configuration: :class:`GeneratorConfig` fields, each a
+    fixed value or ``{"choice": [...]}`` / ``{"uniform": [lo, hi]}`` / ``{"integers": [lo, hi]}``
+    (``seed`` is drawn per instance). Unknown fields and values the generator refuses are errors naming them."""
+    from dataclasses import fields
+
+    from hybrid_sched.errors import InputError
+    from hybrid_sched.generate import GeneratorConfig, generate_instance, validate_config
+
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object of generator fields", source)
+    known = {f.name for f in fields(GeneratorConfig)} - {"seed", "name"}
+    for key in doc:
+        if key not in known:
+            raise InputError(f"{key}: not a generator field (expected one of {sorted(known)})", source)
+
+    def sample(rng: np.random.Generator) -> CompiledInstance:
+        values = {k: _draw_field(rng, k, v, source) for k, v in doc.items()}
+        try:
+            cfg = GeneratorConfig(**values, seed=_seed(rng))
+            validate_config(cfg)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"generator configuration: {exc}", source) from None
+        inst = generate_instance(cfg)
+        return compile_instance(parse_instance(inst, inst["name"]), inst["name"])
+
+    sample(np.random.default_rng(0))  # fail on a bad configuration before training starts
+    return sample
+
+
+def source_pool(source: str, seed: int, size: int, spec: SamplerSpec = SamplerSpec()) -> list[CompiledInstance]:
+    """The training pool of ``hybrid-sched train --source``: every instance file of a folder (``size`` ignored),
+    or ``size`` instances of a JSON generator configuration (:func:`config_source_sampler`) drawn with ``seed``.
+
+    Raises
+    ------
+    InputError
+        A missing source, a folder without instance files, a bad file or configuration (naming it).
+    """
+    from pathlib import Path
+
+    from hybrid_sched.errors import InputError
+    from hybrid_sched.instance import load_instance
+    from hybrid_sched.jsonio import read_json_file
+
+    path = Path(source)
+    if path.is_dir():
+        files = sorted(p for p in path.glob("*.json") if not p.name.endswith(".expected.json"))
+        if not files:
+            raise InputError("--source: the folder holds no instance files (*.json)", str(path))
+        return [load_instance(p) for p in files]
+    if not path.is_file():
+        raise InputError("--source: no such file or folder", str(path))
+    sample = config_source_sampler(read_json_file(str(path)), str(path))
+    rng = np.random.default_rng(seed)
     return [sample(rng) for _ in range(size)]

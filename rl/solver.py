@@ -1,10 +1,14 @@
-"""The ``rl`` solver: a trained dispatch policy, greedy and sampled, within the budget.
+"""The ``rl`` solver: a trained dispatch policy, greedy, multi-start and sampled, within the budget.
 
 Loads a checkpoint (safetensors weights + JSON config; default the shipped
-``rl/models/default``) into the numpy actor :class:`rl.np_policy.NumpyAgent`
-(no torch import), builds the greedy schedule, then, while the budget
-allows, up to ``samples`` sampled schedules, and keeps the one with the
-lowest objective. The samples run in batches sized to the time left (a
+``rl/models/default``, or ``model_dir``: a ``hybrid-sched train`` run folder,
+``hybrid-sched solve --model DIR``) into the numpy actor (no torch import),
+builds the greedy schedule, then in one batch the POMO-style multi-start
+rollouts (``starts`` greedy rollouts forced to different first decisions on
+each of ``augments`` augmentations: position symmetries and AGV tie orders,
+:func:`rl.decode.decode`), then, while the budget allows, up to ``samples``
+sampled schedules, and keeps the best by :func:`hybrid_sched.evaluator.plan_key`
+(fewer broken hard constraints, then objective). The samples run in batches sized to the time left (a
 batch cut by the deadline yields nothing; the first batch is sized by the
 greedy rollout's time, later ones by the measured time per sampled
 rollout). Loading the weights runs in a background thread started by the
@@ -44,15 +48,27 @@ class RlSolver:
     samples
         Sampled schedules after the greedy one (0: greedy only); at most this
         many, as many as the time left allows (``stats["samples_run"]``).
+    starts, augments
+        Multi-start rollouts: ``min(starts, number of tasks)`` first decisions
+        on each of ``augments`` augmentations (0 starts: none).
+    model_dir
+        A ``hybrid-sched train`` run folder (its ``model.*``) or a checkpoint
+        stem, instead of ``checkpoint`` (``solve --model DIR``).
     """
 
     name = "rl"
 
-    def __init__(self, checkpoint: str | Path | None = None, samples: int = 16) -> None:
-        if samples < 0:
-            raise ValueError(f"samples: must be >= 0, got {samples}")
+    def __init__(self, checkpoint: str | Path | None = None, samples: int = 64, starts: int = 20,
+                 augments: int = 8, model_dir: str | Path | None = None) -> None:
+        if samples < 0 or starts < 0 or augments < 1:
+            raise ValueError(f"samples, starts: must be >= 0 and augments >= 1, got {samples}, {starts}, {augments}")
+        if model_dir is not None:
+            from rl.checkpoint import resolve_model
+
+            checkpoint = resolve_model(model_dir)
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.samples = int(samples)
+        self.starts, self.augments = int(starts), int(augments)
         self._loaded = None
         self._load_error: BaseException | None = None
         self._loader = threading.Thread(target=self._load, name="rl-model-load", daemon=True)
@@ -97,6 +113,20 @@ class RlSolver:
         per_rollout = max(time.monotonic() - t_greedy, 1e-6)
         greedy_obj = best.greedy_objective
         finished = best.finished
+        starts = min(self.starts, ci.num_tasks)
+        multi = starts * self.augments - 1 if starts else 0
+        # The multi-start batch comes before any sample (it is the stronger search per rollout); when the
+        # deadline cuts it, the greedy plan stands and no sample runs.
+        if best.routes is not None and multi > 0 and time.monotonic() < deadline:
+            t_multi = time.monotonic()
+            many = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline, starts=starts,
+                          augments=self.augments)[0]
+            per_rollout = max((time.monotonic() - t_multi) / (multi + 1), 1e-6)
+            finished += many.finished - 1 if many.routes is not None else 0
+            if many.routes is not None and (many.violations, many.objective) < (best.violations, best.objective):
+                best = many
+        else:
+            multi = 0
         # A batch cut by the deadline yields nothing, so each batch holds only as many rollouts
         # as SAMPLE_MARGIN times their measured cost fits in the time left (first estimate: the
         # greedy rollout; a batch of k costs up to k of them, the attention is not amortised).
@@ -112,11 +142,13 @@ class RlSolver:
             per_rollout = max((time.monotonic() - t_batch) / k, 1e-6)
             run, batch = run + k, batch + 1
             finished += sampled.finished
-            if sampled.routes is not None and sampled.objective < best.objective:
+            if sampled.routes is not None and (sampled.violations, sampled.objective) < (best.violations,
+                                                                                         best.objective):
                 best = sampled
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
-                 "samples_run": run, "sample_batches": batch, "rollouts_finished": finished,
-                 "stop_reason": "complete" if finished == 1 + self.samples else "time_limit"}
+                 "samples_run": run, "sample_batches": batch, "multi_start_rollouts": multi,
+                 "starts": starts, "augments": self.augments, "rollouts_finished": finished,
+                 "stop_reason": "complete" if finished == 1 + multi + self.samples else "time_limit"}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
         return build_solution(ci, self.name, best.routes, NO_PROOF, runtime_s=time.perf_counter() - t0, seed=seed,

@@ -50,8 +50,8 @@ from hybrid_sched.errors import HybridSchedError, InputError
 from rl.checkpoint import load_checkpoint, model_state, restore_optimizer, save_checkpoint
 from rl.config import Args, PolicyConfig, args_from_dict  # noqa: F401  (re-exported)
 from rl.env import CONSTRAINTS, EPISODE_KEYS, DispatchVectorEnv
-from rl.policy import Agent, obs_to_tensors
-from rl.sampling import SamplerSpec, sample_pool
+from rl.policy import Agent, make_agent, obs_to_tensors
+from rl.sampling import SamplerSpec, sample_pool, source_pool
 
 log = logging.getLogger(__name__)
 
@@ -158,6 +158,38 @@ def evaluate_grouped(agent: Agent, obs: dict[str, torch.Tensor], action: torch.T
     return torch.cat(lp)[order], torch.cat(ent)[order], torch.cat(val)[order], torch.cat(hit)[order]
 
 
+def _act(agent, obs: dict, mask: np.ndarray, enc: torch.Tensor | None, reset: np.ndarray | None):
+    """Sample an action per slot: ``(action, log_prob, value, encodings)``. The ``v2`` policy's static
+    encodings ``enc`` are kept across steps and recomputed only for the slots that started a new
+    episode (``reset``; the weights do not change within a rollout)."""
+    t_obs, t_mask = obs_to_tensors(obs), torch.as_tensor(mask)
+    if isinstance(agent, Agent):
+        action, logprob, _, value = agent.get_action_and_value(t_obs, mask=t_mask)
+        return action, logprob, value, None
+    if enc is None:
+        enc = agent.encode(t_obs)
+    elif reset is not None and reset.any():
+        rows = torch.as_tensor(np.flatnonzero(reset))
+        enc = enc.clone()
+        enc[rows] = agent.encode({k: v[rows] for k, v in t_obs.items()})
+    logits, value = agent.head(enc, t_obs, t_mask)
+    dist = Categorical(logits=logits)
+    action = dist.sample()
+    return action, dist.log_prob(action), value, enc
+
+
+def score_actions(agent, obs: dict[str, torch.Tensor], action: torch.Tensor, mask: torch.Tensor,
+                  group: torch.Tensor):
+    """``(log_prob, entropy, value, greedy_hit)`` of given actions: :func:`evaluate_grouped` for the ``v1``
+    :class:`Agent`; for the ``v2`` :class:`rl.policy.ObjectiveAgent` one forward in which the samples of
+    one pool instance (``group``) share one encoding of its static tokens."""
+    if isinstance(agent, Agent):
+        return evaluate_grouped(agent, obs, action, mask)
+    logits, value = agent.logits(obs, mask, group)
+    dist = Categorical(logits=logits)
+    return dist.log_prob(action), dist.entropy(), value, logits.detach().argmax(-1) == action
+
+
 # -- the run ----------------------------------------------------------------------------
 def _rng_state(np_rng: np.random.Generator) -> dict[str, Any]:
     return {"numpy": np_rng.bit_generator.state, "torch": torch.get_rng_state().tolist(),
@@ -199,7 +231,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     random.seed(args.seed)
     torch.manual_seed(args.seed)
 
-    agent = Agent(args.policy_config())
+    agent = make_agent(args.policy_config())
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     lam = np.full(len(CONSTRAINTS), args.lambda0)
     mu = args.mu0
@@ -218,7 +250,9 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     (out / "config.json").write_text(json.dumps(asdict(args), indent=1) + "\n", encoding="utf-8")
 
     spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler)
-    pool = sample_pool(args.seed, args.pool_size, spec)
+    pool = source_pool(args.source, args.seed, args.pool_size, spec) if args.source else \
+        sample_pool(args.seed, args.pool_size, spec)
+    log.info("training pool: %d instances from %s", len(pool), args.source or f"the {args.sampler} sampler")
     envs = DispatchVectorEnv(pool, args.num_envs, config=args.env_config())
     val = validation_set(args) if args.eval_every > 0 else None
 
@@ -244,6 +278,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     obs_buf = {k: np.zeros((T, B) + s.shape, dtype=s.dtype) for k, s in space.spaces.items()}
     mask_buf = np.zeros((T, B, args.max_tasks + 1), dtype=bool)
     actions = np.zeros((T, B), dtype=np.int64)
+    groups = np.zeros((T, B), dtype=np.int64)  # the pool instance of each observation (shares its encoding)
     logprobs, rewards, values = np.zeros((T, B)), np.zeros((T, B)), np.zeros((T, B))
     dones = np.zeros((T, B))
     viol = np.zeros((T, B, len(CONSTRAINTS)))
@@ -264,14 +299,16 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
         next_done = np.zeros(B)
         episodes = {k: [] for k in EPISODE_KEYS}
         agent.eval()
+        enc, term = None, None
         for step in range(T):
             for k in obs_buf:
                 obs_buf[k][step] = next_obs[k]
             mask_buf[step] = info["action_mask"]
+            groups[step] = envs.slot_instance
             dones[step] = next_done
             with torch.no_grad():
-                action, logprob, _, value = agent.get_action_and_value(
-                    obs_to_tensors(next_obs), mask=torch.as_tensor(info["action_mask"]))
+                action, logprob, value, enc = _act(agent, next_obs, info["action_mask"], enc,
+                                                   None if step == 0 else term)
             actions[step], logprobs[step], values[step] = action.numpy(), logprob.numpy(), value[:, 0].numpy()
             next_obs, reward, term, trunc, info = envs.step(actions[step])
             rewards[step] = np.clip(reward, -args.reward_clip, args.reward_clip) if args.reward_clip > 0 else reward
@@ -302,6 +339,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
         b_obs = {k: torch.as_tensor(v.reshape((T * B,) + v.shape[2:])) for k, v in obs_buf.items()}
         b_mask = torch.as_tensor(mask_buf.reshape(T * B, -1))
         b_actions = torch.as_tensor(actions.reshape(-1))
+        b_groups = torch.as_tensor(groups.reshape(-1))
         b_logprobs = torch.as_tensor(logprobs.reshape(-1), dtype=torch.float32)
         b_adv = torch.as_tensor(advantages.reshape(-1), dtype=torch.float32)
         b_returns = torch.as_tensor(returns.reshape(-1), dtype=torch.float32)
@@ -314,8 +352,8 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
             perm = np_rng.permutation(args.batch_size)
             for start in range(0, args.batch_size, args.minibatch_size):
                 mb = torch.as_tensor(perm[start:start + args.minibatch_size])
-                newlogprob, entropy, newvalue, _ = evaluate_grouped(
-                    agent, {k: v[mb] for k, v in b_obs.items()}, b_actions[mb], b_mask[mb])
+                newlogprob, entropy, newvalue, _ = score_actions(
+                    agent, {k: v[mb] for k, v in b_obs.items()}, b_actions[mb], b_mask[mb], b_groups[mb])
                 logratio = newlogprob - b_logprobs[mb]
                 ratio = logratio.exp()
                 with torch.no_grad():
@@ -415,12 +453,14 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
     obs_buf = {k: np.zeros((T, slots) + sp.shape, dtype=sp.dtype) for k, sp in space.spaces.items()}
     masks = np.zeros((T, slots, args.max_tasks + 1), dtype=bool)
     acts = np.zeros((T, slots), dtype=np.int64)
+    grp = np.zeros((T, slots), dtype=np.int64)
     rew, done = np.zeros((T, slots)), np.zeros((T, slots))
     for t in range(T):
         for k in obs_buf:
             obs_buf[k][t] = obs[k]
         masks[t] = info["action_mask"]
         acts[t] = envs.rule_actions()
+        grp[t] = envs.slot_instance
         obs, r, term, _, info = envs.step(acts[t])
         rew[t] = np.clip(r, -args.reward_clip, args.reward_clip) if args.reward_clip > 0 else r
         done[t] = term
@@ -432,6 +472,7 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
     b_obs = {k: torch.as_tensor(v.reshape((n,) + v.shape[2:])) for k, v in obs_buf.items()}
     b_mask = torch.as_tensor(masks.reshape(n, -1))
     b_act = torch.as_tensor(acts.reshape(-1))
+    b_grp = torch.as_tensor(grp.reshape(-1))
     b_ret = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
     agent.train()
     mb_size = max(1, args.minibatch_size)
@@ -440,8 +481,8 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
         perm = np_rng.permutation(n)
         for start in range(0, n, mb_size):
             mb = torch.as_tensor(perm[start:start + mb_size])
-            logprob, _, value, hit = evaluate_grouped(agent, {k: v[mb] for k, v in b_obs.items()}, b_act[mb],
-                                                      b_mask[mb])
+            logprob, _, value, hit = score_actions(agent, {k: v[mb] for k, v in b_obs.items()}, b_act[mb],
+                                                   b_mask[mb], b_grp[mb])
             ce = -logprob.mean()  # cross-entropy on the rule's actions
             loss = ce + args.vf_coef * 0.5 * ((value[:, 0] - b_ret[mb]) ** 2).mean()
             optimizer.zero_grad()

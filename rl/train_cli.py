@@ -1,7 +1,13 @@
 """``hybrid-sched train``: its arguments and entry point, without importing torch at parse time.
 
-``python -m rl.train_cli --config FILE --out DIR`` runs the same command without the
-``hybrid-sched`` front end. The trainer (:mod:`rl.train`) never imports this module back.
+``hybrid-sched train --source SOURCE --out DIR`` trains the objective-aware policy on a user's
+own distribution: SOURCE is a folder of instance files (their map, their task stream) or a JSON
+generator configuration (:func:`rl.sampling.config_source_sampler`: ``GeneratorConfig`` fields,
+each fixed or ``{"choice": [...]}`` / ``{"uniform": [lo, hi]}`` / ``{"integers": [lo, hi]}``),
+with the shipped model's training config (:data:`DEFAULT_CONFIG`) unless ``--config`` names
+another; ``hybrid-sched solve INSTANCE --solver rl --model DIR`` then uses the trained model.
+``python -m rl.train_cli`` runs the same command without the ``hybrid-sched`` front end.
+The trainer (:mod:`rl.train`) never imports this module back.
 """
 
 from __future__ import annotations
@@ -15,10 +21,17 @@ from pathlib import Path
 
 from hybrid_sched.errors import InputError
 
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "objective.json"
+"""The training config of the shipped model (``rl/models/default``)."""
+
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``hybrid-sched train``."""
-    p.add_argument("--config", required=True, help="JSON file of rl.train.Args fields (e.g. rl/configs/default.json)")
+    p.add_argument("--config", default=None,
+                   help="JSON file of rl.train.Args fields (default: rl/configs/objective.json, the shipped model's)")
+    p.add_argument("--source", default=None, help="training instances: a folder of instance files, or a JSON "
+                   "generator configuration (GeneratorConfig fields, each a value or {choice|uniform|integers: "
+                   "[...]}); default: the config's sampler")
     p.add_argument("--out", required=True, help="run folder: config.json, log.csv, checkpoints/, model.*, curves.png")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (its saved config wins)")
@@ -32,8 +45,12 @@ def cmd_train(a: argparse.Namespace) -> int:
     from rl.train import args_from_dict, train
 
     saved = Path(a.out) / "config.json"
-    source = str(saved) if a.resume and saved.is_file() else a.config
+    source = str(saved) if a.resume and saved.is_file() else str(a.config or DEFAULT_CONFIG)
     args = args_from_dict(read_json_file(source), source)
+    if a.source is not None and not a.resume:
+        if not Path(a.source).exists():
+            raise InputError("--source: no such file or folder", a.source)
+        args = dataclasses.replace(args, source=str(Path(a.source).resolve()))
     if a.total_timesteps is not None:
         if a.total_timesteps <= 0:
             raise InputError(f"--total-timesteps: must be > 0, got {a.total_timesteps}")

@@ -16,12 +16,13 @@ from solvers import Budget, get_solver
 EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
+@pytest.fixture(scope="module", params=["v1", "v2"])
+def tiny_checkpoint(tmp_path_factory, request):
     """A one-update model (any weights will do: the solver must stay valid whatever the policy)."""
     out = tmp_path_factory.mktemp("rl") / "run"
-    args = args_from_dict({"total_timesteps": 48, "num_envs": 2, "num_steps": 24, "num_minibatches": 2,
-                           "update_epochs": 1, "pool_size": 4, "eval_every": 0, "d_model": 16, "num_heads": 2,
+    args = args_from_dict({"features": request.param, "total_timesteps": 48, "num_envs": 2, "num_steps": 24,
+                           "num_minibatches": 2, "update_epochs": 1, "pool_size": 4, "eval_every": 0,
+                           "d_model": 16, "num_heads": 2,
                            "num_layers": 1, "max_agvs": 5, "max_tasks": 12, "task_max": 6, "agv_max": 3,
                            "sampler": "builtin", "bc_steps": 64, "bc_epochs": 1})
     return train(args, out, progress=False)
@@ -73,6 +74,32 @@ def test_samples_sized_to_the_time_left(tiny_checkpoint, monkeypatch, margin, ex
 
     monkeypatch.setattr(rl.solver, "SAMPLE_MARGIN", margin)
     ci = _instances()[0]
-    sol = RlSolver(checkpoint=tiny_checkpoint, samples=6).solve(ci, Budget(time_limit_s=30.0), seed=1)
+    sol = RlSolver(checkpoint=tiny_checkpoint, samples=6, starts=0).solve(ci, Budget(time_limit_s=30.0), seed=1)
     assert sol.stats["samples_run"] == expected
     assert sol.stats["rollouts_finished"] == 1 + expected
+
+
+def test_multi_start_never_worse_than_greedy(tiny_checkpoint):
+    """Multi-start rollouts (starts x augmentations, one batch) run, and the kept plan ranks no lower than the
+    greedy one by plan_key (deterministic budget: every rollout runs)."""
+    from hybrid_sched.evaluator import evaluate, plan_key
+    from rl.decode import decode
+    from rl.np_policy import load_policy
+
+    agent, cfg = load_policy(tiny_checkpoint)
+    for ci in _instances()[:4]:
+        sol = RlSolver(checkpoint=tiny_checkpoint, samples=0, starts=4, augments=3).solve(
+            ci, Budget(time_limit_s=30.0, deterministic=True), seed=0)
+        assert sol.stats["multi_start_rollouts"] == min(4, ci.num_tasks) * 3 - 1
+        greedy = decode(agent, [ci], cfg, greedy=True)[0]
+        assert plan_key(sol.evaluation) <= plan_key(evaluate(ci, greedy.routes))
+
+
+def test_model_dir_is_a_run_folder(tiny_checkpoint, tmp_path):
+    """model_dir takes a train run folder (its model.*); a folder without one is refused, naming it."""
+    from hybrid_sched.errors import InputError
+
+    sol = get_solver("rl", model_dir=tiny_checkpoint.parent, samples=0).solve(_instances()[0], Budget(5.0))
+    assert sol.stats["checkpoint"] == str(tiny_checkpoint)
+    with pytest.raises(InputError, match="model.safetensors"):
+        RlSolver(model_dir=tmp_path)
