@@ -242,12 +242,19 @@ def _anywhere(v: int) -> bool:
     return True
 
 
-def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None) -> _Attempt:
-    """Plan the AGVs one at a time in ``order``; a failed AGV moves to half its position (back-off)."""
+def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None,
+                   table: Reservations | None = None) -> _Attempt:
+    """Plan the AGVs one at a time in ``order``; a failed AGV moves to half its position (back-off).
+
+    With ``table`` (the paths of the AGVs not in ``order``) they are planned against it and the
+    first failure ends the attempt (no back-off: the others are not planned again).
+    """
     md = fleet.md
     starts, avail = fleet.starts, fleet.avail
     m = len(order)
-    table = Reservations(fleet.clearance, len(md.neighbours))
+    backoff = table is None
+    if table is None:
+        table = Reservations(fleet.clearance, len(md.neighbours))
     free_from = table.free_from
     undirected = md.undirected
     eligible = fleet.eligible
@@ -285,7 +292,7 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None) -> _
             pos += 1
             continue
         table.add_stay(starts[a], 0.0, avail[a], a)
-        if pos == 0 or moved >= MAX_REPRIORITISE_PER_AGV * m:
+        if not backoff or pos == 0 or moved >= MAX_REPRIORITISE_PER_AGV * m:
             break
         moved += 1
         q = pos // 2
@@ -296,6 +303,36 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None) -> _
         order = order[:q] + [a] + order[q:pos] + order[pos + 1:]
         pos = q
     return _Attempt(plans, order, moved, expansions, timed_out)
+
+
+def _make_fleet(ci: CompiledInstance, md: _MapData, plan_routes, agvs) -> _Fleet:
+    """Goals and heuristics of the AGVs ``agvs`` (None for the others)."""
+    inst = ci.instance
+    m = len(inst.agvs)
+    starts = [md.index(a.start) for a in inst.agvs]
+    back = inst.constraints.return_to_start
+    speed = [float(a.speed) for a in inst.agvs]
+    avail = [float(a.available_at) for a in inst.agvs]
+    eligible, park_dist = _parking_field(ci, md)
+    goals: list = [None] * m
+    heur: list = [None] * m
+    for a in agvs:
+        goals[a] = _goals(ci, md, plan_routes[a], starts[a] if back else -1)
+        heur[a] = _heuristic(md, goals[a], speed[a], park_dist)
+    return _Fleet(md, starts, avail, speed, goals, heur, eligible, float(inst.constraints.clearance))
+
+
+def _stays(md: _MapData, p: Plan) -> list[Stay]:
+    return [Stay(md.node_id(v), float(ar), None if de == INF else float(de)) for v, ar, de in zip(p.nodes, p.arrive,
+                                                                                                   p.depart)]
+
+
+def _task_times(p: Plan, route: Sequence[int]) -> dict[int, TaskTimes]:
+    out = {}
+    for i, j in enumerate(route):
+        (ps, pe), (ds, cp) = p.served[2 * i], p.served[2 * i + 1]
+        out[j] = TaskTimes(float(ps), float(pe), float(ds), float(cp))
+    return out
 
 
 # -- the executor ---------------------------------------------------------------------------
@@ -333,20 +370,15 @@ def execute(ci: CompiledInstance, routes: Sequence[Sequence[int]], *, deadline: 
     ideal = evaluate(ci, routes)
     plan_routes = ideal.routes
     m = len(inst.agvs)
-    starts = [md.index(a.start) for a in inst.agvs]
-    back = inst.constraints.return_to_start
-    goals = [_goals(ci, md, plan_routes[a], starts[a] if back else -1) for a in range(m)]
-    speed = [float(a.speed) for a in inst.agvs]
-    avail = [float(a.available_at) for a in inst.agvs]
-    eligible, park_dist = _parking_field(ci, md)
-    heur = [_heuristic(md, goals[a], speed[a], park_dist) for a in range(m)]
+    fleet = _make_fleet(ci, md, plan_routes, range(m))
+    starts, avail, speed, goals, heur, eligible = (fleet.starts, fleet.avail, fleet.speed, fleet.goals, fleet.heur,
+                                                   fleet.eligible)
 
     rng = random.Random(seed)
     ties = [rng.random() for _ in range(m)]
     busy = sorted((a for a in range(m) if plan_routes[a]), key=lambda a: (-float(ideal.agv_finish[a]), ties[a], a))
     order = busy + [a for a in range(m) if not plan_routes[a]]
 
-    fleet = _Fleet(md, starts, avail, speed, goals, heur, eligible, float(inst.constraints.clearance))
     attempt = _plan_in_order(fleet, order, deadline)
     moved, expansions, timed_out = attempt.moved, attempt.expansions, attempt.timed_out
     restarts = 0
@@ -373,12 +405,8 @@ def execute(ci: CompiledInstance, routes: Sequence[Sequence[int]], *, deadline: 
     paths: list[list[Stay]] = []
     task_times: dict[int, TaskTimes] = {}
     for a in range(m):
-        p = plans[a]
-        paths.append([Stay(md.node_id(v), float(ar), None if de == INF else float(de))
-                      for v, ar, de in zip(p.nodes, p.arrive, p.depart)])
-        for i, j in enumerate(plan_routes[a]):
-            (ps, pe), (ds, cp) = p.served[2 * i], p.served[2 * i + 1]
-            task_times[j] = TaskTimes(float(ps), float(pe), float(ds), float(cp))
+        paths.append(_stays(md, plans[a]))
+        task_times.update(_task_times(plans[a], plan_routes[a]))
     unresolved = find_conflicts(ci, paths) if fallbacks else []
     stats = {
         "runtime_s": time.monotonic() - t0,
@@ -392,3 +420,43 @@ def execute(ci: CompiledInstance, routes: Sequence[Sequence[int]], *, deadline: 
         log.info("executor: %d AGVs planned without the others (%d conflicts)", len(fallbacks), len(unresolved))
     return Execution(paths, task_times, unresolved, stats)
 
+
+def replan(ci: CompiledInstance, routes: Sequence[Sequence[int]], base: Execution, agvs: Sequence[int], *,
+           deadline: float | None = None) -> Execution | None:
+    """The execution of ``routes`` where only the AGVs ``agvs`` differ from ``base``'s orders.
+
+    The other AGVs keep their timed paths (still collision-free among themselves: dropping
+    paths frees the map), and the AGVs ``agvs`` are planned after them, in the order given.
+    A cheap candidate score for a search over orders (:mod:`solvers.executed`); a full
+    :func:`execute` may give a better execution of the same orders.
+
+    Returns
+    -------
+    Execution or None
+        None when ``base`` has unresolved conflicts, or one of ``agvs`` finds no path.
+    """
+    from hybrid_sched.evaluator import evaluate
+
+    if base.unresolved:
+        return None
+    t0 = time.monotonic()
+    md = _map_data(ci)
+    plan_routes = evaluate(ci, routes).routes
+    changed = list(dict.fromkeys(int(a) for a in agvs))
+    fleet = _make_fleet(ci, md, plan_routes, changed)
+    table = Reservations(fleet.clearance, len(md.neighbours))
+    keep = set(range(len(plan_routes))) - set(changed)
+    for a in keep:
+        path = base.paths[a]
+        table.add_path([md.index(s.node) for s in path], [s.arrive for s in path],
+                       [INF if s.depart is None else s.depart for s in path], a)
+    attempt = _plan_in_order(fleet, changed, deadline, table=table)
+    if len(attempt.plans) < len(changed):
+        return None
+    paths = list(base.paths)
+    task_times = {j: base.task_times[j] for a in keep for j in plan_routes[a]}
+    for a in changed:
+        paths[a] = _stays(md, attempt.plans[a])
+        task_times.update(_task_times(attempt.plans[a], plan_routes[a]))
+    stats = {"runtime_s": time.monotonic() - t0, "replanned": len(changed), "expansions": attempt.expansions}
+    return Execution(paths, task_times, [], stats)

@@ -12,8 +12,11 @@ search that scores candidate plans through the executor:
    (at least two executions' time).
 2. :func:`finish` executes the search's best plan and improves it with
    moves on the task orders (relocate a task, swap two tasks, reverse a
-   stretch of a route), each scored through the executor and
-   :func:`hybrid_sched.evaluator.evaluate_executed`; the best executed plan
+   stretch of a route), each scored through the executor
+   (:func:`hybrid_sched.execute.replan`: the AGVs a move changes are planned
+   again after the others, whose timed paths stay) and
+   :func:`hybrid_sched.evaluator.evaluate_executed`; the best plan ends with
+   a full execution when that is better. The best executed plan
    (fewest violations, then objective: :func:`hybrid_sched.evaluator.plan_key`)
    is kept, the fallback included. A candidate whose conflict-free objective
    is not below the best executed objective is skipped without executing:
@@ -35,13 +38,13 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import Evaluation, evaluate, evaluate_executed, is_better, plan_key
-from hybrid_sched.execute import execute
+from hybrid_sched.execute import execute, replan
 from hybrid_sched.timed import Execution
 from solvers.base import Budget
 
 Routes = tuple[tuple[int, ...], ...]
 
-EXECUTED_SHARE = 0.3
+EXECUTED_SHARE = 0.2
 """Share of the remaining budget kept for the executed phase (at least two executions' time)."""
 DETERMINISTIC_CANDIDATES = 40
 """Candidates executed when the budget asks for a deterministic run (a count, not the clock)."""
@@ -121,6 +124,7 @@ def finish(ci: CompiledInstance, routes: Sequence[Sequence[int]], start: Execute
         if is_better(plan_key(ev), plan_key(best_ev)):
             best_routes, best_ex, best_ev = plan, ex, ev
             delay = _delays(ci, best_routes, best_ev)
+    full_routes = best_routes  # the best plan whose execution is a full one (not a re-plan of some AGVs)
     while time.monotonic() < deadline and (max_candidates is None or info["candidates"] < max_candidates):
         cand = _move(best_routes, delay, rng)
         if cand is None:
@@ -131,14 +135,22 @@ def finish(ci: CompiledInstance, routes: Sequence[Sequence[int]], start: Execute
                 break  # nothing below the bound is left near this plan
             continue
         info["candidates"] += 1
-        ex = execute(ci, cand, deadline=deadline, seed=seed)
-        if ex.stats.get("timed_out"):
-            break
+        changed = [a for a in range(len(cand)) if cand[a] != best_routes[a]]
+        ex = replan(ci, cand, best_ex, changed, deadline=deadline)  # the changed AGVs planned after the others
+        if ex is None:
+            info["replan_failed"] = info.get("replan_failed", 0) + 1
+            continue
         ev = evaluate_executed(ci, cand, ex)
         if is_better(plan_key(ev), plan_key(best_ev)):
             best_routes, best_ex, best_ev = cand, ex, ev
             delay = _delays(ci, best_routes, best_ev)
             info["improvements"] += 1
+    if best_routes != full_routes and time.monotonic() < deadline:  # a full execution may do better still
+        ex = execute(ci, best_routes, deadline=deadline, seed=seed)
+        ev = evaluate_executed(ci, best_routes, ex)
+        if is_better(plan_key(ev), plan_key(best_ev)):
+            best_ex, best_ev = ex, ev
+            info["full_execution_better"] = True
     info["objective"] = best_ev.objective
     if stats is not None:
         stats["executed"] = info
