@@ -19,7 +19,7 @@ import pytest
 
 from hybrid_sched.compiled import compile_instance
 from hybrid_sched.evaluator import evaluate, evaluate_executed
-from hybrid_sched.execute import execute
+from hybrid_sched.execute import execute, replan
 from hybrid_sched.instance import parse_instance
 from hybrid_sched.reservations import Reservations
 from hybrid_sched.solution import build_solution, solution_to_dict
@@ -217,3 +217,23 @@ def test_reservations_edge_rules():
     table.add_run(2, 3, 0.0, 10.0, agv=1)  # a slow run 2 -> 3 over (0, 10)
     assert table.earliest_departure(2, 3, 1.0, 20.0, 2.0) == 8.0  # arriving before 10 would overtake it
     assert table.earliest_departure(2, 3, 1.0, 5.0, 2.0) is None
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_replan_keeps_the_others_and_stays_collision_free(seed):
+    """Re-planning the AGVs whose orders changed keeps every other path and leaves no conflict."""
+    rng = np.random.default_rng(40 + seed)
+    doc = _instance(_grid_doc(rng, 6, 7, m=4, n=8), rng, clearance=1.0, speeds=seed == 1, back=seed == 2)
+    ci = compile_instance(parse_instance(doc))
+    routes = _random_routes(rng, 4, 8)
+    base = execute(ci, routes)
+    moved = [list(r) for r in routes]
+    donor = max(range(4), key=lambda a: len(moved[a]))
+    moved[(donor + 1) % 4].append(moved[donor].pop())
+    ex = replan(ci, moved, base, [donor, (donor + 1) % 4])
+    assert ex is not None and ex.unresolved == []
+    assert find_conflicts(ci, ex.paths) == []
+    assert path_problems(ci, moved, ex) == []
+    for a in range(4):
+        if a not in (donor, (donor + 1) % 4):
+            assert ex.paths[a] == base.paths[a]
