@@ -68,8 +68,9 @@ DIST_RES = 100
 COST_RES = 1_000_000
 """Integer cost steps per objective unit."""
 
-TIE_BREAK = 1e-3
-"""Default arc cost per length unit when the objective has no distance weight."""
+TIE_BREAK = 0.05
+"""Default arc cost per length unit when the objective has no distance weight (tuned on medium and large
+200-task files at 10 s: 0.05 against 1e-3, 0.02, 0.15; benchmarks/routing-peer/README.md)."""
 
 TARDINESS_BREAKS = (0.0, 1.0, 3.0, 9.0)
 """Breakpoints of the piecewise-linear ``T^k`` (``k != 1``), in units of the mean task duration."""
