@@ -64,6 +64,7 @@ from gymnasium.vector.utils import batch_space
 from hybrid_sched.batch_eval import serve_slots, slot_partial_objective
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import balance_gap, evaluate, partial_objective, range_overrun, serve, tardiness
+from rl.collision import COLLISION_REWARD, CollisionTracker
 
 ENV_ID = "hybrid_sched/Dispatch-v0"
 AGV_FEATURES = 10
@@ -108,6 +109,10 @@ class EnvConfig:
         constraint the finished plan breaks (``len(evaluate(...).violations)``:
         the first key of :func:`hybrid_sched.evaluator.plan_key`), in units of
         ``reward_scale``; 0 (default): the objective alone.
+    collisions
+        Collision-aware mode (:mod:`rl.collision`, graph and grid maps): the structured reward pays
+        -500 per conflict the step's task adds to the naive timed paths, and ``info["congestion"]``
+        holds the congestion features. Off by default.
     """
 
     max_agvs: int = 8
@@ -118,6 +123,7 @@ class EnvConfig:
     invalid_action: str = "raise"
     features: str = "v1"
     hard_violation_cost: float = 0.0
+    collisions: bool = False
 
     def __post_init__(self) -> None:
         if self.features not in FEATURE_SETS:
@@ -463,6 +469,7 @@ class DispatchEnv(_Multipliers, gym.Env):
         self.prev_gplus = 0.0
         self.prev_over = [0.0] * m
         self.ep_return = 0.0
+        self.collision = CollisionTracker(ci) if self.cfg.collisions else None
         self.decider = self._next_decider()
         return self._observe()
 
@@ -496,6 +503,8 @@ class DispatchEnv(_Multipliers, gym.Env):
             due = ci.due[j]
             base = TASK_REWARD + EARLY_REWARD * (max(0.0, due - comp) if math.isfinite(due) else 0.0)
             base += IDLE_REWARD * (start - arrive)
+            if self.collision is not None:
+                base += COLLISION_REWARD * self.collision.add(a, j, _pe, comp)
         done = all(self.served)
         ev = evaluate(ci, self.routes)
         con = ci.instance.constraints
@@ -527,6 +536,8 @@ class DispatchEnv(_Multipliers, gym.Env):
             obs, info = self._observe()  # the final state (the decider is the last one)
             info["episode"] = _episode_figures(ev, self.ep_return, float(self.st["rule_obj"][0]))
         info["violations"] = c
+        if self.collision is not None:
+            info["congestion"] = self.collision.congestion()
         return obs, float(reward), done, False, info
 
 
