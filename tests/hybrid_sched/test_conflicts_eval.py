@@ -363,24 +363,18 @@ def _avoid_instances(draw):
 @settings(max_examples=25, deadline=None)
 @given(_avoid_instances())
 def test_every_solver_schedule_passes_the_outside_checker(case):
-    """rule and ls with conflicts 'avoid': every file passes the outside checker (figures equal, conflicts listed).
-
-    A ``feasible`` file has no conflict; an ``unknown`` one (conflicts the executor left) lists exactly the
-    conflicts the checker finds.
-    """
+    """rule and ls with conflicts 'avoid': every file passes the outside checker, collision-free, figures equal."""
     from solvers.base import Budget
     from solvers.registry import get_solver
 
     doc, ci = case
     for name in ("rule", "ls"):
-        sol = get_solver(name).solve(ci, Budget(time_limit_s=10.0, iterations=30, deterministic=True), 0)
+        sol = get_solver(name).solve(ci, Budget(time_limit_s=1.0, iterations=30, deterministic=True), 0)
         out = json.loads(json.dumps(solution_to_dict(ci, sol)))
         assert outside_check(doc, out) == [], name
         assert check_solution(ci, out).problems == (), name
-        if sol.status in ("feasible", "optimal"):
-            assert out["metrics"]["conflicts"] == 0 and not out["violations"]
-        else:  # the executor left conflicts: the file says so, and the checker finds the same ones
-            assert sol.status == "unknown" and out["metrics"]["conflicts"] == len(outside_conflicts(doc, out)) > 0
+        assert outside_conflicts(doc, out) == [] and out["metrics"]["conflicts"] == 0, (name, out["violations"])
+        assert sol.status in ("feasible", "optimal"), name
 
 
 AISLES = {
@@ -404,7 +398,7 @@ def _registered() -> list[str]:
 
 @pytest.mark.parametrize("name", _registered())
 def test_every_registered_solver_passes_the_outside_checker(name):
-    """Each solver of the registry on a conflict-aware grid: its file passes the outside checker and evaluate."""
+    """Each solver of the registry on a conflict-aware grid: a collision-free file passing the checker and evaluate."""
     from solvers.base import Budget
     from solvers.registry import get_solver
 
@@ -414,7 +408,5 @@ def test_every_registered_solver_passes_the_outside_checker(name):
     assert all("timed_path" in r for r in out["routes"])
     assert outside_check(AISLES, out) == []
     assert check_solution(ci, out).problems == ()
-    if sol.status in ("feasible", "optimal"):
-        assert out["metrics"]["conflicts"] == 0
-    else:
-        assert sol.status == "unknown" and out["metrics"]["conflicts"] == len(outside_conflicts(AISLES, out)) > 0
+    assert outside_conflicts(AISLES, out) == [] and out["metrics"]["conflicts"] == 0, out["violations"]
+    assert sol.status in ("feasible", "optimal")
