@@ -17,6 +17,10 @@ the largest logit difference over valid actions.
 
 ``--samples K`` times one batch of ``K`` sampled rollouts (what ``RlSolver``
 runs after the greedy one) instead; the two paths draw different samples.
+``--starts K --augments A`` times the multi-start batch (``min(K, n)`` first
+decisions x ``A`` augmentations, one batch) instead.
+``--model STEM`` (repeatable) times these checkpoints instead of the shipped one,
+each in turn on every instance of the same invocation (so they share the load).
 """
 
 from __future__ import annotations
@@ -41,13 +45,14 @@ def _instances(paths: list[str]):
     return [load_instance(f) for f in files]
 
 
-def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0) -> dict:
+def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0, starts: int = 0, augments: int = 1) -> dict:
     from rl.decode import decode
 
     wall, cpu, res = [], [], None
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        res = decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0)[0]
+        res = decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0,
+                     starts=min(starts, ci.num_tasks), augments=augments)[0]
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     return {"sampled_s" if samples else "greedy_s": [round(t, 4) for t in wall],
@@ -103,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-torch", action="store_true", help="time the numpy path only (never imports torch)")
     p.add_argument("--samples", type=int, default=0,
                    help="time one batch of this many sampled rollouts instead of the greedy one")
+    p.add_argument("--starts", type=int, default=0, help="time the multi-start batch: first decisions per augmentation")
+    p.add_argument("--augments", type=int, default=1, help="augmentations of the multi-start batch")
+    p.add_argument("--model", action="append", default=None, help="checkpoint stem (repeatable; default the shipped)")
     p.add_argument("--check-actions", action="store_true",
                    help="compare the greedy actions of both policies step by step instead of timing")
     args = p.parse_args(argv)
@@ -110,12 +118,15 @@ def main(argv: list[str] | None = None) -> int:
     from rl.np_policy import load_policy
     from rl.solver import DEFAULT_CHECKPOINT
 
-    t0 = time.perf_counter()
-    np_agent, cfg = load_policy(DEFAULT_CHECKPOINT)
-    np_load_s = time.perf_counter() - t0
+    stems = [Path(m) for m in args.model] if args.model else [DEFAULT_CHECKPOINT]
+    loads: dict = {"loadavg": os.getloadavg()}
+    models = []
+    for stem in stems:
+        t0 = time.perf_counter()
+        np_agent, cfg = load_policy(stem)
+        loads[f"load_policy_s {stem}"] = round(time.perf_counter() - t0, 4)
+        models.append([stem, np_agent, cfg, None])
     instances = _instances(args.instances)
-    torch_agent = None
-    loads = {"load_policy_s": round(np_load_s, 4), "loadavg": os.getloadavg()}
     if not args.no_torch or args.check_actions:
         loads["torch_import_fresh_s"] = round(_torch_import_s(), 4)
         t0 = time.perf_counter()
@@ -124,23 +135,30 @@ def main(argv: list[str] | None = None) -> int:
         from rl.agent_io import load_agent
 
         torch.set_num_threads(args.threads)
-        torch_agent, _ = load_agent(DEFAULT_CHECKPOINT)
+        for m in models:
+            m[3] = load_agent(m[0])[0]
         loads["torch_import_and_load_agent_s"] = round(time.perf_counter() - t0, 4)
     if args.check_actions:
-        print(json.dumps(_check_actions(instances, np_agent, torch_agent, cfg)))
+        for stem, np_agent, cfg, torch_agent in models:
+            print(json.dumps({"model": str(stem), **_check_actions(instances, np_agent, torch_agent, cfg)}))
         return 0
     for ci in instances:
-        row = {"instance": ci.instance.name, "num_tasks": ci.num_tasks, "num_agvs": ci.num_agvs,
-               "samples": args.samples, "numpy": _time_greedy(np_agent, ci, cfg, args.repeats, args.samples)}
-        if torch_agent is not None:
-            row["torch"] = _time_greedy(torch_agent, ci, cfg, args.repeats, args.samples)
-            row["torch"]["threads"] = args.threads
-            if not args.samples:  # sampled rollouts differ (numpy vs torch generator)
-                row["same_routes"] = row["numpy"]["routes"] == row["torch"]["routes"]
-            row["speedup"] = round(row["torch"]["median_s"] / row["numpy"]["median_s"], 1)
-        for k in ("numpy", "torch"):
-            row.get(k, {}).pop("routes", None)
-        print(json.dumps(row))
+        for stem, np_agent, cfg, torch_agent in models:
+            row = {"model": str(stem), "instance": ci.instance.name, "num_tasks": ci.num_tasks,
+                   "num_agvs": ci.num_agvs, "samples": args.samples, "starts": min(args.starts, ci.num_tasks),
+                   "augments": args.augments,
+                   "numpy": _time_greedy(np_agent, ci, cfg, args.repeats, args.samples, args.starts, args.augments)}
+            if torch_agent is not None:
+                row["torch"] = _time_greedy(torch_agent, ci, cfg, args.repeats, args.samples, args.starts,
+                                            args.augments)
+                row["torch"]["threads"] = args.threads
+                if not args.samples:  # sampled rollouts differ (numpy vs torch generator)
+                    row["same_routes"] = row["numpy"]["routes"] == row["torch"]["routes"]
+                row["speedup"] = round(row["torch"]["median_s"] / row["numpy"]["median_s"], 1)
+            for k in ("numpy", "torch"):
+                row.get(k, {}).pop("routes", None)
+            print(json.dumps(row))
+    loads["loadavg_end"] = os.getloadavg()
     print(json.dumps(loads))
     return 0
 

@@ -223,10 +223,8 @@ def wide_config(rng: np.random.Generator, num_tasks: int, num_agvs: int):
         from hybrid_sched.suites import sample_config
     except ImportError:
         sample_config = None
-    if sample_config is not None:
-        from dataclasses import replace
-
-        return replace(sample_config(rng, num_tasks, num_agvs), seed=_seed(rng))
+    if sample_config is not None:  # its seeds come from the training range (hybrid_sched.suites.TRAINING_SEEDS)
+        return sample_config(rng, num_tasks, num_agvs)
     from hybrid_sched.generate import GeneratorConfig
 
     u = lambda: float(rng.random())  # noqa: E731

@@ -193,3 +193,20 @@ def test_cli_train_source_then_solve_model(tmp_path, capsys):
     assert "--model" in capsys.readouterr().err
     assert cli_main(["solve", str(path), "--solver", "rl", "--model", str(tmp_path)]) == 2
     assert cli_main(["train", "--source", str(tmp_path / "missing"), "--out", str(tmp_path / "r2")]) == 2
+
+
+def test_eval_suite_summary_counts_violations_apart():
+    """The suite summary: gaps over valid plans only, plans with violations counted, worse-than-rule share."""
+    from rl.eval_suite import summarize
+
+    base = {"rl_violations": 0, "greedy_violations": 0, "multi_start_violations": 0, "rule_violations": 0}
+    rows = [{**base, "optimum": 100.0, "rl": 103.0, "greedy": 110.0, "multi_start": 105.0, "rule": 120.0,
+             "rl_worse_than_rule": False},
+            {**base, "optimum": 50.0, "rl": 50.0, "greedy": 60.0, "multi_start": 50.0, "rule": 40.0,
+             "rule_violations": 1, "rl_worse_than_rule": False},
+            {**base, "optimum": 10.0, "rl": 30.0, "greedy": 30.0, "multi_start": 30.0, "rule": 20.0,
+             "rl_worse_than_rule": True}]
+    out = summarize(rows)
+    assert out["rl/mean_gap"] == pytest.approx((0.03 + 0.0 + 2.0) / 3, abs=1e-5)
+    assert out["rule/with_violations"] == 1 and out["rule/mean_gap"] == pytest.approx((0.2 + 1.0) / 2, abs=1e-5)
+    assert out["rl/worse_than_rule"] == 1 and out["rl/share_worse_than_rule"] == pytest.approx(1 / 3, abs=1e-4)
