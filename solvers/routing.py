@@ -45,13 +45,14 @@ TIME_MARGIN_S = 0.15
 RULE_START = "RULE"
 """``first_solution`` value that starts the search from the rule plan."""
 
-INSERTION_S_PER_STEP = 5e-6
+INSERTION_S_PER_STEP = 8e-6
 """Seconds per step of the cost-based insertion heuristics, ``n (n + m) (1 + n / m)`` steps in all (each task
-tried at every position of every route, each try timed along its route): 200 tasks on 20 AGVs took 2.0 s
-at load 8 on this project's 2-core machine. They do not watch the time limit, so they run only when this
-estimate fits in :data:`INSERTION_SHARE` of the time left; otherwise the search starts from the rule plan."""
+tried at every position of every route, each try timed along its route): 200 tasks on 20 AGVs took 2.0 s at
+load 8 and 4.5-5.0 s at load 16-18 on this project's 2-core machine (benchmarks/routing-peer/), 3.9 s here.
+They do not watch the time limit, so they run only when this estimate fits in :data:`INSERTION_SHARE` of the
+time left; otherwise the search starts from the rule plan."""
 
-INSERTION_SHARE = 0.5
+INSERTION_SHARE = 0.6
 """Share of the time left that the estimated insertion time may take."""
 
 _COST_INSERTIONS = {"LOCAL_CHEAPEST_COST_INSERTION", "BEST_INSERTION", "PARALLEL_CHEAPEST_INSERTION",

@@ -57,7 +57,7 @@ def main() -> None:
                 sol = solve_within(solver, ci, Budget(time_limit_s=t, workers=1), seed=0)
                 wall = time.perf_counter() - w0
                 keep = {k: sol.stats.get(k) for k in ("plan_from", "stop_reason", "solutions", "first_solution_s",
-                                                      "routing_status", "search_s", "fallback")}
+                                                      "routing_status", "search_s", "fallback", "first_solution")}
                 rec = {"instance": Path(f).stem, "variant": v, "T": t, "objective": sol.objective,
                        "status": sol.status, "wall_s": round(wall, 3), "load1": os.getloadavg()[0], **keep}
                 fh.write(json.dumps(rec) + "\n")
