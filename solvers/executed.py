@@ -124,17 +124,19 @@ def finish(ci: CompiledInstance, routes: Sequence[Sequence[int]], start: Execute
         if is_better(plan_key(ev), plan_key(best_ev)):
             best_routes, best_ex, best_ev = plan, ex, ev
             delay = _delays(ci, best_routes, best_ev)
+    tried: set[Routes] = {best_routes}  # plans executed already (small instances run out of new ones)
     full_routes = best_routes  # the best plan whose execution is a full one (not a re-plan of some AGVs)
     while time.monotonic() < deadline and (max_candidates is None or info["candidates"] < max_candidates):
         cand = _move(best_routes, delay, rng)
         if cand is None:
             continue
-        if not is_better(plan_key(evaluate(ci, cand)), plan_key(best_ev)):
-            info["skipped_by_bound"] += 1  # its conflict-free objective is a lower bound of the executed one
+        if cand in tried or not is_better(plan_key(evaluate(ci, cand)), plan_key(best_ev)):
+            info["skipped_by_bound"] += 1  # tried, or its conflict-free objective (a lower bound) is no better
             if info["skipped_by_bound"] > 50 * (info["candidates"] + 1) + 1000:
                 break  # nothing below the bound is left near this plan
             continue
         info["candidates"] += 1
+        tried.add(cand)
         changed = [a for a in range(len(cand)) if cand[a] != best_routes[a]]
         ex = replan(ci, cand, best_ex, changed, deadline=deadline)  # the changed AGVs planned after the others
         if ex is None:

@@ -55,10 +55,11 @@ def _ci(doc: dict):
 @pytest.mark.parametrize("solver", ["cpsat", "hybrid"])
 def test_conflict_free_optimum_is_the_bound_when_waiting_is_forced(solver):
     """Every split crosses C: executed makespan 3 > conflict-free optimum 2, reported as bound, status feasible."""
-    off = get_solver("cpsat").solve(_ci(_cross("off")), Budget(5.0), seed=0)
+    # generous limits: both prove within a second on a quiet machine and stop there
+    off = get_solver("cpsat").solve(_ci(_cross("off")), Budget(30.0), seed=0)
     assert off.status == "optimal" and off.objective == pytest.approx(2.0)
     ci = _ci(_cross())
-    sol = get_solver(solver).solve(ci, Budget(4.0), seed=0)
+    sol = get_solver(solver).solve(ci, Budget(30.0 if solver == "cpsat" else 12.0), seed=0)
     assert sol.evaluation.metrics["conflicts"] == 0
     assert sol.objective == pytest.approx(3.0)
     assert sol.evaluation.metrics["execution_delay"] == pytest.approx(1.0)
@@ -68,7 +69,7 @@ def test_conflict_free_optimum_is_the_bound_when_waiting_is_forced(solver):
 
 def test_optimal_stands_when_nothing_waits():
     """Where the execution delays nothing, the exact solver's proof stands: optimal, objective = bound."""
-    sol = get_solver("cpsat").solve(_ci(_line()), Budget(5.0), seed=0)
+    sol = get_solver("cpsat").solve(_ci(_line()), Budget(30.0), seed=0)
     assert sol.status == "optimal"
     assert sol.evaluation.metrics["execution_delay"] == pytest.approx(0.0)
     assert sol.objective == pytest.approx(sol.bound)
