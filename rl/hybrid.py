@@ -83,7 +83,6 @@ from hybrid_sched._platform import process_age_s
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate
 from hybrid_sched.solution import NO_PROOF, Solution, build_solution
-from solvers import executed
 from solvers.base import Budget
 from solvers.incumbent import Incumbent
 from solvers.lns import MAX_FREE_TASKS, STRATEGIES  # noqa: F401  (re-exported: the constructor's limits)
@@ -311,7 +310,9 @@ class HybridSolver:
             return fallback_solution(ci, budget, self.name, too_big or "the time limit cut the rule plan",
                                      seed=seed, t0=t0, routes=rule_routes, stats=rule_stats)
         exec_start = None
-        if executed.avoids_conflicts(ci):  # conflicts.md: the budget's last part scores plans through the executor
+        if ci.instance.constraints.conflicts == "avoid":  # conflicts.md: the budget's last part scores plans
+            from solvers import executed  # through the executor (imported only here: start-up)
+
             budget, exec_start = executed.reserve(ci, rule_routes, budget)
         search = self.search()
         best = Incumbent()
@@ -339,6 +340,8 @@ class HybridSolver:
             status, bound = NO_PROOF, None  # build_solution decides feasible / unknown
         routes, execution = best.routes, None
         if exec_start is not None:  # the conflict-free optimum stays the bound; a changed plan claims no proof
+            from solvers import executed
+
             routes, execution = executed.finish(ci, best.routes, exec_start, seed, stats)
             status = status if routes == tuple(tuple(r) for r in best.routes) else NO_PROOF
             if bound is None:  # CP-SAT's conflict-free bound holds for the executed objective too

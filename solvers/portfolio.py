@@ -82,6 +82,9 @@ MIN_SUBSOLVE_S = 0.1
 FULL_MAX_TASKS = 14
 """Instances of at most this many tasks get one hinted CP-SAT solve of the whole instance
 (``solvers.cpsat.ROUTE_MAX_TASKS``: its route model proves most of them within a second or two)."""
+IMPORT_POLL_S = 0.2
+"""Local-search turns while OR-Tools imports in the background before a whole-instance solve (seconds):
+waiting for the import instead left a loaded machine idle for a second of a 2 s limit."""
 MIN_MIP_S = 1.0
 """CP-SAT is not started with less than this many seconds left while OR-Tools is not yet imported."""
 BACKGROUND_IMPORT_MIN_S = 4.0
@@ -239,11 +242,28 @@ class SearchPortfolio:
                 self._portfolio(ci, improve, starts, budget, rng, best, stats, PORTFOLIO_WHOLE_MAX_S)
                 mark("ls")
             proof: tuple[str, float | None] = ("", None)
-            if self.ortools_ready(budget, stats, wait=True):
-                proof = self.full(ci, budget, seed, best, stats, mark)
-            if not proof[0] and improve is not None and budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
-                self.ls(ci, improve, best.routes, budget, rng, best, stats, 1.0)
+            tried = False
+            while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
+                importing = self._importer is not None and self._importer.is_alive()
+                if not tried and (not importing or improve is None):
+                    tried = True  # OR-Tools is there (or nothing else can use the time): CP-SAT's one solve
+                    if self.ortools_ready(budget, stats, wait=True):
+                        proof = self.full(ci, budget, seed, best, stats, mark)
+                        if proof[0]:
+                            return proof
+                    continue
+                if improve is None:
+                    break
+                # local search while OR-Tools imports (short turns, so that CP-SAT starts soon after the
+                # import), then all the time CP-SAT left
+                left = budget.remaining() - RESERVE_S
+                self.ls(ci, improve, best.routes, budget, rng, best, stats,
+                        1.0 if tried else min(1.0, IMPORT_POLL_S / max(left, 1e-9)))
                 mark("ls")
+                if tried:
+                    break
+            if not tried:
+                stats["mip"] = "not started: OR-Tools was still importing when the time ran out"
             return proof
         if improve is not None:
             rng = self._portfolio(ci, improve, starts, budget, rng, best, stats, seed=seed)

@@ -81,9 +81,9 @@ def test_the_rule_plans_arm_keeps_the_ls_stream_beside_a_better_start(monkeypatc
 def test_whole_instances_go_to_cpsat_without_the_policy():
     """At most FULL_MAX_TASKS tasks: no policy stage, CP-SAT solves the whole instance (and proves tiny ones)."""
     ci = load_instance(TINY)
-    sol = HybridSolver().solve(ci, Budget(time_limit_s=10.0), seed=0)  # ends at the proof (a few seconds)
+    sol = HybridSolver().solve(ci, Budget(time_limit_s=60.0), seed=0)  # ends at the proof (a few seconds)
     assert "skipped" in sol.stats["rl"] and "CP-SAT" in sol.stats["rl"]["skipped"]
-    assert sol.stats["full"]["status"] in ("optimal", "feasible")  # CP-SAT ran on the whole instance
+    assert sol.stats.get("full", {}).get("status") in ("optimal", "feasible"), sol.stats  # CP-SAT ran on it
     assert (sol.status == "optimal") == (sol.stats["full"]["status"] == "optimal")
 
 
@@ -108,13 +108,15 @@ def test_plain_grid_search_is_scipys_breadth_first_search(seed):
         assert np.array_equal(order, ref_order) and np.array_equal(pred, ref_pred)
 
 
-def test_small_grid_solve_imports_neither_scipy_nor_torch(tmp_path):
-    """``solve`` on a small grid: no scipy (plain searches), no torch (numpy policy), no OSQP (no QP)."""
-    out = tmp_path / "sol.json"
-    code = ("import sys; from hybrid_sched import cli; "
-            f"rc = cli.main(['solve', {str(SMALL_GRID)!r}, '--solver', 'hybrid-nomip', '--time-limit', '1', "
-            f"'--output', {str(out)!r}]); "
-            "print(rc, sorted(m for m in ('scipy', 'torch', 'osqp') if m in sys.modules))")
+def test_small_grid_solve_imports_neither_scipy_nor_torch():
+    """A solve on a small grid, paths included: no scipy (plain searches), no torch (numpy policy), no OSQP (no QP).
+
+    The budget starts after the imports (a loaded machine's start-up is not what this checks).
+    """
+    code = ("import sys; from hybrid_sched.instance import load_instance; "
+            "from hybrid_sched.solution import solution_to_dict; from solvers import Budget, get_solver; "
+            f"ci = load_instance({str(SMALL_GRID)!r}); solver = get_solver('hybrid-nomip'); "
+            "sol = solver.solve(ci, Budget(time_limit_s=1.0), seed=0); doc = solution_to_dict(ci, sol); "
+            "print(sol.status, 'rl' in sol.stats, sorted(m for m in ('scipy', 'torch', 'osqp') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, timeout=120)
-    assert proc.stdout.split("\n")[0] == "0 []", (proc.stdout, proc.stderr)
-    assert out.is_file()
+    assert proc.stdout.strip() == "feasible True []", (proc.stdout, proc.stderr)
