@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 import random
 import time
 import weakref
@@ -52,6 +53,8 @@ log = logging.getLogger(__name__)
 
 MAX_REPRIORITISE_PER_AGV = 4
 """Re-prioritisations allowed per AGV (on average) in one pass over the fleet."""
+EXPANSIONS_PER_GOAL = 50
+"""Search states allowed per goal and per node across the map before a search counts as failed."""
 RANDOM_RESTARTS = 8
 """Passes from a random order tried when the first pass leaves AGVs unplanned (deadline permitting)."""
 
@@ -227,6 +230,7 @@ class _Fleet:
     heur: list
     eligible: list[bool]
     clearance: float
+    width: int  # about the number of nodes across the map (square root of its size)
 
 
 @dataclass
@@ -276,12 +280,15 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None,
     while pos < m:
         a = order[pos]
         table.remove_stay(starts[a], 0.0, a)
+        # a search that fails may visit every state; past the cap it counts as failed (the back-off follows),
+        # except first in the order, where nothing else could help
+        cap = None if backoff and pos == 0 else EXPANSIONS_PER_GOAL * len(fleet.goals[a]) * fleet.width
         try:
             p = plan_goals(md.neighbours, table, starts[a], avail[a], fleet.speed[a], fleet.goals[a], fleet.heur[a],
-                           deadline=deadline, parkable=parkable)
+                           deadline=deadline, parkable=parkable, max_expansions=cap)
             if p is None and fleet.goals[a][-1].node < 0:  # no node out of the way to hold: park where it can
                 p = plan_goals(md.neighbours, table, starts[a], avail[a], fleet.speed[a], fleet.goals[a],
-                               fleet.heur[a], deadline=deadline, parkable=_anywhere)
+                               fleet.heur[a], deadline=deadline, parkable=_anywhere, max_expansions=cap)
         except PlanTimeout:
             timed_out = True
             break
@@ -319,7 +326,8 @@ def _make_fleet(ci: CompiledInstance, md: _MapData, plan_routes, agvs) -> _Fleet
     for a in agvs:
         goals[a] = _goals(ci, md, plan_routes[a], starts[a] if back else -1)
         heur[a] = _heuristic(md, goals[a], speed[a], park_dist)
-    return _Fleet(md, starts, avail, speed, goals, heur, eligible, float(inst.constraints.clearance))
+    width = math.isqrt(max(1, len(md.neighbours))) + 1
+    return _Fleet(md, starts, avail, speed, goals, heur, eligible, float(inst.constraints.clearance), width)
 
 
 def _stays(md: _MapData, p: Plan) -> list[Stay]:
