@@ -1,0 +1,5 @@
+#!/usr/bin/env bash
+# Regenerates instances/test/small (run from the repository root): the sampler of hybrid_sched/suites.py,
+# seeds and sizes in hybrid_sched.suites.SUITES["test/small"] (python -m hybrid_sched.suites list).
+set -euo pipefail
+python -m hybrid_sched.suites make test/small instances/test/small
