@@ -52,7 +52,7 @@ load 8 and 4.5-5.0 s at load 16-18 on this project's 2-core machine (benchmarks/
 They do not watch the time limit, so they run only when this estimate fits in :data:`INSERTION_SHARE` of the
 time left; otherwise the search starts from the rule plan."""
 
-INSERTION_SHARE = 0.6
+INSERTION_SHARE = 0.75
 """Share of the time left that the estimated insertion time may take."""
 
 _COST_INSERTIONS = {"LOCAL_CHEAPEST_COST_INSERTION", "BEST_INSERTION", "PARALLEL_CHEAPEST_INSERTION",
