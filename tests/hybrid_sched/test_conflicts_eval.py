@@ -410,3 +410,37 @@ def test_every_registered_solver_passes_the_outside_checker(name):
     assert check_solution(ci, out).problems == ()
     assert outside_conflicts(AISLES, out) == [] and out["metrics"]["conflicts"] == 0, out["violations"]
     assert sol.status in ("feasible", "optimal")
+
+
+def test_every_term_of_the_objective_equals_the_outside_checker():
+    """Due times, weights, k, range, return_to_start, objective weights, minutes: the executed figures agree."""
+    doc = _load("cross.instance.json")
+    doc["time_unit"] = "min"
+    doc["agvs"][1]["max_distance"] = 3.0
+    doc["tasks"][0].update(due=1.5, weight=2.0)
+    doc["tasks"][1].update(due=2.0, delivery_service=0.5)
+    doc["objective"] = {"makespan": 1.0, "mean_completion": 0.5, "distance": 0.25,
+                        "tardiness": {"alpha": 3.0, "k": 2.0}}
+    doc["constraints"].update(return_to_start=True, zeta=1.0)
+    ci = compile_instance(parse_instance(doc))
+    # B waits for A to clear the centre, delivers, goes back (r2c1 -> r1c1 -> r0c1) and parks at its start;
+    # A waits at its delivery until B has left the centre, then returns through it
+    ex = Execution(
+        [[Stay("r1c0", 0.0, 0.0), Stay("r1c1", 1.0, 1.0), Stay("r1c2", 2.0, 4.5), Stay("r1c1", 5.5, 5.5),
+          Stay("r1c0", 6.5, None)],
+         [Stay("r0c1", 0.0, 1.0), Stay("r1c1", 2.0, 4.0), Stay("r2c1", 5.0, 5.5), Stay("r1c1", 6.5, 6.5),
+          Stay("r0c1", 7.5, None)]],
+        {0: TaskTimes(1.0, 1.0, 2.0, 2.0), 1: TaskTimes(4.0, 4.0, 5.0, 5.5)},
+    )
+    sol = build_solution(ci, "hand", [(0,), (1,)], None, execution=ex)
+    out = json.loads(json.dumps(solution_to_dict(ci, sol)))
+    assert outside_check(doc, out) == []
+    assert sol.status == "feasible" and check_solution(ci, out).problems == ()
+    want = outside_figures(doc, out)
+    for key, value in want.items():
+        assert out["metrics"][key] == pytest.approx(value, rel=1e-12), key
+    # by hand: T = (6.5, 7.5); B ran 4 > 3 (range term 1); the earliest T = (4, 4.5) gives the balance term
+    # 4.5 - 1.0 * 4.25 = 0.25 (not the executed 7.5 - 7)
+    assert (out["metrics"]["makespan"], out["metrics"]["distance"], out["metrics"]["penalty"]) == (7.5, 8.0, 1.25)
+    assert out["metrics"]["tardiness_penalty"] == 3.0 * 2.0 * 0.5**2 + 3.0 * 3.5**2
+    assert out["metrics"]["throughput_per_hour"] == pytest.approx(2 * 60 / 7.5)
