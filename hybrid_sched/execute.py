@@ -9,8 +9,9 @@ table (:mod:`hybrid_sched.reservations`):
    service), ..., and a parking node: its start with ``return_to_start``,
    else the first node *out of the way* it can hold for ever: no task's
    pickup or delivery, no AGV's start, no neighbour of a parked AGV, and one
-   whose neighbours stay joined without it (the AGV blocks no aisle); where
-   none is left (a small map), the first node it can hold for ever.
+   whose neighbours stay joined without it (the AGV blocks no aisle), and no
+   goal of an AGV planned after it; where none is left (a small map), the
+   first node it can hold for ever.
 2. Priorities come from the schedule: the AGV whose earliest (conflict-free)
    finishing time is latest is planned first, so the critical AGV keeps its
    timing; AGVs without tasks last. Until it is planned, an AGV holds its start
@@ -39,6 +40,7 @@ import math
 import random
 import time
 import weakref
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -146,8 +148,8 @@ def _parking_field(ci: CompiledInstance, md: _MapData) -> tuple[list[bool], list
     used |= {md.index(t.pickup) for t in inst.tasks} | {md.index(t.delivery) for t in inst.tasks}
     reach = [bool(md.neighbours[v]) or v in used for v in range(n)]
     ok = [reach[v] and v not in used and _bypassable(md, v) for v in range(n)]
-    if not any(ok):  # a node off the tasks that is no bypass may be the one way through: rather any node
-        ok = reach
+    if not any(ok):  # a node off the tasks that is no bypass may be the one way through: rather any node that
+        ok = reach   # no AGV planned later needs (see _plan_in_order)
     dist = [INF] * n  # multi-source Dijkstra along reversed edges: distance to the nearest parking node
     heap = [(0.0, v) for v in range(n) if ok[v]]
     for _, v in heap:
@@ -263,8 +265,12 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None,
     undirected = md.undirected
     eligible = fleet.eligible
 
+    pending: Counter = Counter()  # goal nodes of the AGVs not planned yet: no parking there
+    for a in order:
+        pending.update(g.node for g in fleet.goals[a][:-1])
+
     def parkable(v: int) -> bool:  # out of the way, and no AGV parked next to it (no walls of parked AGVs)
-        if not eligible[v]:
+        if not eligible[v] or pending[v] > 0:
             return False
         for w in undirected[v]:
             ff = free_from.get(w)
@@ -280,6 +286,7 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None,
     while pos < m:
         a = order[pos]
         table.remove_stay(starts[a], 0.0, a)
+        pending.subtract(g.node for g in fleet.goals[a][:-1])
         # a search that fails may visit every state; past the cap it counts as failed (the back-off follows),
         # except first in the order, where nothing else could help
         cap = None if backoff and pos == 0 else EXPANSIONS_PER_GOAL * len(fleet.goals[a]) * fleet.width
@@ -299,6 +306,7 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None,
             pos += 1
             continue
         table.add_stay(starts[a], 0.0, avail[a], a)
+        pending.update(g.node for g in fleet.goals[a][:-1])
         if not backoff or pos == 0 or moved >= MAX_REPRIORITISE_PER_AGV * m:
             break
         moved += 1
@@ -307,6 +315,7 @@ def _plan_in_order(fleet: _Fleet, order: list[int], deadline: float | None,
             pb = plans.pop(b)
             table.remove_path(pb.nodes, pb.arrive, pb.depart, b)
             table.add_stay(starts[b], 0.0, avail[b], b)
+            pending.update(g.node for g in fleet.goals[b][:-1])
         order = order[:q] + [a] + order[q:pos] + order[pos + 1:]
         pos = q
     return _Attempt(plans, order, moved, expansions, timed_out)

@@ -237,3 +237,22 @@ def test_replan_keeps_the_others_and_stays_collision_free(seed):
     for a in range(4):
         if a not in (donor, (donor + 1) % 4):
             assert ex.paths[a] == base.paths[a]
+
+
+def test_ring_where_two_agvs_end_at_one_node_is_resolved():
+    """benchmarks/conflicts-eval's executor-repro-2: the AGV done first parks off the node the other still needs."""
+    ring = [(f"n{i}", f"n{(i + 1) % 10}", 1.0) for i in range(10)]
+    doc = {
+        "format": "hybrid-sched/instance@1",
+        "name": "ring",
+        "map": {"nodes": [{"id": f"n{i}", "x": float(i % 4), "y": float(i // 4)} for i in range(10)],
+                "edges": [{"from": u, "to": v, "length": w} for u, v, w in ring]
+                + [{"from": "n0", "to": "n5", "length": 2.0}, {"from": "n2", "to": "n7"},
+                   {"from": "n8", "to": "n3", "bidirectional": False}]},
+        "agvs": [{"id": "a0", "start": "n0", "speed": 0.5}, {"id": "a1", "start": "n7", "speed": 0.5},
+                 {"id": "a2", "start": "n1", "speed": 2.0}],
+        "tasks": [{"id": "t0", "pickup": "n0", "delivery": "n2"}, {"id": "t1", "pickup": "n0", "delivery": "n4"},
+                  {"id": "t2", "pickup": "n0", "delivery": "n0"}, {"id": "t3", "pickup": "n9", "delivery": "n0"}],
+        "constraints": {"conflicts": "avoid", "clearance": 0.5},
+    }
+    _check_collision_free(doc, [[0], [3], [1, 2]])
