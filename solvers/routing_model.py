@@ -17,7 +17,9 @@ at :data:`COST_RES` steps per objective unit):
   ``release_j + services_j + loaded_j / v`` of the cumul, exact when all AGVs
   share one speed; with several speeds the bound at the fastest speed goes on
   the cumul and the exact one (the speed of the AGV serving ``j``) is a
-  constraint on the vehicle variable. The start cumul is ``available_at``, the
+  constraint on the vehicle variable. Every start cumul is 0 and the arcs
+  out of AGV ``a``'s start node carry its ``available_at`` (only ``a`` leaves
+  that node, so the transit matrices stay shared), so that the
   end cumul is the AGV's finishing time ``T_a`` (the return leg included).
   Every cost of the model is non-decreasing in the times, so the cheapest
   cumuls of a route are its earliest timetable (spec section 3): the model is
@@ -31,13 +33,11 @@ at :data:`COST_RES` steps per objective unit):
   hinges (and the mean completion's ``max(0, C_j - 0)``) beyond the first
   go on copies of ``time`` (same transits, same bounds: their cheapest
   cumuls are the same earliest timetable).
-- Makespan: the global span cost of ``time``: the latest end minus the
-  earliest start of the AGVs used (OR-Tools leaves unused AGVs out), so the
-  cost misses the makespan weight times that start
-  (:meth:`TaskRoutingModel.cost_offset`), a constant when every AGV has the
-  same ``available_at``; and an unused AGV whose ``available_at`` is later
-  than every used AGV's finish would set the makespan without the model
-  seeing it.
+- Makespan: the global span cost of ``time``: the latest end of the AGVs
+  used minus their start, 0 (the start at 0 keeps this exact whatever AGVs
+  are used). OR-Tools leaves unused AGVs out of the span: an unused AGV whose
+  ``available_at`` is later than every used AGV's finish sets the makespan
+  without the model seeing it (the evaluator does).
 - Range (always soft, spec section 4): a ``distance`` dimension, soft upper
   bound ``max_distance`` on the end of each limited AGV priced by ``mu``
   (exact for ``penalty.a = 1``, linear otherwise).
@@ -125,8 +125,6 @@ class TaskRoutingModel:
         ``time`` plus its copies that carry further soft upper bounds.
     exact_release
         Whether the release is a plain cumul bound (one speed) rather than a vehicle constraint.
-    makespan_weight, available_at
-        For :meth:`cost_offset`.
     """
 
     manager: object
@@ -134,17 +132,6 @@ class TaskRoutingModel:
     task_index: tuple[int, ...]
     num_time_dims: int
     exact_release: bool
-    makespan_weight: float
-    available_at: tuple[float, ...]
-
-    def cost_offset(self, routes) -> float:
-        """Objective units that the routing cost of ``routes`` leaves out.
-
-        OR-Tools' global span runs from the earliest start of the AGVs used, so the
-        makespan weight times that ``available_at`` is missing from the cost.
-        """
-        used = [self.available_at[a] for a, r in enumerate(routes) if r]
-        return self.makespan_weight * min(used) if used else 0.0
 
     def decode(self, next_of) -> tuple[tuple[int, ...], ...]:
         """Task orders of the routes; ``next_of(index)`` gives the successor of a routing index."""
@@ -214,9 +201,12 @@ def build_model(ci: CompiledInstance, tie_break: float = TIE_BREAK) -> TaskRouti
     # -- time dimensions: cumul of a task node = its completion ------------------------
     into_service = np.zeros(num_nodes)
     into_service[:n] = service
+    out_wait = np.zeros(num_nodes)  # leaving AGV a's start: its available_at
+    out_wait[starts] = ci.available_at
     distinct = sorted(set(speed.tolist()))
-    by_speed = {sp: routing.RegisterTransitMatrix(
-        np.rint((length / sp + into_service[None, :]) * TIME_RES).astype(np.int64).tolist()) for sp in distinct}
+    by_speed = {sp: routing.RegisterTransitMatrix(np.rint(
+        (length / sp + into_service[None, :] + out_wait[:, None]) * TIME_RES).astype(np.int64).tolist())
+        for sp in distinct}
     time_cbs = [by_speed[sp] for sp in speed.tolist()]
     horizon = (float(max(ci.available_at.max(), ci.release.max())) + float(service.sum())
                + float(length.max(axis=0).sum()) / float(speed.min()))
@@ -247,8 +237,7 @@ def build_model(ci: CompiledInstance, tie_break: float = TIE_BREAK) -> TaskRouti
         routing.AddDimensionWithVehicleTransits(time_cbs, cap, cap, False, name)
         dim = routing.GetDimensionOrDie(name)
         for a in range(m):
-            t_avail = int(round(ci.available_at[a] * TIME_RES))
-            dim.CumulVar(routing.Start(a)).SetRange(t_avail, t_avail)
+            dim.CumulVar(routing.Start(a)).SetRange(0, 0)
         # Release: the pickup starts no earlier (module docstring).
         fastest = release_done.min(axis=0).tolist()
         for j in range(n):
@@ -285,5 +274,4 @@ def build_model(ci: CompiledInstance, tie_break: float = TIE_BREAK) -> TaskRouti
             dist_dim.SetCumulVarSoftUpperBound(routing.End(a), int(ci.max_distance[a] * DIST_RES), coef)
 
     return TaskRoutingModel(manager=manager, routing=routing, task_index=task_index, num_time_dims=num_dims,
-                            exact_release=exact_release, makespan_weight=float(obj.makespan),
-                            available_at=tuple(float(x) for x in ci.available_at))
+                            exact_release=exact_release)

@@ -76,7 +76,7 @@ def _model_cost(ci, routes) -> float | None:
     if found is None:
         return None
     assert model.decode(lambda i: found.Value(routing.NextVar(i))) == tuple(map(tuple, routes))
-    return found.ObjectiveValue() / COST_RES + model.cost_offset(routes)
+    return found.ObjectiveValue() / COST_RES
 
 
 @pytest.mark.parametrize("seed", range(12))
