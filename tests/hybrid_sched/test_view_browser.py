@@ -92,22 +92,26 @@ def _red_near_ring(pg, i: int) -> bool:
 
 
 def test_play_pause_scrub_highlights_offline(page, tmp_path):
-    """Play moves the AGVs and the clock, pause holds them, the slider jumps, a conflict is ringed in red
-    while it happens (not before), the late task is listed, and the page requested nothing but itself."""
+    """Play (at a chosen speed) moves the AGVs and the clock, pause holds them, the slider jumps, a conflict is
+    ringed in red while it happens (not before), the late task is listed, and the page requested nothing but
+    itself."""
     pg = page
     s0 = _state(pg)
     assert s0["t"] == 0 and not s0["playing"] and s0["clock"].startswith("t = 0.00")
-    # play
+    # play at 4x (the whole 6 s plan in 7.5 s)
+    assert "0.2 s of plan per second" in pg.locator("#speedinfo").inner_text()
+    pg.select_option("#speed", "4")
+    assert "0.8 s of plan per second" in pg.locator("#speedinfo").inner_text()
     pg.click("#play")
     for _ in range(100):  # polled from here: the page's CSP forbids the eval that wait_for_function uses
         if pg.evaluate("hsView.time()") > 0.3:
             break
-        pg.wait_for_timeout(100)
+        pg.wait_for_timeout(50)
     pg.click("#play")  # pause
     s1 = _state(pg)
     assert not s1["playing"] and s1["t"] > 0 and s1["clock"] != s0["clock"]
     assert s1["pos"] != s0["pos"]  # the AGVs moved (all four leave their start at time 0)
-    pg.wait_for_timeout(400)
+    pg.wait_for_timeout(300)
     assert _state(pg)["t"] == s1["t"]  # paused: the clock holds
     # scrub: a click at 3/4 of the slider sets the time near 3/4 of the horizon
     box = pg.locator("#slider").bounding_box()
