@@ -9,7 +9,7 @@ search that scores candidate plans through the executor:
 1. :func:`reserve` executes the solver's first plan (the rule's), which
    gives a valid executed fallback and the executor's time on this
    instance, and moves the budget's deadline earlier by the phase's share
-   (at least two executions' time).
+   (at least three executions' time).
 2. :func:`finish` executes the search's best plan and improves it with
    moves on the task orders (relocate a task, swap two tasks, reverse a
    stretch of a route), each scored through the executor
@@ -45,7 +45,7 @@ from solvers.base import Budget
 Routes = tuple[tuple[int, ...], ...]
 
 EXECUTED_SHARE = 0.2
-"""Share of the remaining budget kept for the executed phase (at least two executions' time)."""
+"""Share of the remaining budget kept for the executed phase (at least three executions' time)."""
 DETERMINISTIC_CANDIDATES = 40
 """Candidates executed when the budget asks for a deterministic run (a count, not the clock)."""
 
@@ -86,7 +86,9 @@ def reserve(ci: CompiledInstance, routes: Sequence[Sequence[int]], budget: Budge
     # the phase stops early enough for build_solution to score the result once more
     start = ExecutedStart(plan, ex, ev, seconds, float(budget.deadline) - 2.0 * scoring, budget.deterministic)
     left = budget.remaining()
-    keep = min(left, max(EXECUTED_SHARE * left, 2.0 * seconds))
+    # the solver's plan must be executed in what is kept, and may take longer than the first plan (at load 15,
+    # two executions' time was too little: the solver's plan timed out and the rule's plan was returned)
+    keep = min(left, max(EXECUTED_SHARE * left, 3.0 * seconds))
     search = dataclasses.replace(budget, deadline=float(budget.deadline) - keep,
                                  time_limit_s=max(0.0, budget.time_limit_s - keep))
     return search, start
