@@ -103,6 +103,8 @@ POLICY_LOAD_S = 0.3
 GREEDY_S_BASE, GREEDY_S_PER_TASK2 = 0.05, 3e-5
 """Estimated seconds of one greedy rollout of the numpy policy: ``base + c n^2`` (measured on the
 loaded 2-core machine: 0.04 s at 12 tasks, 0.12 s at 50, 1.0 s at 200, over 15 s at 1000)."""
+GREEDY_SLACK = 3.0
+"""The greedy rollout may take up to this many times its (load-scaled) estimate, past the stage's share."""
 QP_SHARE = 0.1
 """Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
 QP_MAX_VARS = 20000
@@ -256,7 +258,11 @@ class HybridSolver:
         if start + estimate > deadline:
             rl["skipped"] = "the greedy rollout would not fit in the stage's share of the time after loading"
             return None, None, meta
-        runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline)
+        # the greedy rollout may run past the stage's end, up to GREEDY_SLACK times its estimate (a rollout
+        # cut at its deadline is lost: at load 10-15 most greedy rollouts of 50 tasks were, after 1.5 s)
+        greedy_end = min(start + max(0.0, budget.remaining() - RESERVE_S),
+                         max(deadline, start + GREEDY_SLACK * estimate))
+        runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=greedy_end)
         greedy_s = time.monotonic() - start
         # The K samples run as one batch (rollouts unfinished at the deadline are lost), so K shrinks
         # to what the time left affords.

@@ -58,6 +58,7 @@ moves) or ``exhausted`` when one of those ended the search.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import threading
 import time
@@ -85,6 +86,11 @@ FULL_MAX_TASKS = 14
 IMPORT_POLL_S = 0.2
 """Local-search turns while OR-Tools imports in the background before a whole-instance solve (seconds):
 waiting for the import instead left a loaded machine idle for a second of a 2 s limit."""
+LOADED_PER_CPU = 2.0
+"""A load average above this per core counts as a loaded machine: there OR-Tools took 1-10 s to import
+(0.5 s quiet) and its extension loading holds the interpreter lock for up to seconds (a local-search
+batch beside it ran 5 s past its deadline), so with less than BACKGROUND_IMPORT_MIN_S left it is not
+imported and local search takes the time."""
 MIN_MIP_S = 1.0
 """CP-SAT is not started with less than this many seconds left while OR-Tools is not yet imported."""
 BACKGROUND_IMPORT_MIN_S = 4.0
@@ -142,6 +148,14 @@ class Timeline:
             if len(timeline) >= TIMELINE_MAX:
                 del timeline[1]
             timeline.append((stage, round(time.perf_counter() - self.t0, 4), float(self.best.ev.objective)))
+
+
+def machine_loaded() -> bool:
+    """Whether the 1-minute load average is above :data:`LOADED_PER_CPU` per core (False where unknown)."""
+    try:
+        return os.getloadavg()[0] > LOADED_PER_CPU * (os.cpu_count() or 1)
+    except OSError:
+        return False
 
 
 def _import_cp_model() -> None:
@@ -217,9 +231,10 @@ class SearchPortfolio:
         would not fit after the caller's own stages), else only with ample time left.
         """
         self._importer = None
+        ample = budget.remaining() > BACKGROUND_IMPORT_MIN_S
         if (self.use_mip and not self.lns_off(ci, budget)
                 and "ortools.sat.python.cp_model" not in sys.modules
-                and (self.whole(ci) or budget.remaining() > BACKGROUND_IMPORT_MIN_S)):
+                and (ample or (self.whole(ci) and not machine_loaded()))):
             # measured: the main thread keeps ~85 % of its speed beside the import. Not a daemon (an
             # interpreter exiting mid-import can abort); the CLI and the bench workers end with os._exit.
             self._importer = threading.Thread(target=_import_cp_model, name="portfolio-ortools-import")
@@ -247,7 +262,7 @@ class SearchPortfolio:
                 importing = self._importer is not None and self._importer.is_alive()
                 if not tried and (not importing or improve is None):
                     tried = True  # OR-Tools is there (or nothing else can use the time): CP-SAT's one solve
-                    if self.ortools_ready(budget, stats, wait=True):
+                    if self.ortools_ready(budget, stats):
                         proof = self.full(ci, budget, seed, best, stats, mark)
                         if proof[0]:
                             return proof
@@ -340,11 +355,11 @@ class SearchPortfolio:
         self._elite = others[0] if others else None
         return lead
 
-    def ortools_ready(self, budget: Budget, stats: dict, wait: bool = False) -> bool:
+    def ortools_ready(self, budget: Budget, stats: dict) -> bool:
         """Import OR-Tools' CP-SAT when there is time for it and a solve after it (timed in stats).
 
-        With ``wait`` (a whole-instance solve) and no background import, the import is made even with
-        less than :data:`MIN_MIP_S` seconds left, as long as :data:`MIN_SUBSOLVE_S` remain.
+        A background import is waited for (within the budget); without one, the import is made here
+        with at least :data:`MIN_MIP_S` seconds left (:data:`BACKGROUND_IMPORT_MIN_S` on a loaded machine).
         """
         importer = self._importer
         if importer is not None:
@@ -355,8 +370,11 @@ class SearchPortfolio:
                 stats["mip"] = "not started: OR-Tools was still importing"
                 return False
         if "ortools.sat.python.cp_model" not in sys.modules:
-            if budget.remaining() < (MIN_SUBSOLVE_S if wait else MIN_MIP_S) + RESERVE_S:
+            if budget.remaining() < MIN_MIP_S + RESERVE_S:
                 stats["mip"] = f"not started: less than {MIN_MIP_S:g} s left before importing OR-Tools"
+                return False
+            if machine_loaded() and budget.remaining() < BACKGROUND_IMPORT_MIN_S:
+                stats["mip"] = "not started: the machine is loaded and the import would take the time left"
                 return False
             start = time.monotonic()
             import ortools.sat.python.cp_model  # noqa: F401  (0.5 s, more on a loaded machine)
