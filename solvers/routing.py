@@ -67,6 +67,20 @@ _FEASIBLE_STATUSES = {"ROUTING_SUCCESS", "ROUTING_PARTIAL_SUCCESS_LOCAL_OPTIMUM_
 _NO_PLAN_STATUSES = {"ROUTING_NOT_SOLVED", "ROUTING_FAIL", "ROUTING_FAIL_TIMEOUT", "ROUTING_INFEASIBLE"}
 
 
+def _not_in_model(ci: CompiledInstance) -> list[str]:
+    """The terms of this instance's objective and constraints that the routing model does not price exactly."""
+    inst = ci.instance
+    con = inst.constraints
+    out = []
+    if con.balance != "off":
+        out.append(f"balance ({con.balance}: checked and priced by the evaluator only)")
+    if con.deadlines == "soft" and inst.objective.k != 1:
+        out.append(f"tardiness k={inst.objective.k:g} (piecewise linear)")
+    if con.a != 1 and any(x < float("inf") for x in ci.max_distance.tolist()):
+        out.append(f"range exponent a={con.a:g} (linear)")
+    return out
+
+
 class RoutingSolver:
     """OR-Tools routing, one node per task, guided local search re-scored by the evaluator.
 
@@ -87,6 +101,13 @@ class RoutingSolver:
         ``guided_local_search_lambda_coefficient``.
     lns_time_limit_s
         ``lns_time_limit`` of the search parameters.
+    disable_scheduling
+        ``disable_scheduling_beware_this_may_degrade_performance``: every cost of the model is
+        non-decreasing in the times, so the earliest cumuls that propagation gives are the cheapest
+        and the LP scheduling filters only cost time (the insertion start ran 2.3 s instead of 6.5 s
+        on 200 tasks, to the same plan).
+    full_propagation
+        ``use_full_propagation``.
     """
 
     name = "routing"
@@ -119,7 +140,8 @@ class RoutingSolver:
         routing = model.routing
         stats: dict = {"time_res": TIME_RES, "cost_res": COST_RES, "metaheuristic": self.metaheuristic,
                        "first_solution": self.first_solution, "time_dims": model.num_time_dims,
-                       "exact_release": model.exact_release, "seed_unused": True}
+                       "exact_release": model.exact_release, "seed_unused": True,
+                       "not_in_model": _not_in_model(ci)}
 
         params = pywrapcp.DefaultRoutingSearchParameters()
         params.local_search_metaheuristic = getattr(routing_enums_pb2.LocalSearchMetaheuristic, self.metaheuristic)

@@ -132,6 +132,7 @@ def test_a_broken_hard_balance_is_returned_unknown_with_its_violation():
     assert sol.status == "unknown"
     assert [v.constraint for v in sol.evaluation.violations] == ["balance"]
     assert sol.bound is None
+    assert any(x.startswith("balance (hard") for x in sol.stats["not_in_model"])
 
 
 def test_visited_plans_are_scored_by_the_evaluator():
