@@ -45,7 +45,7 @@ fleet
     ``max_distance`` = U(0.8, 1.5) x the estimated distance per AGV (range
     is always soft in the format).
 releases and services
-    all tasks released at 0 (3/20), else over ``[0, H]`` with ``H`` =
+    all tasks released at 0 (3/20; never with hard deadlines), else over ``[0, H]`` with ``H`` =
     U(0.3, 1.5) x the estimated work per AGV (hard deadlines: U(1.2, 2.0));
     services U(0, 2) or U(1, 3) each 1/2; weights 1 (1/2) or U(1, 3).
 return to start

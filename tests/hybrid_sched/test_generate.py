@@ -165,13 +165,14 @@ def test_cli_generate_round_trip(tmp_path, capsys):
     path = tmp_path / "x.json"
     argv = ["generate", "--map", "graph", "--tasks", "6", "--agvs", "2", "--seed", "3", "--nodes", "20",
             "--one-way", "0.3", "--speed", "0.8,1.2", "--zeta", "1.3", "--balance", "hard", "--k", "2",
-            "--tightness", "1.5,2.5", "--return-to-start", "--name", "rt", "--output", str(path)]
+            "--tightness", "1.5,2.5", "--return-to-start", "--time-unit", "min", "--name", "rt", "--output", str(path)]
     assert main(argv) == 0
     assert main(["validate", str(path)]) == 0
     cfg = GeneratorConfig(map="graph", num_tasks=6, num_agvs=2, seed=3, num_nodes=20, one_way=0.3,
                           speed=(0.8, 1.2), zeta=1.3, balance="hard", k=2.0, tightness=(1.5, 2.5),
-                          return_to_start=True, name="rt")
+                          return_to_start=True, time_unit="min", name="rt")
     assert json.loads(path.read_text()) == generate_instance(cfg)
+    assert json.loads(path.read_text())["time_unit"] == "min"
     capsys.readouterr()
     assert main(["generate", "--preset", "paper", "--tasks", "3", "--seed", "2"]) == 0
     assert json.loads(capsys.readouterr().out) == generate_instance(paper_config(3, 2))
@@ -221,11 +222,14 @@ def test_validate_config_raises_input_error_naming_the_option():
         validate_config(GeneratorConfig(release_horizon=-1.0))
     with pytest.raises(InputError, match="--weight"):
         generate_instance(GeneratorConfig(weight=(0.0, 1.0)))
+    with pytest.raises(InputError, match="--time-unit: must be one of s, min, h"):
+        validate_config(GeneratorConfig(time_unit="day"))
 
 
 # --- the shipped suites ----------------------------------------------------------
 
-SUITES = ("demo", "tiny", "small", "paper", "medium", "large")
+HELD_OUT = ("tuning/small", "tuning/t50", "tuning/t200", "test/small", "test/t50", "test/t200", "test/t1000")
+SUITES = ("demo", "tiny", "small", "paper", "medium", "large") + HELD_OUT
 
 
 @pytest.mark.parametrize("suite", SUITES)
@@ -236,6 +240,49 @@ def test_shipped_suite_is_valid_and_documented(suite):
     assert files and (folder / "README.md").is_file()
     for path in files:
         assert main(["validate", str(path)]) == 0
+
+
+@pytest.mark.parametrize("suite", HELD_OUT)
+def test_sampled_suite_is_reproduced_by_the_sampler_with_its_seeds(suite):
+    """instances/tuning and instances/test hold exactly what hybrid_sched.suites makes from the suite's seeds,
+    a settings.csv row per instance and a make.sh that calls the sampler; test suites use test seeds only."""
+    from hybrid_sched.suites import SUITES as SPECS
+    from hybrid_sched.suites import TEST_SEEDS, TUNING_SEEDS, settings_row, suite_config
+
+    spec, folder = SPECS[suite], INSTANCES / suite
+    files = sorted(folder.glob("*.json"))
+    assert len(files) == spec.count
+    assert f"python -m hybrid_sched.suites make {suite} instances/{suite}" in (folder / "make.sh").read_text()
+    with open(folder / "settings.csv", newline="") as fh:
+        settings_rows = {r["instance"]: r for r in csv.DictReader(fh)}
+    seeds = TEST_SEEDS if suite.startswith("test/") else TUNING_SEEDS
+    for index in range(spec.count):
+        cfg = suite_config(spec, index)
+        assert cfg.seed in seeds
+        doc = json.loads((folder / f"{cfg.name}.json").read_text())
+        assert doc == generate_instance(cfg)
+        assert settings_rows[cfg.name] == {k: str(v) for k, v in settings_row(cfg).items()}
+
+
+@pytest.mark.parametrize("suite,table", [(s, "optima.csv") for s in HELD_OUT if s.endswith("small")]
+                         + [(s, "reference.csv") for s in HELD_OUT if s.startswith("test/t")])
+def test_sampled_suite_reference_table_covers_every_instance(suite, table):
+    """optima.csv / reference.csv name each instance once, are read by the one reader, and a proven optimum
+    is never above the table's best value nor below its bound."""
+    from hybrid_sched.references import read_reference_table
+
+    folder = INSTANCES / suite
+    refs = read_reference_table(folder / table)
+    assert set(refs) == {p.stem for p in folder.glob("*.json")}
+    with open(folder / table, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:
+        ref = refs[row["instance"]]
+        bound = row.get("bound") or row.get("lower_bound") or ""
+        if ref.optimal is not None and bound:
+            assert float(bound) <= ref.optimal * (1 + 1e-6) + 1e-6
+        if ref.best_known is not None and bound:
+            assert float(bound) <= ref.best_known * (1 + 1e-6) + 1e-6
 
 
 def test_paper_suite_is_reproduced_by_its_command():
