@@ -57,7 +57,9 @@ MODEL_RESOURCE = "models/lns_guidance.json"
 """The shipped model of :class:`Learned`, package data of ``solvers``."""
 SELECTORS = ("round-robin", "thompson", "learned")
 DEFAULT_SELECTOR = "round-robin"
-"""The selector the LNS takes when none is given (the winner on the tuning suites, benchmarks/lns-guidance)."""
+"""The selector the LNS takes when none is given. On the tuning suites (benchmarks/lns-guidance, 1 s and 10 s)
+neither Thompson sampling nor the learned selector beat the round robin significantly (Wilcoxon p 0.14-0.83,
+geometric-mean ratios 0.98-1.04), so the round robin stays."""
 
 
 @dataclass(frozen=True)
