@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 
-def _rows(model: Path | None, instances, optima, time_limit: float, seed: int):
+def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, samples: int | None = None):
     from hybrid_sched.evaluator import evaluate, plan_key
     from rl.decode import decode
     from rl.np_policy import load_policy
@@ -33,7 +33,7 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int):
 
     stem = model or DEFAULT_CHECKPOINT
     agent, cfg = load_policy(stem)
-    solver = RlSolver(checkpoint=stem)
+    solver = RlSolver(checkpoint=stem) if samples is None else RlSolver(checkpoint=stem, samples=samples)
     for ci in instances:
         opt = optima[ci.instance.name]
         rule = evaluate(ci, dispatch_shortest_first(ci))
@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
                    "(repeatable; default the shipped model)")
     p.add_argument("--time-limit", type=float, default=2.0, help="the rl solver's budget per instance (default 2)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--samples", type=int, default=None, help="the rl solver's samples (default: its default)")
     p.add_argument("--out", help="per-instance rows as CSV")
     a = p.parse_args(argv)
 
@@ -91,14 +92,14 @@ def main(argv: list[str] | None = None) -> int:
     models = [resolve_model(m) for m in a.model] if a.model else [None]
     load0 = os.getloadavg()
     all_rows = []
-    gens = [_rows(m, instances, optima, a.time_limit, a.seed) for m in models]
+    gens = [_rows(m, instances, optima, a.time_limit, a.seed, a.samples) for m in models]
     for _ in instances:  # the models in turn on each instance, so that they share the load
         for g in gens:
             all_rows.append(next(g))
     for m in models:
         rows = [r for r in all_rows if r["model"] == str(m or all_rows[0]["model"])]
         print(json.dumps({"suite": str(folder), "model": rows[0]["model"] if rows else str(m),
-                          "time_limit_s": a.time_limit, **summarize(rows),
+                          "time_limit_s": a.time_limit, "samples": a.samples or "default", **summarize(rows),
                           "loadavg_start": [round(x, 2) for x in load0],
                           "loadavg_end": [round(x, 2) for x in os.getloadavg()]}))
     if a.out:

@@ -34,6 +34,10 @@ from solvers.base import Budget
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
 RESERVE_S = 0.05
 """Seconds kept back from the budget for building the solution."""
+SAMPLE_BATCH = 128
+"""Most sampled rollouts in one batch (a batch cut by the deadline yields nothing)."""
+DETERMINISTIC_SAMPLES = 64
+"""Sampled rollouts with a deterministic budget: one batch of at most this many, whatever the clock."""
 SAMPLE_MARGIN = 1.25
 """A batch of k sampled rollouts starts only when k * SAMPLE_MARGIN times the estimated cost of one is left."""
 
@@ -46,8 +50,10 @@ class RlSolver:
     checkpoint
         Path stem (or ``.safetensors`` / ``.json`` path) of the checkpoint.
     samples
-        Sampled schedules after the greedy one (0: greedy only); at most this
-        many, as many as the time left allows (``stats["samples_run"]``).
+        Sampled schedules after the greedy and multi-start ones (0: none); at most
+        this many, as many as the time left allows (``stats["samples_run"]``), in
+        batches of at most :data:`SAMPLE_BATCH`; with a deterministic budget one
+        batch of at most :data:`DETERMINISTIC_SAMPLES`.
     starts, augments
         Multi-start rollouts: ``min(starts, number of tasks)`` first decisions
         on each of ``augments`` augmentations (0 starts: none).
@@ -58,7 +64,7 @@ class RlSolver:
 
     name = "rl"
 
-    def __init__(self, checkpoint: str | Path | None = None, samples: int = 64, starts: int = 20,
+    def __init__(self, checkpoint: str | Path | None = None, samples: int = 1024, starts: int = 20,
                  augments: int = 8, model_dir: str | Path | None = None) -> None:
         if samples < 0 or starts < 0 or augments < 1:
             raise ValueError(f"samples, starts: must be >= 0 and augments >= 1, got {samples}, {starts}, {augments}")
@@ -132,9 +138,12 @@ class RlSolver:
         # greedy rollout; a batch of k costs up to k of them, the attention is not amortised).
         run, batch = 0, 0
         while best.routes is not None and run < self.samples:
-            k = min(self.samples - run, int((deadline - time.monotonic()) / (SAMPLE_MARGIN * per_rollout)))
-            if budget.deterministic:  # one batch of every sample: the result must not depend on the clock
-                k = self.samples - run
+            k = min(self.samples - run, SAMPLE_BATCH,
+                    int((deadline - time.monotonic()) / (SAMPLE_MARGIN * per_rollout)))
+            if budget.deterministic:  # one batch: the result must not depend on the clock
+                if batch:
+                    break
+                k = min(self.samples, DETERMINISTIC_SAMPLES)
             if k < 1:
                 break
             t_batch = time.monotonic()
@@ -148,7 +157,7 @@ class RlSolver:
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
                  "samples_run": run, "sample_batches": batch, "multi_start_rollouts": multi,
                  "starts": starts, "augments": self.augments, "rollouts_finished": finished,
-                 "stop_reason": "complete" if finished == 1 + multi + self.samples else "time_limit"}
+                 "stop_reason": "complete" if run == self.samples or budget.deterministic and run else "time_limit"}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
         return build_solution(ci, self.name, best.routes, NO_PROOF, runtime_s=time.perf_counter() - t0, seed=seed,

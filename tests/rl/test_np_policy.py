@@ -27,6 +27,8 @@ from rl.policy import Agent, obs_to_tensors
 from rl.solver import DEFAULT_CHECKPOINT
 
 ROOT = Path(__file__).resolve().parents[2]
+V1_CHECKPOINT = ROOT / "rl" / "models" / "v1" / "default"
+"""The previous shipped model (features v1, rl.np_policy.NumpyAgent); the shipped one is features v2."""
 
 
 @pytest.fixture
@@ -101,8 +103,8 @@ def test_large_scores_take_the_stable_softmax(one_torch_thread, monkeypatch):
 
 def test_score_bound_holds_for_any_token():
     """Every attention score of a layer stays within the bound computed from its weights (any input)."""
-    np_agent, _ = load_policy(DEFAULT_CHECKPOINT)
-    assert all(lay.score_bound <= np_policy.SAFE_EXP for lay in np_agent._layers)  # the shipped model never shifts
+    np_agent, _ = load_policy(V1_CHECKPOINT)
+    assert all(lay.score_bound <= np_policy.SAFE_EXP for lay in np_agent._layers)  # the v1 model never shifts
     torch.manual_seed(3)
     big = NumpyAgent(_numpy_params(Agent(PolicyConfig(d_model=16, num_heads=2, num_layers=1))),
                      PolicyConfig(d_model=16, num_heads=2, num_layers=1))
@@ -120,11 +122,12 @@ def test_score_bound_holds_for_any_token():
                 assert worst <= lay.score_bound * (1 + 1e-5)
 
 
-def test_torch_agent_still_decodes(one_torch_thread):
+@pytest.mark.parametrize("stem", [DEFAULT_CHECKPOINT, V1_CHECKPOINT])
+def test_torch_agent_still_decodes(one_torch_thread, stem):
     """decode() with the torch Agent (training and compare code): greedy equal to the numpy actor's, samples run."""
     ci = load_instance(ROOT / "instances/small/small-05-wh12x16-t12a4-return.json")
-    np_agent, cfg = load_policy(DEFAULT_CHECKPOINT)
-    torch_agent, _ = load_agent(DEFAULT_CHECKPOINT)
+    np_agent, cfg = load_policy(stem)
+    torch_agent, _ = load_agent(stem)
     got = decode(torch_agent, [ci], cfg, greedy=True, samples=3, seed=1)[0]
     ref = decode(np_agent, [ci], cfg, greedy=True, samples=0)[0]
     assert got.finished == 4 and got.greedy_objective == ref.objective
@@ -134,11 +137,12 @@ def test_torch_agent_still_decodes(one_torch_thread):
 @pytest.mark.parametrize("path", ["instances/small/small-02-wh12x16-t8a3.json",
                                   "instances/small/small-13-wh20x20-t12a4-hardbal.json",
                                   "instances/medium/medium-wh40x60-t50a10-s210.json"])
-def test_shipped_model_greedy_actions_equal_torch(path, one_torch_thread):
-    """The shipped model decodes greedily to the same action at every step with numpy and torch."""
+@pytest.mark.parametrize("stem", [DEFAULT_CHECKPOINT, V1_CHECKPOINT])
+def test_shipped_model_greedy_actions_equal_torch(path, one_torch_thread, stem):
+    """The shipped (and the v1) model decodes greedily to the same action at every step with numpy and torch."""
     ci = load_instance(ROOT / path)
-    np_agent, cfg = load_policy(DEFAULT_CHECKPOINT)
-    torch_agent, _ = load_agent(DEFAULT_CHECKPOINT)
+    np_agent, cfg = load_policy(stem)
+    torch_agent, _ = load_agent(stem)
     cfg = dataclasses.replace(cfg, max_agvs=max(cfg.max_agvs, ci.num_agvs), max_tasks=max(cfg.max_tasks, ci.num_tasks))
     env = DispatchVectorEnv([ci], 1, config=cfg)
     obs, info = env.reset(seed=0, options={"instances": np.zeros(1, dtype=np.int64)})
