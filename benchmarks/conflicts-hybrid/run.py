@@ -12,7 +12,7 @@ For every instance of a suite (``constraints.conflicts: "avoid"``):
 One CSV row per (instance, solver): executed objective, ``execution_delay``, conflicts, status, the
 conflict-free objective of the same orders, wall seconds of solve (+ execute for the first three).
 
-Usage: python benchmarks/conflicts-hybrid/run.py SUITE_DIR --time-limit 10 [--seed 0] > raw.csv
+Usage: python benchmarks/conflicts-hybrid/run.py SUITE_DIR --time-limit 10 [--seed 0] [--max-agvs M] > raw.csv
 """
 
 import argparse
@@ -38,12 +38,15 @@ def main() -> None:
     p.add_argument("suite", type=Path)
     p.add_argument("--time-limit", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-agvs", type=int, default=None, help="only instances with at most this many AGVs")
     args = p.parse_args()
     out = csv.writer(sys.stdout)
     out.writerow(["instance", "agvs", "tasks", "solver", "status", "executed_objective", "execution_delay",
                   "conflicts", "conflict_free_objective", "wall_s"])
     for path in sorted(args.suite.glob("*.json")):
         inst = read_instance(path)
+        if args.max_agvs is not None and inst.num_agvs > args.max_agvs:
+            continue
         ci = compile_instance(inst)
         off = compile_instance(dataclasses.replace(inst, constraints=dataclasses.replace(inst.constraints,
                                                                                            conflicts="off")))
