@@ -38,6 +38,9 @@ SAMPLE_BATCH = 128
 """Most sampled rollouts in one batch (a batch cut by the deadline yields nothing)."""
 DETERMINISTIC_SAMPLES = 64
 """Sampled rollouts with a deterministic budget: one batch of at most this many, whatever the clock."""
+MULTI_START_ROW_COST = 1 / 8
+"""Estimated cost of one row of the multi-start batch, as a share of the greedy rollout's (the rows share each
+step's calls: measured 1/6 on 200 tasks x 20 AGVs, 1/16 on 12 x 4; benchmarks/rl-objective)."""
 SAMPLE_MARGIN = 1.25
 """A batch of k sampled rollouts starts only when k * SAMPLE_MARGIN times the estimated cost of one is left."""
 
@@ -119,14 +122,17 @@ class RlSolver:
         per_rollout = max(time.monotonic() - t_greedy, 1e-6)
         greedy_obj = best.greedy_objective
         finished = best.finished
-        starts = min(self.starts, ci.num_tasks)
-        multi = starts * self.augments - 1 if starts else 0
-        # The multi-start batch comes before any sample (it is the stronger search per rollout); when the
-        # deadline cuts it, the greedy plan stands and no sample runs.
+        starts, augments = min(self.starts, ci.num_tasks), self.augments
+        if not budget.deterministic:  # as many rows as the time left fits: fewer augmentations first, then starts
+            rows = int((deadline - time.monotonic()) / (SAMPLE_MARGIN * per_rollout * MULTI_START_ROW_COST))
+            augments = max(1, min(augments, rows // max(1, starts)))
+            starts = min(starts, rows // augments)
+        multi = starts * augments - 1 if starts > 1 else 0
+        # The multi-start batch comes before any sample (it is the stronger search per rollout).
         if best.routes is not None and multi > 0 and time.monotonic() < deadline:
             t_multi = time.monotonic()
             many = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline, starts=starts,
-                          augments=self.augments)[0]
+                          augments=augments)[0]
             per_rollout = max((time.monotonic() - t_multi) / (multi + 1), 1e-6)
             finished += many.finished - 1 if many.routes is not None else 0
             if many.routes is not None and (many.violations, many.objective) < (best.violations, best.objective):
@@ -156,7 +162,7 @@ class RlSolver:
                 best = sampled
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
                  "samples_run": run, "sample_batches": batch, "multi_start_rollouts": multi,
-                 "starts": starts, "augments": self.augments, "rollouts_finished": finished,
+                 "starts": starts, "augments": augments, "rollouts_finished": finished,
                  "stop_reason": "complete" if run == self.samples or budget.deterministic and run else "time_limit"}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
