@@ -253,6 +253,11 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     pool = source_pool(args.source, args.seed, args.pool_size, spec) if args.source else \
         sample_pool(args.seed, args.pool_size, spec)
     log.info("training pool: %d instances from %s", len(pool), args.source or f"the {args.sampler} sampler")
+    need_m, need_n = max(ci.num_agvs for ci in pool), max(ci.num_tasks for ci in pool)
+    if need_m > args.max_agvs or need_n > args.max_tasks:  # a user's source may hold larger instances
+        args = dataclasses.replace(args, max_agvs=max(args.max_agvs, need_m), max_tasks=max(args.max_tasks, need_n))
+        log.info("padding grown to the source: max_agvs %d, max_tasks %d", args.max_agvs, args.max_tasks)
+        (out / "config.json").write_text(json.dumps(asdict(args), indent=1) + "\n", encoding="utf-8")
     envs = DispatchVectorEnv(pool, args.num_envs, config=args.env_config())
     val = validation_set(args) if args.eval_every > 0 else None
 

@@ -173,12 +173,14 @@ def test_cli_train_source_then_solve_model(tmp_path, capsys):
     """`hybrid-sched train --source GEN.json` writes a run folder that `solve --model DIR` uses; a solver
     without a model refuses --model with exit 2, as does a folder without a model."""
     (tmp_path / "cfg.json").write_text(json.dumps(TINY))
-    (tmp_path / "gen.json").write_text(json.dumps({"map": "euclidean", "num_nodes": 12, "num_tasks": 4,
-                                                   "num_agvs": {"choice": [2, 3]}}))
+    (tmp_path / "gen.json").write_text(json.dumps({"map": "euclidean", "num_nodes": 12, "num_tasks": 14,
+                                                   "num_agvs": {"choice": [2, 6]}}))
     run = tmp_path / "run"
     assert cli_main(["train", "--config", str(tmp_path / "cfg.json"), "--source", str(tmp_path / "gen.json"),
                      "--out", str(run), "--no-progress"]) == 0
-    assert json.loads((run / "config.json").read_text())["source"].endswith("gen.json")
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["source"].endswith("gen.json")
+    assert saved["max_tasks"] == 14  # the padding (12 in TINY) grown to the source
     inst = source_pool(str(tmp_path / "gen.json"), 99, 1)[0]
     from hybrid_sched.instance import instance_to_dict
 
