@@ -429,7 +429,9 @@ def build_parser(solve_only: bool = False) -> argparse.ArgumentParser:
     from rl.train_cli import add_train_arguments, cmd_train
 
     tr = sub.add_parser("train", help="train the dispatch policy (IPPO / PPO), write checkpoints and curves",
-                        description="Train the rl policy from a JSON config of rl.train.Args into RUN_DIR "
+                        description="Train the rl policy (default config: the shipped model's, "
+                        "rl/configs/objective.json; --source: your own instance folder or generator configuration) "
+                        "from a JSON config of rl.train.Args into RUN_DIR; solve --model RUN_DIR uses it "
                         "(config.json, log.csv, checkpoints/last.*, model.safetensors + model.json, curves.png); "
                         "--resume continues exactly from the last checkpoint.")
     add_train_arguments(tr)
