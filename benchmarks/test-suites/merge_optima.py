@@ -1,6 +1,7 @@
 """Merge the CP-SAT table of a small suite with its re-solves and the MIP checks into the suite's optima.csv.
 
-``python benchmarks/test-suites/merge_optima.py CPSAT.csv --resolve RESOLVE.csv --mip MIP.csv --out optima.csv``
+``python benchmarks/test-suites/merge_optima.py CPSAT.csv --resolve RESOLVE.csv --mip MIP.csv [--longer LONG.csv]
+--out optima.csv``
 
 - a row of ``--resolve`` (the same ``hybrid-sched solve --solver cpsat`` run
   again on the instance file as committed) replaces the first run's row when
@@ -9,6 +10,9 @@
 - a ``--mip`` row (``hybrid-sched solve --solver mip``) of a proven instance
   is checked against it: the note says ``mip agrees`` or names the
   disagreement (and the script exits 1 on a disagreement between two proofs);
+- a ``--longer`` row (the same CP-SAT command with a longer limit, run on the
+  instances the first run did not prove) replaces the row when it proves
+  them; otherwise it is one more run for the rule below;
 - an instance that no run proves keeps the best objective of any run
   (status ``feasible``: the reader takes it as best known, not optimal) and
   the best bound of any run, the note naming which run gave each.
@@ -44,11 +48,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("cpsat")
     p.add_argument("--resolve", action="append", default=[])
     p.add_argument("--mip", action="append", default=[])
+    p.add_argument("--longer", action="append", default=[])
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
     base = _rows(a.cpsat)
     resolve = {k: v for path in a.resolve for k, v in _rows(path).items() if k in base}
     mip = {k: v for path in a.mip for k, v in _rows(path).items() if k in base}
+    longer = {k: v for path in a.longer for k, v in _rows(path).items() if k in base}
     out, disagreements = [], 0
     for name, row in base.items():
         row = dict(row)
@@ -62,6 +68,11 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 notes.append(f"re-solve on the committed file: {again['status']} {again['optimal_objective']} "
                              f"bound {again['bound']}")
+        long_row = longer.get(name)
+        if long_row is not None and row["status"] != "optimal" and long_row["status"] in ("optimal", "infeasible"):
+            row = dict(long_row)
+            notes.append("proven by the longer CP-SAT run")
+            long_row = None
         m = mip.get(name)
         if row["status"] == "optimal" and m is not None:
             if m["status"] == "optimal" and not _close(_num(m["optimal_objective"]), _num(row["optimal_objective"])):
@@ -73,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
                 notes.append(f"mip: {m['status']} {m['optimal_objective']} bound {m['bound']}")
         elif row["status"] != "optimal":
             runs = [("cpsat", row)] + ([("cpsat re-solve", again)] if again else []) + ([("mip", m)] if m else [])
+            runs += [("longer cpsat", long_row)] if long_row else []
             objs = [(float(r["optimal_objective"]), who) for who, r in runs if r["optimal_objective"] not in ("", None)]
             bounds = [(float(r["bound"]), who) for who, r in runs if r["bound"] not in ("", None)]
             if objs:
