@@ -40,7 +40,8 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    stream (so the search ``ls`` makes is one arm), then local search from the
    incumbent; switch ``mip``, CP-SAT on the whole instance (at most
    :data:`solvers.portfolio.FULL_MAX_TASKS` tasks; its proof gives
-   ``optimal``) or large-neighbourhood search over route suffixes
+   ``optimal``) or, at time limits of :data:`solvers.portfolio.LNS_MIN_LIMIT_S`
+   seconds and more, large-neighbourhood search over route suffixes
    (:mod:`solvers.lns`), whose ``confidence`` strategy frees the tasks
    whose AGV the policy's ``P`` was least sure of. Local search is a switch
    of its own, not part of "MIP repair", so that the ablation separates what
