@@ -78,6 +78,10 @@ TIMINGS = ARC_TIMINGS + ("routes",)
 set-partitioning model over enumerated routes (:class:`solvers.mip_routes.RouteModel`)."""
 
 ROUTE_ENUMERATION_SHARE = 0.5
+ROUTE_NONZEROS_PER_S = 10_000
+"""The route model is given up when its constraint matrix has more nonzeros than this times the
+seconds left: HiGHS's MIP set-up (before the root LP) ignores its time limit and took about 21,000
+nonzeros per second at load 3 (1.6M nonzeros, 76 s), so half that rate keeps the command in its limit."""
 """The route model is given up (for the arc model) past MAX_ROUTE_COLUMNS routes or when
 enumerating them takes more than ROUTE_ENUMERATION_SHARE of the time left."""
 
@@ -239,6 +243,11 @@ class MipSolver:
             model = ArcModel(ci, f_cap, timing)
         run.exact = model.exact
         R = model.R
+        if timing == "routes" and len(R.row_value) > ROUTE_NONZEROS_PER_S * max(0.0, deadline - time.monotonic()):
+            # HiGHS sets a MIP up without polling its clock or its interrupt callbacks: a route model
+            # of 1.6M nonzeros (tuning-small-09) spent 76 s before its root LP under a 14 s limit.
+            raise TooManyRoutes(f"{len(R.row_value):,} route-model nonzeros, more than HiGHS sets up in the "
+                                f"time left ({ROUTE_NONZEROS_PER_S:,} per second)")
         with _stdout_to_stderr():
             h = highspy.Highs()
         h.setOptionValue("output_flag", bool(self.log_to_console))
@@ -251,6 +260,7 @@ class MipSolver:
         # HiGHS keeps one global thread scheduler per process, sized by the first run; a later run
         # asking for another thread count fails with status 'Not Set'. Reset it so each solve gets its own.
         highspy.Highs.resetGlobalScheduler(True)
+        _interrupt_at(h, min(deadline, budget.deadline - TIME_MARGIN_S))
         if timing == "routes":
             # Presolve (probing, dominated columns) takes tens of seconds on thousands of route
             # columns and a model of a few dozen rows gains little from it.
@@ -385,6 +395,24 @@ def _root_capacity_cuts(h, model: ArcModel, rounds: int) -> int:
     finally:
         h.setOptionValue("solve_relaxation", False)
     return added
+
+
+def _interrupt_at(h, deadline: float) -> None:
+    """Stop HiGHS at ``deadline`` (``time.monotonic()``) through its interrupt callbacks.
+
+    HiGHS checks its own ``time_limit`` only at some points of a MIP solve: on
+    a route model of a few thousand columns one run went 66 s past a 14 s limit
+    (tuning-small-09). Its simplex, IPM and MIP interrupt callbacks are polled
+    far more often, so the deadline is enforced there as well.
+    """
+
+    def stop(event) -> None:
+        if time.monotonic() > deadline:
+            event.interrupt()
+
+    h.cbSimplexInterrupt += stop
+    h.cbIpmInterrupt += stop
+    h.cbMipInterrupt += stop
 
 
 def _add_row(h, terms: dict[int, float], lower: float) -> None:
