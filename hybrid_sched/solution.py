@@ -8,8 +8,10 @@ a solver labels a broken schedule ``optimal`` or ``feasible``.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -73,6 +75,24 @@ class Solution:
         return EXIT_CODES[self.status]
 
 
+EXECUTION_DEADLINE: contextvars.ContextVar[float | None] = contextvars.ContextVar("execution_deadline", default=None)
+"""The deadline (``time.monotonic()``) of executions that :func:`build_solution` starts without one of its own.
+
+``solvers.guard.solve_within`` sets it to the solve's deadline for the whole call (:func:`execution_deadline`),
+so that a solver which builds its solutions without a ``deadline`` still runs the executor within the command's
+time limit (a 200-AGV execution of the rule's orders ran 141 s past a 30 s limit without it)."""
+
+
+@contextlib.contextmanager
+def execution_deadline(deadline: float | None) -> Iterator[None]:
+    """Within the block, :func:`build_solution` executes plans by ``deadline`` unless it is given one."""
+    token = EXECUTION_DEADLINE.set(deadline)
+    try:
+        yield
+    finally:
+        EXECUTION_DEADLINE.reset(token)
+
+
 def build_solution(
     ci: CompiledInstance,
     solver: str,
@@ -131,6 +151,8 @@ def build_solution(
         raise ValueError(f"solver {solver!r}: unknown status {status!r}")
     stats = dict(stats or {})
     if routes is not None and ci.instance.constraints.conflicts == "avoid":
+        if deadline is None:
+            deadline = EXECUTION_DEADLINE.get()
         return _build_executed(ci, solver, routes, status, bound=bound, runtime_s=runtime_s, seed=seed,
                                stats=stats, execution=execution, deadline=deadline)
     if execution is not None:

@@ -4,7 +4,9 @@
 deadline: a solver that still needs a shortest-path row after it (a large
 graph or grid map, where each row is one search over the whole map) gets
 :class:`~hybrid_sched.compiled.DistanceDeadline`, and the result is
-``unknown`` with no schedule (exit 4) instead of a run past the limit.
+``unknown`` with no schedule (exit 4) instead of a run past the limit. On a
+conflict-aware instance the executions that the solver's solutions start get
+the same deadline (:func:`hybrid_sched.solution.execution_deadline`).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import time
 from dataclasses import replace
 
 from hybrid_sched.compiled import CompiledInstance, DistanceDeadline, KeyDistances
-from hybrid_sched.solution import Solution, build_solution
+from hybrid_sched.solution import Solution, build_solution, execution_deadline
 from solvers.base import Budget, Solver
 
 OUTPUT_S_PER_TASK = 3e-5
@@ -22,6 +24,20 @@ the CLI's own reserve is a constant."""
 GRACE_S = 0.35
 """Seconds past the solver's deadline during which distance rows may still be made (the plan's own
 evaluation); the CLI's deadline keeps 0.25 s for output and the bound allows 0.1 T + 1 s more."""
+
+
+EXECUTED_OUTPUT_S_PER_TASK = 5e-3
+"""Seconds kept back per task, on a conflict-aware instance, for what follows an execution: the executed
+figures and conflict sweep and a solution file with every timed path (400 tasks of 200 AGVs: 1.9 s and 2.6 s
+under a profiler, so a 20 s limit ended at 22.4 s without the reserve)."""
+
+
+def _execution_deadline(ci: CompiledInstance, budget: Budget) -> float | None:
+    if budget.deadline is None:
+        return None
+    if ci.instance.constraints.conflicts != "avoid":
+        return budget.deadline + GRACE_S
+    return budget.deadline - EXECUTED_OUTPUT_S_PER_TASK * ci.num_tasks
 
 
 def solve_within(solver: Solver, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
@@ -34,7 +50,8 @@ def solve_within(solver: Solver, ci: CompiledInstance, budget: Budget, seed: int
     if bound:
         d.deadline = budget.deadline + GRACE_S  # type: ignore[operator]
     try:
-        return solver.solve(ci, budget, seed=seed)
+        with execution_deadline(_execution_deadline(ci, budget)):
+            return solver.solve(ci, budget, seed=seed)
     except DistanceDeadline as exc:
         return build_solution(ci, solver.name, None, "unknown", runtime_s=time.perf_counter() - t0, seed=seed,
                               stats={"stop_reason": "time_limit", "distances": str(exc),
