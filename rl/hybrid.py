@@ -171,9 +171,14 @@ class HybridSolver:
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = 32, neighbourhood: int = 2,
                  free_tasks: int = 8, strategies: tuple[str, ...] = STRATEGIES, *, policy: bool | None = None,
-                 qp: bool | None = None, ls: bool | None = None, mip: bool | None = None) -> None:
+                 qp: bool | None = None, ls: bool | None = None, mip: bool | None = None,
+                 model_dir: str | Path | None = None) -> None:
         if samples < 0:
             raise ValueError(f"samples: must be >= 0, got {samples}")
+        if model_dir is not None:  # solve --model DIR: a hybrid-sched train run folder or a checkpoint stem
+            from rl.checkpoint import resolve_model
+
+            checkpoint = resolve_model(model_dir)
         SearchPortfolio(neighbourhood=neighbourhood, free_tasks=free_tasks, strategies=strategies)  # checks them
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
         self.samples = int(samples)

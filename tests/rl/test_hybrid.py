@@ -293,3 +293,19 @@ def test_deterministic_nomip_ends_on_its_batch_caps_not_the_clock():
             for _ in range(2)]
     assert [r.stats["stop_reason"] for r in runs] == ["iterations", "iterations"]
     assert runs[0].routes == runs[1].routes and runs[0].objective == runs[1].objective
+
+
+def test_model_dir_selects_the_checkpoint(tmp_path):
+    """``solve --solver hybrid --model DIR`` reaches the solver as ``model_dir``: a run folder's model, or a refusal."""
+    import shutil
+
+    from hybrid_sched.errors import InputError
+    from rl.hybrid import DEFAULT_CHECKPOINT
+
+    run = tmp_path / "run"
+    run.mkdir()
+    for suffix in (".safetensors", ".json"):
+        shutil.copy(DEFAULT_CHECKPOINT.with_suffix(suffix), run / f"model{suffix}")
+    assert HybridSolver(model_dir=run).checkpoint == run / "model"
+    with pytest.raises(InputError):
+        HybridSolver(model_dir=tmp_path / "empty-folder-that-is-not-there")
