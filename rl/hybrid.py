@@ -34,6 +34,12 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    weighted by the checkpoint's augmented-Lagrangian multipliers when its
    JSON has them (:func:`multiplier_weights`; see there for the shipped
    model).
+3b. **Routing** (switch ``routing``; on instances of :data:`ROUTING_MIN_TASKS` tasks and more with
+   :data:`ROUTING_MIN_S` seconds left, conflicts ``off``): :class:`solvers.routing.RoutingSolver` (one node
+   per task, cheapest insertion, guided local search re-scored by the evaluator) on at least
+   :data:`ROUTING_SHARE` of the time left, more when its insertion needs it, never more than
+   :data:`ROUTING_MAX_SHARE`; its plan is a candidate start of the search. ``hybrid-norouting`` is the
+   ablation.
 4. **Search** (:class:`solvers.portfolio.SearchPortfolio`, which needs no
    policy): switch ``ls``, a local-search portfolio from the best distinct
    starts, the rule plan always among them with the ``ls`` solver's random
@@ -107,6 +113,22 @@ loaded 2-core machine: 0.04 s at 12 tasks, 0.12 s at 50, 1.0 s at 200, over 15 s
 GREEDY_SLACK = 3.0
 """The greedy rollout may take up to this many times its (load-scaled) estimate, past the stage's share."""
 QP_SHARE = 0.1
+ROUTING_MIN_TASKS = 30
+"""The routing stage (``use_routing``) runs on instances of at least this many tasks (below, local search and
+CP-SAT's whole-instance solve have the time to themselves)."""
+ROUTING_MIN_S = 4.0
+"""... and only with at least this many seconds left: OR-Tools' cheapest insertion alone takes seconds on
+200 tasks, and the routing solver falls back to the rule plan when it does not fit."""
+ROUTING_SHARE = 0.5
+"""The share of the time left that the routing stage uses at least; the portfolio's local search continues from
+the best of its plan and the others."""
+ROUTING_SLACK_S = 1.0
+"""Seconds past the insertion's estimate that the stage keeps for building the model and guided local search."""
+ROUTING_MAX_SHARE = 0.8
+"""The stage takes more than :data:`ROUTING_SHARE` when OR-Tools' cheapest insertion needs it (its estimated
+time, :func:`solvers.routing.insertion_seconds`), up to this share; it is skipped when even that is too little
+(from the rule plan, guided local search gained little over local search on 200 tasks: tuning t200 at 10 s,
+1.8x worse on one file with half the time)."""
 """Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
 QP_MAX_VARS = 20000
 """The QP is not built above this many allocation variables ``n x m`` (setup alone takes seconds)."""
@@ -166,6 +188,7 @@ class HybridSolver:
     name = "hybrid"
     use_policy = True
     use_qp = False  # no gain in the ablation (docs/results.md); the variant hybrid-qp has it
+    use_routing = True  # tuning t50/t200 at 10 s: better than without on 9 of 12 (benchmarks/hybrid-routing)
     use_ls = True
     use_mip = True
 
@@ -310,6 +333,26 @@ class HybridSolver:
                        "changed_tasks": int(np.sum(qp.allocation != pref.argmax(axis=1)))}
         return qp_routes
 
+    def _routing(self, ci, budget: Budget, seed: int, stats: dict):
+        """OR-Tools routing (one node per task, cheapest insertion, guided local search) on a share of the time."""
+        from solvers.routing import INSERTION_SHARE, TIME_MARGIN_S, insertion_seconds
+
+        left = budget.remaining()
+        need = insertion_seconds(ci.num_tasks, ci.num_agvs) / INSERTION_SHARE + TIME_MARGIN_S + ROUTING_SLACK_S
+        give = max(ROUTING_SHARE * left, need)
+        if give > ROUTING_MAX_SHARE * left:
+            stats["routing"] = {"skipped": f"the insertion needs about {need:.1f} s of {left:.1f} s left"}
+            return None
+        from solvers.routing import RoutingSolver
+
+        sub = Budget(time_limit_s=give, deadline=time.monotonic() + give, workers=budget.workers,
+                     deterministic=budget.deterministic)
+        sol = RoutingSolver(insertion_only=True).solve(ci, sub, seed=seed)
+        stats["routing"] = {"status": sol.status, "objective": sol.objective,
+                            "start": sol.stats.get("first_solution"), "seconds": round(sol.runtime_s, 3),
+                            "stop_reason": sol.stats.get("stop_reason")}
+        return None if sol.routes is None else [list(r) for r in sol.routes]
+
     # ---------------------------------------------------------------- solve
     def solve(self, ci: CompiledInstance, budget: Budget, seed: int = 0) -> Solution:
         t0 = time.perf_counter()
@@ -385,6 +428,13 @@ class HybridSolver:
             best.offer(ci, qp_routes, "qp")
             candidates.append(qp_routes)
             mark("qp")
+        if self.use_routing and n >= ROUTING_MIN_TASKS and budget.remaining() >= ROUTING_MIN_S \
+                and ci.instance.constraints.conflicts == "off":
+            routing_routes = self._routing(ci, budget, seed, stats)
+            if routing_routes is not None:
+                best.offer(ci, routing_routes, "routing")
+                candidates.append(routing_routes)
+                mark("routing")
         if not (self.use_ls or self.use_mip):
             return ("", None)
         # the rule plan first: the portfolio keeps it as one arm (the ls solver's start)
@@ -396,6 +446,13 @@ class HybridQpSolver(HybridSolver):
 
     name = "hybrid-qp"
     use_qp = True
+
+
+class HybridNoRoutingSolver(HybridSolver):
+    """Ablation: ``hybrid`` without the OR-Tools routing stage among its starts."""
+
+    name = "hybrid-norouting"
+    use_routing = False
 
 
 class HybridNoPolicySolver(HybridSolver):

@@ -115,8 +115,9 @@ class RoutingSolver:
     def __init__(self, metaheuristic: str = "GUIDED_LOCAL_SEARCH",
                  first_solution: str = "LOCAL_CHEAPEST_COST_INSERTION", stall_solutions: int = 2000,
                  tie_break: float = TIE_BREAK, gls_lambda: float = 0.1, lns_time_limit_s: float = 0.1,
-                 disable_scheduling: bool = True, full_propagation: bool = False):
+                 disable_scheduling: bool = True, full_propagation: bool = False, insertion_only: bool = False):
         self.metaheuristic = metaheuristic
+        self.insertion_only = bool(insertion_only)  # hybrid's stage: no plan rather than the rule plan's search
         self.first_solution = first_solution
         self.stall_solutions = int(stall_solutions)
         self.tie_break = float(tie_break)
@@ -153,6 +154,10 @@ class RoutingSolver:
         if start in _COST_INSERTIONS and insertion_seconds(ci.num_tasks, ci.num_agvs) > \
                 INSERTION_SHARE * (budget.remaining() - TIME_MARGIN_S):
             start = RULE_START
+            if self.insertion_only:
+                stats["stop_reason"] = "the cheapest insertion does not fit in the time left"
+                return build_solution(ci, self.name, None, "unknown", runtime_s=time.perf_counter() - t0,
+                                      seed=seed, stats=stats)
         stats["first_solution"] = start
         hinted = start == RULE_START
         if not hinted:

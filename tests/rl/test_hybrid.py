@@ -194,17 +194,39 @@ def test_constructor_checks_arguments():
 
 
 # ------------------------------------------------------------ the pipeline
-VARIANTS = {"hybrid": (True, False, True, True), "hybrid-qp": (True, True, True, True),
-            "hybrid-nopolicy": (False, False, True, True), "hybrid-rl": (True, False, False, False),
-            "hybrid-rl-qp": (True, True, False, False), "hybrid-rl-mip": (True, False, False, True),
-            "hybrid-nols": (True, True, False, True), "hybrid-nomip": (True, False, True, False)}
+VARIANTS = {"hybrid": (True, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
+            "hybrid-nopolicy": (False, False, True, True, True), "hybrid-rl": (True, False, False, False, True),
+            "hybrid-rl-qp": (True, True, False, False, True), "hybrid-rl-mip": (True, False, False, True, True),
+            "hybrid-nols": (True, True, False, True, True), "hybrid-nomip": (True, False, True, False, True),
+            "hybrid-norouting": (True, False, True, True, False)}
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))
 def test_variants_are_registered_with_their_switches(name):
     solver = get_solver(name)
     assert solver.name == name
-    assert (solver.use_policy, solver.use_qp, solver.use_ls, solver.use_mip) == VARIANTS[name]
+    assert (solver.use_policy, solver.use_qp, solver.use_ls, solver.use_mip, solver.use_routing) == VARIANTS[name]
+
+
+def test_routing_stage_runs_when_its_insertion_fits_and_is_skipped_otherwise():
+    """The routing stage gives a valid plan within its share, and says why when the insertion would not fit."""
+    import time
+
+    from hybrid_sched.compiled import compile_instance
+    from hybrid_sched.generate import GeneratorConfig, generate_instance
+    from hybrid_sched.instance import parse_instance
+
+    ci = compile_instance(parse_instance(generate_instance(GeneratorConfig(num_tasks=30, num_agvs=4, seed=3))))
+    solver = HybridSolver()
+    stats: dict = {}
+    t = time.monotonic()
+    routes = solver._routing(ci, Budget(time_limit_s=2.0), 0, stats)
+    assert routes is not None and evaluate(ci, routes).is_valid, stats
+    assert time.monotonic() - t < 2.0 * 0.8 + 1.0  # its share of the budget, and OR-Tools' start-up
+    assert stats["routing"]["start"] == "LOCAL_CHEAPEST_COST_INSERTION"
+    stats = {}
+    assert solver._routing(ci, Budget(time_limit_s=0.5), 0, stats) is None
+    assert "insertion needs" in stats["routing"]["skipped"]
 
 
 def test_policy_only_variant_runs_no_search(pool):
