@@ -7,7 +7,7 @@ incumbent by a plan the evaluator scores better, valid before invalid):
 1. **Rule.** The shortest-distance-first schedule is the first incumbent, and
    what is returned if anything later fails (the exception is logged and
    recorded in ``stats["errors"]``; the best incumbent so far is kept).
-2. **Proposals** (switch ``policy``; not on instances that CP-SAT solves
+2. **Proposals** (switch ``policy``, off in ``hybrid``, on in ``hybrid-policy``; not on instances that CP-SAT solves
    whole, :meth:`solvers.portfolio.SearchPortfolio.whole`: there the
    hint comes from local search and the time goes to the proof). The IPPO policy, in numpy
    (:func:`rl.np_policy.load_policy`, no torch import) when that module is
@@ -65,9 +65,11 @@ the *full* instance infeasible. ``stats["stop_reason"]`` is ``optimal``,
 :func:`hybrid_sched.evaluator.plan_key` (violations, then the evaluator's
 objective: what the benchmark measures).
 
-Variants (registry names): ``hybrid`` (policy, local search, CP-SAT),
-``hybrid-qp`` (all four switches), ``hybrid-nopolicy`` (local search and
-CP-SAT from the rule plan), ``hybrid-nomip`` (policy + local search),
+Variants (registry names): ``hybrid`` (routing stage, local search, CP-SAT;
+no policy: on the held-out t50 suite at 10 s its starts cost, 1 / 5 / 6 against
+``hybrid`` without them, p = 0.047, ``docs/results.md``), ``hybrid-policy`` (with
+the policy's proposals), ``hybrid-norouting``, ``hybrid-qp`` (policy and QP),
+``hybrid-nomip`` (policy + local search),
 ``hybrid-rl`` (policy only: best of greedy + K samples), ``hybrid-rl-qp``,
 ``hybrid-rl-mip`` (policy + CP-SAT, no local search) and ``hybrid-nols``
 (policy + QP + CP-SAT).
@@ -169,7 +171,7 @@ def multiplier_weights(meta: dict | None) -> tuple[float, float]:
 
 
 class HybridSolver:
-    """Rule plan, policy proposals, then local search and CP-SAT (:class:`solvers.portfolio.SearchPortfolio`).
+    """Rule plan, OR-Tools routing stage, then local search and CP-SAT (:class:`solvers.portfolio.SearchPortfolio`).
 
     See the module docstring.
 
@@ -186,7 +188,7 @@ class HybridSolver:
     """
 
     name = "hybrid"
-    use_policy = True
+    use_policy = False  # test t50 at 10 s: hybrid with it lost to hybrid without on 6 of 12, won 1 (p = 0.047)
     use_qp = False  # no gain in the ablation (docs/results.md); the variant hybrid-qp has it
     use_routing = True  # tuning t50/t200 at 10 s: better than without on 9 of 12 (benchmarks/hybrid-routing)
     use_ls = True
@@ -445,6 +447,7 @@ class HybridQpSolver(HybridSolver):
     """Variant: ``hybrid`` with the QP allocation repair of the policy's preferences (out of the default: no gain)."""
 
     name = "hybrid-qp"
+    use_policy = True
     use_qp = True
 
 
@@ -455,17 +458,18 @@ class HybridNoRoutingSolver(HybridSolver):
     use_routing = False
 
 
-class HybridNoPolicySolver(HybridSolver):
-    """Ablation: ``hybrid`` without the policy (the rule plan is the only start)."""
+class HybridPolicySolver(HybridSolver):
+    """Variant: ``hybrid`` with the policy's proposals among its starts (out of the default: the ablation cost)."""
 
-    name = "hybrid-nopolicy"
-    use_policy = False
+    name = "hybrid-policy"
+    use_policy = True
 
 
 class HybridRlSolver(HybridSolver):
     """Ablation: the policy's proposals only (best of greedy + K samples)."""
 
     name = "hybrid-rl"
+    use_policy = True
     use_ls = use_mip = False
 
 
@@ -473,6 +477,7 @@ class HybridRlQpSolver(HybridSolver):
     """Ablation: the policy's proposals and the QP repair."""
 
     name = "hybrid-rl-qp"
+    use_policy = True
     use_qp = True
     use_ls = use_mip = False
 
@@ -481,6 +486,7 @@ class HybridRlMipSolver(HybridSolver):
     """Ablation: the policy's proposals and CP-SAT (no local search)."""
 
     name = "hybrid-rl-mip"
+    use_policy = True
     use_ls = False
 
 
@@ -488,6 +494,7 @@ class HybridNoLsSolver(HybridSolver):
     """Ablation: policy, QP and CP-SAT, without local search."""
 
     name = "hybrid-nols"
+    use_policy = True
     use_qp = True
     use_ls = False
 
@@ -496,4 +503,5 @@ class HybridNoMipSolver(HybridSolver):
     """Ablation: policy and local search, without CP-SAT."""
 
     name = "hybrid-nomip"
+    use_policy = True
     use_mip = False

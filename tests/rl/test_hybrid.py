@@ -159,7 +159,7 @@ def test_small_within_two_seconds_and_not_worse_than_rule():
 
 def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
     """With the model loaded, the rollouts and the QP candidate are made and recorded."""
-    solver = HybridSolver(samples=4, qp=True, mip=False)  # with CP-SAT, <= 14 tasks go to it without the policy
+    solver = HybridSolver(samples=4, policy=True, qp=True, mip=False)  # CP-SAT: <= 14 tasks go to it
     solver.load()
     ci = pool[2]
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)
@@ -173,7 +173,7 @@ def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
 def test_bad_checkpoint_falls_back(pool, tmp_path):
     """A checkpoint that cannot load is recorded in stats; the schedule is still valid and no worse than the rule."""
     ci = pool[0]
-    solver = HybridSolver(checkpoint=tmp_path / "missing", mip=False)  # <= 14 tasks with CP-SAT: no policy
+    solver = HybridSolver(checkpoint=tmp_path / "missing", policy=True, mip=False)  # <= 14 tasks with CP-SAT: no policy
     with pytest.raises(CheckpointError, match="does not exist"):
         solver.load()
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)  # the policy stage's share fits its loading
@@ -194,11 +194,11 @@ def test_constructor_checks_arguments():
 
 
 # ------------------------------------------------------------ the pipeline
-VARIANTS = {"hybrid": (True, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
-            "hybrid-nopolicy": (False, False, True, True, True), "hybrid-rl": (True, False, False, False, True),
+VARIANTS = {"hybrid": (False, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
+            "hybrid-policy": (True, False, True, True, True), "hybrid-rl": (True, False, False, False, True),
             "hybrid-rl-qp": (True, True, False, False, True), "hybrid-rl-mip": (True, False, False, True, True),
             "hybrid-nols": (True, True, False, True, True), "hybrid-nomip": (True, False, True, False, True),
-            "hybrid-norouting": (True, False, True, True, False)}
+            "hybrid-norouting": (False, False, True, True, False)}
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))

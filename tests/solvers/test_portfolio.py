@@ -81,7 +81,7 @@ def test_the_rule_plans_arm_keeps_the_ls_stream_beside_a_better_start(monkeypatc
 def test_whole_instances_go_to_cpsat_without_the_policy():
     """At most FULL_MAX_TASKS tasks: no policy stage, CP-SAT solves the whole instance (and proves tiny ones)."""
     ci = load_instance(TINY)
-    sol = HybridSolver().solve(ci, Budget(time_limit_s=60.0), seed=0)  # ends at the proof (a few seconds)
+    sol = HybridSolver(policy=True).solve(ci, Budget(time_limit_s=60.0), seed=0)  # ends at the proof (a few seconds)
     assert "skipped" in sol.stats["rl"] and "CP-SAT" in sol.stats["rl"]["skipped"]
     assert sol.stats.get("full", {}).get("status") in ("optimal", "feasible"), sol.stats  # CP-SAT ran on it
     assert (sol.status == "optimal") == (sol.stats["full"]["status"] == "optimal")
@@ -91,7 +91,7 @@ def test_qp_is_out_of_the_default_and_in_hybrid_qp():
     from solvers import get_solver
 
     assert not get_solver("hybrid").use_qp and get_solver("hybrid-qp").use_qp
-    assert not get_solver("hybrid-nopolicy").use_policy
+    assert not get_solver("hybrid").use_policy and get_solver("hybrid-policy").use_policy
 
 
 @pytest.mark.parametrize("seed", [3, 4])
