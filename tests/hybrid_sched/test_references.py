@@ -190,7 +190,7 @@ def test_every_shipped_table_reads():
             assert (table[r["instance"]].optimal is not None) == (r["optimal"] == "yes"), (suite, r["instance"])
 
 
-@pytest.mark.parametrize("suite", ["medium", "large", "warehouse"])
+@pytest.mark.parametrize("suite", ["medium", "large", "warehouse", "conflicts", "test/t50", "test/t200", "test/t1000"])
 def test_shipped_reference_tables_match_the_committed_runs(suite):
     """Each reference.csv is what ``python -m hybrid_sched.references benchmarks --suite ...`` builds now.
 
