@@ -149,13 +149,9 @@ def plot_solution(ci: CompiledInstance, doc: Mapping[str, Any], output: str | Pa
         When the document is malformed, or its times, figures or violations
         disagree with the evaluator (the first disagreement is named).
     """
-    from hybrid_sched.solution import check_solution
+    from hybrid_sched.solution import consistent_check
 
-    check = check_solution(ci, doc, source)
-    if check.problems:
-        more = f" (and {len(check.problems) - 1} more)" if len(check.problems) > 1 else ""
-        raise InputError(f"{check.problems[0]}{more}; refusing to plot an inconsistent solution", source)
-    ev = check.evaluation
+    ev = consistent_check(ci, doc, source, "plot").evaluation
     inst = ci.instance
     task_index = {t.id: j for j, t in enumerate(inst.tasks)}
     segments = schedule_segments(ci, doc)

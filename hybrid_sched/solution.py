@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from hybrid_sched import schema
 from hybrid_sched.compiled import CompiledInstance
-from hybrid_sched.errors import InvalidSolutionError, SolverBugError
+from hybrid_sched.errors import InputError, InvalidSolutionError, SolverBugError
 from hybrid_sched.evaluator import Evaluation, Violation, evaluate, evaluate_executed
 from hybrid_sched.timed import Execution, Stay, TaskTimes
 
@@ -327,6 +327,22 @@ def _close(a: float | None, b: float | None, tol: float) -> bool:
     if a is None or b is None:
         return a is b
     return abs(a - b) <= tol * max(1.0, abs(a), abs(b))
+
+
+def consistent_check(ci: CompiledInstance, data: Any, source: str | None, purpose: str) -> SolutionCheck:
+    """:func:`check_solution` of a solution document that must agree with the evaluator.
+
+    Raises
+    ------
+    InputError
+        Naming the first disagreement (and how many more), for the ``purpose``
+        (``"plot"``, ``"view"``) that refuses an inconsistent solution.
+    """
+    check = check_solution(ci, data, source)
+    if check.problems:
+        more = f" (and {len(check.problems) - 1} more)" if len(check.problems) > 1 else ""
+        raise InputError(f"{check.problems[0]}{more}; refusing to {purpose} an inconsistent solution", source)
+    return check
 
 
 def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -> SolutionCheck:

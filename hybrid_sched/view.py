@@ -288,12 +288,9 @@ def view_data(ci: CompiledInstance, doc: Mapping[str, Any], *, source: str | Non
         disagree with the evaluator (the first disagreement is named).
     """
     from hybrid_sched.plot import schedule_segments
-    from hybrid_sched.solution import check_solution
+    from hybrid_sched.solution import consistent_check
 
-    check = check_solution(ci, doc, source)
-    if check.problems:
-        more = f" (and {len(check.problems) - 1} more)" if len(check.problems) > 1 else ""
-        raise InputError(f"{check.problems[0]}{more}; refusing to view an inconsistent solution", source)
+    check = consistent_check(ci, doc, source, "view")
     ev = check.evaluation
     inst = ci.instance
     node = _Nodes(ci)
