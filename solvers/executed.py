@@ -50,11 +50,6 @@ DETERMINISTIC_CANDIDATES = 40
 """Candidates executed when the budget asks for a deterministic run (a count, not the clock)."""
 
 
-def avoids_conflicts(ci: CompiledInstance) -> bool:
-    """Whether the instance asks for collision-free execution (``constraints.conflicts == "avoid"``)."""
-    return ci.instance.constraints.conflicts == "avoid"
-
-
 @dataclass
 class ExecutedStart:
     """The first plan's execution and what it cost; the phase's fallback."""

@@ -81,7 +81,6 @@ from hybrid_sched.batch_eval import batch_evaluate, plan_keys
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import is_better
 from hybrid_sched.solution import Solution, build_solution
-from solvers import executed
 from solvers.base import Budget
 from solvers.guidance import Arm, Thompson
 
@@ -881,7 +880,9 @@ class LocalSearchSolver:
             return fallback_solution(ci, budget, self.name, too_big, seed=seed, t0=t0)
         routes = dispatch_shortest_first(ci, deadline=budget.deadline)
         exec_start = None
-        if executed.avoids_conflicts(ci):  # conflicts.md: the budget's last part scores plans through the executor
+        if ci.instance.constraints.conflicts == "avoid":  # conflicts.md: the budget's last part scores plans
+            from solvers import executed  # through the executor (imported only here: ls and hybrid start-up)
+
             budget, exec_start = executed.reserve(ci, routes, budget)
         iters = budget.iterations
         if iters is None and budget.deterministic:
@@ -897,6 +898,8 @@ class LocalSearchSolver:
 
         execution = None
         if exec_start is not None:
+            from solvers import executed
+
             best, execution = executed.finish(ci, best, exec_start, seed, stats)
         status = "feasible" if evaluate(ci, best).is_valid else "unknown"
         if execution is not None:
