@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
+from rl import fast_decode
 from rl.env import DispatchVectorEnv, EnvConfig
 from rl.np_policy import NEG, NumpyAgent
 
@@ -86,12 +87,7 @@ class Rollouts:
         return len(self.greedy)
 
 
-def _forced(logits: np.ndarray, mask: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """The ``start[r]``-th best valid action of each row (the best when a row has fewer valid actions)."""
-    order = np.argsort(-logits, axis=1, kind="stable")
-    valid = mask.sum(axis=1)
-    rank = np.where(start < valid, start, 0)
-    return order[np.arange(len(order)), np.maximum(rank, 0)]
+_forced = fast_decode.forced
 
 
 def _numpy_chooser(agent, is_greedy: np.ndarray, seed: int, start: np.ndarray) -> Callable:
@@ -143,7 +139,7 @@ def _torch_chooser(agent: Agent, is_greedy: np.ndarray, seed: int, start: np.nda
 
 def decode(agent: NumpyAgent | Agent, instances: Sequence[CompiledInstance], env_config: EnvConfig, *,
            greedy: bool = True, samples: int = 0, seed: int = 0, deadline: float | None = None,
-           starts: int = 0, augments: int = 1) -> list[Decoded]:
+           starts: int = 0, augments: int = 1, fast: bool = True) -> list[Decoded]:
     """Greedy, sampled and multi-start rollouts per instance, all in one batch; keep the best of each.
 
     Parameters
@@ -166,6 +162,11 @@ def decode(agent: NumpyAgent | Agent, instances: Sequence[CompiledInstance], env
     deadline
         ``time.monotonic()`` after which no further step is taken; rollouts not
         finished by then are dropped.
+    fast
+        Take the loop of :mod:`rl.fast_decode` where it applies (the numpy
+        objective-aware actor, :func:`rl.fast_decode.applies`): the same
+        actions without stepping the environment. False: always the
+        environment loop (the reference).
     """
     plan = Rollouts.plan(greedy, samples, starts, augments)
     if len(plan) == 0:
@@ -177,10 +178,32 @@ def decode(agent: NumpyAgent | Agent, instances: Sequence[CompiledInstance], env
     inst_idx = np.repeat(np.arange(len(instances)), per)
     is_greedy = np.tile(plan.greedy, len(instances))
     start = np.tile(plan.start, len(instances))
+    augment = np.tile(plan.augment, len(instances)) if plan.augment.any() else None
+    if fast and fast_decode.applies(agent, cfg):
+        results = fast_decode.rollouts(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed,
+                                       deadline)[0]
+    else:
+        results = _env_rollouts(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline)
+    out = []
+    for i in range(len(instances)):
+        rows = range(i * per, (i + 1) * per)
+        done = [(results[r], r - i * per) for r in rows if results[r] is not None]
+        g = next((res[1] for res, k in done if plan.greedy[k] and plan.start[k] < 0), None)
+        if not done:
+            out.append(Decoded(None, float("inf"), None, 0))
+            continue
+        best = min(done, key=lambda x: (x[0][2], x[0][1], x[1]))[0]  # plan_key, then the first such rollout
+        out.append(Decoded(best[0], best[1], g, len(done), best[2]))
+    return out
+
+
+def _env_rollouts(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline) -> list[tuple | None]:
+    """The rollouts by stepping :class:`rl.env.DispatchVectorEnv`: per row ``(routes, objective, violations)``
+    or None (not finished by the deadline)."""
     env = DispatchVectorEnv(instances, len(inst_idx), config=cfg, rewards=False)
     options = {"instances": inst_idx}
-    if plan.augment.any():
-        options["augment"] = np.tile(plan.augment, len(instances))
+    if augment is not None:
+        options["augment"] = augment
     obs, info = env.reset(seed=seed, options=options)
     torch_agent = type(agent).__module__ == "rl.policy"
     chooser = _torch_chooser if torch_agent else _numpy_chooser
@@ -197,14 +220,4 @@ def decode(agent: NumpyAgent | Agent, instances: Sequence[CompiledInstance], env
                 fin = info["final_info"]
                 results[r] = (info["final_routes"][r], float(fin["objective"][r]), int(fin["violations"][r]))
                 pending -= 1
-    out = []
-    for i in range(len(instances)):
-        rows = range(i * per, (i + 1) * per)
-        done = [(results[r], r - i * per) for r in rows if results[r] is not None]
-        g = next((res[1] for res, k in done if plan.greedy[k] and plan.start[k] < 0), None)
-        if not done:
-            out.append(Decoded(None, float("inf"), None, 0))
-            continue
-        best = min(done, key=lambda x: (x[0][2], x[0][1], x[1]))[0]  # plan_key, then the first such rollout
-        out.append(Decoded(best[0], best[1], g, len(done), best[2]))
-    return out
+    return results

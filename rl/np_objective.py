@@ -146,6 +146,12 @@ class NumpyObjectiveAgent:
             x = x + (hid @ w[p + "linear2.weight"] + w[p + "linear2.bias"])
         return _layer_norm(x, w["norm.weight"], w["norm.bias"]).astype(np.float32)
 
+    def encoded(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """:meth:`encode` through the per-row cache of :meth:`logits` (the rows whose static features changed
+        are encoded again)."""
+        with one_blas_thread():
+            return self._encoded(obs)
+
     def _encoded(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """:meth:`encode`, reusing the cached rows whose static features did not change."""
         keys = f.STATIC_KEYS + ("agv_mask", "task_mask")

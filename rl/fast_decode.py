@@ -1,0 +1,674 @@
+"""Fast decoding of the numpy objective-aware actor (``features = "v2"``): the same actions, without the env loop.
+
+:func:`rl.decode.decode` steps a :class:`rl.env.DispatchVectorEnv` and asks the actor for logits over the whole
+observation at each decision: the (AGVs x tasks) completion matrix, every dynamic feature, and the head over the
+pending tasks. :func:`rollouts` builds the same batch (the same env ``reset``: instances, augmentations, AGV tie
+orders), takes the first decision through the actor exactly as the env loop does (forced starts and the first
+draw included), then runs its own loop that keeps the per-step state incrementally:
+
+- the completion matrix ``comp[a, j]`` (AGV ``a`` takes task ``j`` next) changes only in the moved AGV's row;
+  inactive AGVs' rows are ``inf`` in a copy that gives the best other AGV's completion;
+- the AGV features that change only when an AGV moves (position, tasks, range, way back) are updated for the
+  moved AGV alone; the decider's task features are computed for the pending tasks only;
+- the head (:meth:`rl.np_objective.NumpyObjectiveAgent.head`) with its static parts computed once: the retire
+  token's glimpse key / value and pointer key; the task tokens' glimpse key / value and pointer key in one
+  product; the per-head glimpse scores as one product with a block-diagonal query.
+
+Every feature is computed with the floating-point operations of :func:`rl.features.dynamic_features` (so the
+float32 features are equal); only the head's sums run in another order, which moves logits by float32 rounding
+(about 1e-6). A decision whose two best (for sampled rows: Gumbel-perturbed) logits lie closer than
+:data:`MARGIN` is recomputed by the actor's own head on the features of :func:`rl.features.dynamic_features`,
+so a rounding difference never changes an action: for one row the actions are those of the env loop.
+(Within a batch the env loop's own logits depend on the batch's other rows by the same rounding, through the
+columns they keep.) Sampling draws the env loop's uniforms (``default_rng(seed)``, one ``(rows, tasks + 1)``
+draw per step).
+
+The env loop stays the reference (``decode(..., fast=False)``) and the path for every other actor and every
+:class:`rl.env.EnvConfig` field this module does not implement (:func:`applies`). Finished plans are scored by
+:func:`hybrid_sched.evaluator.evaluate`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from hybrid_sched._platform import one_blas_thread
+from hybrid_sched.compiled import CompiledInstance
+from hybrid_sched.evaluator import evaluate
+from rl import features as f
+from rl.env import DispatchVectorEnv, EnvConfig
+from rl.np_policy import NEG
+
+MARGIN = 1e-4
+"""Two logits closer than this send the decision to the actor's own head (the fast head is within ~1e-6)."""
+
+NEUTRAL_FIELDS = frozenset({"max_agvs", "max_tasks", "reward_mode", "reward_scale", "dynamic_penalty",
+                            "invalid_action", "features", "hard_violation_cost", "collisions"})
+"""``EnvConfig`` fields that do not change a decoding rollout's observations, masks or steps (rewards are off;
+``collisions`` shapes the single env's reward only). Any other field set away from its default: the env loop."""
+
+
+def applies(agent, cfg: EnvConfig) -> bool:
+    """Whether :func:`rollouts` takes the env loop's actions for ``agent`` under ``cfg``."""
+    from rl.np_objective import NumpyObjectiveAgent
+
+    if not isinstance(agent, NumpyObjectiveAgent) or cfg.features != "v2":
+        return False
+    for fld in dataclasses.fields(cfg):
+        if fld.name in NEUTRAL_FIELDS:
+            continue
+        if fld.default is not dataclasses.MISSING:
+            default = fld.default
+        elif fld.default_factory is not dataclasses.MISSING:
+            default = fld.default_factory()
+        else:
+            return False
+        if getattr(cfg, fld.name) != default:
+            return False
+    return True
+
+
+def forced(logits: np.ndarray, mask: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The ``start[r]``-th best valid action of each row (the best when a row has fewer valid actions)."""
+    order = np.argsort(-logits, axis=1, kind="stable")
+    valid = mask.sum(axis=1)
+    rank = np.where(start < valid, start, 0)
+    return order[np.arange(len(order)), np.maximum(rank, 0)]
+
+
+def gumbel(logits: np.ndarray, mask: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Gumbel-perturbed logits of ``rl.decode``'s sampling (masked actions ``NEG``)."""
+    return np.where(mask, logits - np.log(-np.log(u)), NEG)
+
+
+class _Weights:
+    """The head's weights, with the parts that never change per instance precomputed."""
+
+    def __init__(self, agent) -> None:
+        w, d, H = agent.w, agent.cfg.d_model, agent.cfg.num_heads
+        self.d, self.H, self.hd = d, H, d // H
+        self.w = w
+        self.ctx_dec, self.ctx_glob = agent._ctx_dec, agent._ctx_glob
+        # Task tokens: glimpse key, value and pointer key in one product.
+        self.kvk = np.ascontiguousarray(np.concatenate([w["glimpse_kv.weight"], w["key.weight"]], axis=1))
+        self.kvk_b = np.concatenate([w["glimpse_kv.bias"], w["key.bias"]])
+        hm = np.zeros((d, H), dtype=np.float32)
+        for i in range(H):
+            hm[i * self.hd:(i + 1) * self.hd, i] = 1.0
+        self.head_mask = hm  # (d, H): which head each query coordinate belongs to
+        self.head_mask_t = np.ascontiguousarray(hm.T)
+        self.scale_hd = np.float32(math.sqrt(self.hd))
+        self.scale_d = np.float32(math.sqrt(d))
+        self.clip = np.float32(agent.cfg.tanh_clip)
+
+
+def rollouts(agent, instances: Sequence[CompiledInstance], cfg: EnvConfig, inst_idx: np.ndarray,
+             is_greedy: np.ndarray, start: np.ndarray, augment: np.ndarray | None, seed: int,
+             deadline: float | None, verify: bool = False) -> tuple[list[tuple | None], dict]:
+    """One batch of rollouts, row ``r`` on instance ``inst_idx[r]`` (``rl.decode``'s rows and arguments).
+
+    Returns ``(results, stats)``: per row ``(routes, objective, violations)`` of its finished plan
+    (:func:`hybrid_sched.evaluator.evaluate`) or None when the deadline came first; ``stats``: ``steps``,
+    ``guarded`` (decisions sent to the actor's head by :data:`MARGIN`) and, with ``verify``, the actor's own
+    logits computed at every decision too: ``max_abs_logit_diff`` over valid actions and ``raw_differing``
+    (decisions whose fast choice, before the guard, differs from the actor's).
+    """
+    one = len(inst_idx) == 1 and bool(np.all(is_greedy))
+    loop = _Single if one else _Loop
+    with one_blas_thread():
+        return loop(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify).run()
+
+
+class _Loop:
+    def __init__(self, agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify):
+        self.agent, self.instances, self.cfg = agent, list(instances), cfg
+        self.deadline, self.verify = deadline, verify
+        B = len(inst_idx)
+        self.B, self.M, self.N = B, cfg.max_agvs, cfg.max_tasks
+        self.env = DispatchVectorEnv(self.instances, B, config=cfg, rewards=False)
+        options = {"instances": np.asarray(inst_idx, dtype=np.int64)}
+        if augment is not None and np.any(augment):
+            options["augment"] = np.asarray(augment, dtype=np.int64)
+        self.obs0, info = self.env.reset(seed=seed, options=options)
+        self.mask0 = info["action_mask"]
+        self.is_greedy = np.asarray(is_greedy, dtype=bool)
+        self.start = np.asarray(start, dtype=np.int64)
+        self.rng = np.random.default_rng(seed)
+        self.any_sampled = not self.is_greedy.all()
+        self.W = _Weights(agent)
+        self.stats = {"steps": 0, "guarded": 0}
+        if verify:
+            self.stats.update({"max_abs_logit_diff": 0.0, "raw_differing": 0})
+
+    # -- state ---------------------------------------------------------------------
+    def _setup(self, h: np.ndarray) -> None:
+        st, dyn, M, N, W = self.env.st, self.env.dyn, self.M, self.N, self.W
+        B = self.B
+        rows = np.arange(B)
+        w = W.w
+        s: dict[str, np.ndarray] = {}
+        s["ids"] = rows.copy()
+        S = st["scale"].astype(float)
+        s["Sc"] = S[:, None]
+        s["Sv"] = S
+        spd = st["speed"]
+        s["spd"] = spd
+        for k in ("release", "ps", "ds", "loaded", "maxd", "prio"):
+            s[k] = st[k]
+        s["agv_real"] = np.arange(M)[None, :] < st["m"][:, None]
+        s["n"], s["m"] = st["n"], st["m"]
+        due = st["due"]
+        has_due = np.isfinite(due) & (st["dl_on"][:, None] > 0)
+        s["has_due"] = has_due
+        s["due0"] = np.where(has_due, due, 0.0)
+        s["aw"] = st["alpha"][:, None] * st["weight"]
+        s["kexp"] = st["k"][:, None]
+        s["Sms"] = S * st["mean_speed"]
+        s["rts"] = st["rts"]
+        s["ntask_den"] = np.maximum(1.0, st["n"] / st["m"])
+        s["loaded_t"] = st["loaded"][:, None, :] / spd[:, :, None]
+        # Dynamic state (the env's, after reset).
+        for k in ("t_free", "loc", "travelled", "ntask", "active", "served", "decider"):
+            s[k] = dyn[k].copy()
+        s["active"] &= s["agv_real"]
+        L = st["dp"].shape[1]
+        empty = np.take(st["dp"].reshape(B * L, N), (rows[:, None] * L + s["loc"]).ravel(), axis=0)
+        s["E"] = empty.reshape(B, M, N) / spd[:, :, None]
+        s["comp"] = (np.maximum(s["t_free"][:, :, None] + s["E"], st["release"][:, None, :]) + st["ps"][:, None, :]
+                     + s["loaded_t"]) + st["ds"][:, None, :]
+        s["comp_act"] = np.where(s["active"][:, :, None], s["comp"], np.inf)
+        s["n_served"] = (dyn["served"] & (np.arange(N)[None, :] < st["n"][:, None])).sum(axis=1)
+        s["n_active"] = s["active"].sum(axis=1)
+        A = np.zeros((B, M, f.AGV_DYNAMIC))
+        s["A"] = A
+        self.s = s
+        self._agv_moved(rows[:, None].repeat(M, 1).ravel(), np.tile(np.arange(M), B))
+        # Encoded tokens and their static projections.
+        s["h_glob"] = h[:, 0]
+        s["h_agv"] = h[:, 2:2 + M]
+        s["h_task"] = h[:, 2 + M:]
+        ret = h[:, 1]
+        s["kv_ret"] = (ret @ w["glimpse_kv.weight"] + w["glimpse_kv.bias"])[:, None]  # (B, 1, 2d)
+        s["key_ret"] = ret @ w["key.weight"] + w["key.bias"]  # (B, d)
+        s["greedy"] = self.is_greedy.copy()
+        self.routes: list[list[list[int]]] = [[[] for _ in range(M)] for _ in range(B)]
+
+    def _agv_moved(self, r: np.ndarray, a: np.ndarray) -> None:
+        """AGV features 3-9 (``rl.features.dynamic_features``) of AGVs ``a`` of rows ``r``: they change only
+        when the AGV moves."""
+        s = self.s
+        loc = s["loc"][r, a]
+        g = s["ids"][r]  # the batch row (the env's static arrays are not compacted)
+        tr, tf, spd = s["travelled"][r, a], s["t_free"][r, a], s["spd"][r, a]
+        S, Sms, rts = s["Sv"][r], s["Sms"][r], s["rts"][r]
+        maxd = s["maxd"][r, a]
+        has_range = np.isfinite(maxd)
+        real = s["agv_real"][r, a]
+        A = s["A"]
+        A[r, a, 3:5] = self.env.st["loc_xy"][g, loc] * real[:, None]
+        A[r, a, 5] = s["ntask"][r, a] / s["ntask_den"][r] * real
+        left = np.where(has_range, maxd - tr, 0.0) / Sms
+        A[r, a, 6] = np.where(has_range, left, 0.0) * real
+        back = self.env.st["dback"][g, loc, a] / spd
+        A[r, a, 7] = back * rts / S * real
+        A[r, a, 8] = tr / Sms * 0.1 * real
+        A[r, a, 9] = (tf + back * rts) / S * 0.1 * real
+
+    def _compact(self, keep: np.ndarray) -> None:
+        self.s = {k: v[keep] for k, v in self.s.items()}
+
+    # -- features and head -----------------------------------------------------------
+    def _features(self, cols: np.ndarray):
+        """The decider's float32 features (``rl.features.dynamic_features``): glob (L, 4), agv (L, M, 10),
+        task (L, C, 10) over the task columns ``cols``."""
+        s = self.s
+        L = len(s["ids"])
+        ar = np.arange(L)
+        d = s["decider"]
+        t_now = s["t_free"][ar, d]
+        tn = t_now[:, None]
+        Sc = s["Sc"]
+        own = s["comp"][ar[:, None], d[:, None], cols]  # (L, C)
+        ca = s["comp_act"]
+        ca[ar, d] = np.inf
+        other = ca[:, :, cols].min(axis=1)
+        ca[ar, d] = s["comp"][ar, d]
+        fin = np.isfinite(other)
+        has_due = s["has_due"][:, cols]
+        T = np.zeros((f.TASK_DYNAMIC, L, len(cols)))
+        T[1] = (s["release"][:, cols] - tn) / Sc
+        T[2] = np.where(has_due, (s["due0"][:, cols] - tn) / Sc, 0.0)
+        T[3] = (own - tn) / Sc
+        q = np.where(has_due, np.maximum(0.0, own - s["due0"][:, cols]), 0.0) / Sc
+        T[4] = q
+        T[5] = s["aw"][:, cols] * q ** s["kexp"]
+        T[6] = s["E"][ar[:, None], d[:, None], cols] / Sc
+        T[7] = np.where(fin, (other - tn) / Sc, f.CLIP)
+        T[8] = np.where(fin, (other - own) / Sc, f.CLIP)
+        task = np.clip(T.transpose(1, 2, 0), -f.CLIP, f.CLIP).astype(np.float32)
+        A = s["A"]
+        A[..., 0] = 0.0
+        A[ar, d, 0] = 1.0
+        A[..., 1] = s["active"]
+        A[..., 2] = (s["t_free"] - tn) / Sc
+        agv = np.clip(A, -f.CLIP, f.CLIP).astype(np.float32)
+        finish = np.where(s["agv_real"], s["t_free"], -np.inf).max(axis=1)
+        Sv = s["Sv"]
+        glob = np.stack([t_now / Sv * 0.1, s["n_served"] / s["n"], s["n_active"] / s["m"], (finish - t_now) / Sv],
+                        axis=1)
+        glob = np.clip(glob, -f.CLIP, f.CLIP).astype(np.float32)
+        return glob, agv, task
+
+    def _head(self, cols: np.ndarray, pending: np.ndarray, can_retire: np.ndarray) -> np.ndarray:
+        """Masked logits (L, N + 1) of the live rows (the actor's head, static parts precomputed)."""
+        s, W = self.s, self.W
+        w, d = W.w, W.d
+        L = len(s["ids"])
+        ar = np.arange(L)
+        glob, agv, task = self._features(cols)
+        zero = np.float32(0.0)
+        h_glob = s["h_glob"] + (glob @ w["glob_dyn.weight"] + w["glob_dyn.bias"])
+        a_hid = np.maximum(agv @ w["agv_dyn.0.weight"] + w["agv_dyn.0.bias"], zero)
+        h_agv = s["h_agv"] + (a_hid @ w["agv_dyn.2.weight"] + w["agv_dyn.2.bias"])
+        t_hid = np.maximum(task @ w["task_dyn.0.weight"] + w["task_dyn.0.bias"], zero)
+        h_task = s["h_task"][:, cols] + (t_hid @ w["task_dyn.2.weight"] + w["task_dyn.2.bias"])
+        h_dec = h_agv[ar, s["decider"]]
+        q0 = h_dec @ W.ctx_dec + h_glob @ W.ctx_glob + w["context.bias"]  # (L, d)
+        kvk = h_task @ W.kvk + W.kvk_b  # (L, C, 3d): glimpse key, value, pointer key
+        kv = np.concatenate([kvk[..., :2 * d], h_agv @ w["glimpse_kv.weight"] + w["glimpse_kv.bias"],
+                             s["kv_ret"]], axis=1)  # (L, C + M + 1, 2d)
+        qb = q0[:, :, None] * W.head_mask  # (L, d, H): block-diagonal query
+        score = (kv[..., :d] @ qb) / W.scale_hd  # (L, T, H)
+        seen = np.concatenate([pending, s["agv_real"], np.ones((L, 1), dtype=bool)], axis=1)
+        if not seen.all():
+            score = np.where(seen[:, :, None], score, np.float32(-np.inf))
+        score -= score.max(axis=1, keepdims=True)
+        np.exp(score, out=score)
+        score /= score.sum(axis=1, keepdims=True)
+        g = ((score.transpose(0, 2, 1) @ kv[..., d:]) * W.head_mask_t).sum(axis=1)  # (L, d)
+        qv = q0 + (g @ w["glimpse_out.weight"] + w["glimpse_out.bias"])
+        ptr = (kvk[..., 2 * d:] @ qv[:, :, None])[:, :, 0] / W.scale_d  # (L, C)
+        ret = (s["key_ret"] * qv).sum(axis=1) / W.scale_d
+        out = np.full((L, self.N + 1), NEG, dtype=np.float32)
+        out[:, cols] = np.where(pending, W.clip * np.tanh(ptr), NEG)
+        out[:, self.N] = np.where(can_retire, W.clip * np.tanh(ret), NEG)
+        return out
+
+    def _reference(self, sel: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """The actor's own logits for live rows ``sel`` (features of ``rl.features.dynamic_features``)."""
+        s, env = self.s, self.env
+        ids = s["ids"][sel]
+        st = {k: v[ids] for k, v in env.st.items()}
+        dyn = {k: s[k][sel] for k in ("t_free", "loc", "travelled", "ntask", "active", "served", "decider")}
+        obs = f.dynamic_features(st, dyn)
+        obs["agv_mask"] = s["agv_real"][sel].astype(np.int8)
+        obs["decider"] = dyn["decider"]
+        return self.agent.head(self.h[ids], obs, mask)
+
+    # -- the loop ----------------------------------------------------------------------
+    def _draw(self) -> np.ndarray | None:
+        if not self.any_sampled:
+            return None
+        u = self.rng.random((self.B, self.N + 1), dtype=np.float32)
+        return np.maximum(u, np.float32(1e-20))
+
+    def run(self) -> tuple[list[tuple | None], dict]:
+        agent, B = self.agent, self.B
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            return [None] * B, self.stats
+        # The first decision exactly as rl.decode's env loop takes it (forced starts need the whole order).
+        self.h = agent.encoded(self.obs0)
+        logits = agent.head(self.h, self.obs0, self.mask0)
+        act = logits.argmax(axis=-1)
+        u = self._draw()
+        if u is not None:
+            act = np.where(self.is_greedy, act, gumbel(logits, self.mask0, u).argmax(axis=-1))
+        if (self.start >= 0).any():
+            act = np.where(self.start >= 0, forced(logits, self.mask0, self.start), act)
+        self._setup(self.h)
+        results: list[tuple | None] = [None] * B
+        while True:
+            self.stats["steps"] += 1
+            finished = self._step(act)
+            for r in finished:
+                ci = self.instances[int(self.env.slot_instance[r])]
+                routes = tuple(tuple(x) for x in self.routes[r][:ci.num_agvs])
+                ev = evaluate(ci, routes)
+                results[r] = (routes, float(ev.objective), len(ev.violations))
+            if finished:
+                keep = np.flatnonzero([results[r] is None for r in self.s["ids"].tolist()])
+                if len(keep) == 0:
+                    break
+                self._compact(keep)
+            if self.deadline is not None and time.monotonic() > self.deadline:
+                break
+            act = self._decide()
+        return results, self.stats
+
+    def _decide(self) -> np.ndarray:
+        s = self.s
+        served = s["served"]
+        pending_all = ~served & (np.arange(self.N)[None, :] < s["n"][:, None])
+        cols = np.flatnonzero(pending_all.any(axis=0))
+        pending = pending_all[:, cols]
+        can_retire = s["n_active"] > 1
+        logits = self._head(cols, pending, can_retire)
+        u = self._draw()
+        greedy = s["greedy"]
+        if u is not None:
+            u = u[s["ids"]]
+            mask = np.concatenate([pending_all, can_retire[:, None]], axis=1)
+            val = np.where(greedy[:, None], logits, gumbel(logits, mask, u))
+        else:
+            mask = None
+            val = logits
+        act = val.argmax(axis=-1)
+        top = np.partition(val, -2, axis=1)[:, -2:]
+        close = np.flatnonzero(top[:, 1] - top[:, 0] < MARGIN)
+        if self.verify:
+            if mask is None:
+                mask = np.concatenate([pending_all, can_retire[:, None]], axis=1)
+            ref = self._reference(np.arange(len(act)), mask)
+            self.stats["max_abs_logit_diff"] = max(self.stats["max_abs_logit_diff"],
+                                                   float(np.abs(ref[mask] - logits[mask]).max()))
+            rval = ref if u is None else np.where(greedy[:, None], ref, gumbel(ref, mask, u))
+            self.stats["raw_differing"] += int((rval.argmax(axis=-1) != act).sum())
+        if len(close):
+            self.stats["guarded"] += len(close)
+            if mask is None:
+                mask = np.concatenate([pending_all, can_retire[:, None]], axis=1)
+            ref = self._reference(close, mask[close])
+            if u is not None:
+                ref = np.where(greedy[close, None], ref, gumbel(ref, mask[close], u[close]))
+            act[close] = ref.argmax(axis=-1)
+        return act
+
+    def _step(self, act: np.ndarray) -> list[int]:
+        """Apply the live rows' actions (``serve_slots``' recurrence), update the state; the rows that finished."""
+        s, M, N = self.s, self.M, self.N
+        L = len(s["ids"])
+        ar = np.arange(L)
+        a = s["decider"]
+        retire = act == N
+        take = ~retire
+        if take.any():
+            tr, ta, tj = ar[take], a[take], act[take]
+            loc = s["loc"][tr, ta]
+            comp = s["comp"][tr, ta, tj]
+            dp = self.env.st["dp"]
+            g = s["ids"][tr]
+            leg = dp[g, loc, tj] + s["loaded"][tr, tj]
+            s["t_free"][tr, ta] = comp
+            s["loc"][tr, ta] = M + tj
+            s["travelled"][tr, ta] += leg
+            s["ntask"][tr, ta] += 1
+            s["served"][tr, tj] = True
+            s["n_served"][tr] += 1
+            e = dp[g, M + tj] / s["spd"][tr, ta][:, None]
+            s["E"][tr, ta] = e
+            row = (np.maximum(comp[:, None] + e, s["release"][tr]) + s["ps"][tr] + s["loaded_t"][tr, ta]) \
+                + s["ds"][tr]
+            s["comp"][tr, ta] = row
+            s["comp_act"][tr, ta] = row
+            self._agv_moved(tr, ta)
+            ids = s["ids"]
+            for r, ag, jj in zip(ids[tr].tolist(), ta.tolist(), tj.tolist()):
+                self.routes[r][ag].append(jj)
+        if retire.any():
+            rr, ra = ar[retire], a[retire]
+            s["active"][rr, ra] = False
+            s["n_active"][rr] -= 1
+            s["comp_act"][rr, ra] = np.inf
+        done = s["n_served"] == s["n"]
+        # The next decider: the active AGV free first, ties by the slot's priority (rl.env.next_decider).
+        t = np.where(s["active"], s["t_free"], np.inf)
+        tie = t == t.min(axis=1, keepdims=True)
+        s["decider"] = np.argmin(np.where(tie, s["prio"], np.inf), axis=1)
+        return s["ids"][done].tolist()
+
+
+class _Single(_Loop):
+    """One greedy row: the state in Python scalars and 1-d / 2-d arrays over the real AGVs and tasks only, the
+    head's linear maps folded where they meet (``h_task = h_static + mlp(task_d)``: the static part's glimpse
+    key / value and pointer key are computed once, the dynamic part's through the product of the two maps)."""
+
+    def _setup(self, h: np.ndarray) -> None:
+        st, dyn, W, M = self.env.st, self.env.dyn, self.W, self.M
+        w, d = W.w, W.d
+        m, n = int(st["m"][0]), int(st["n"][0])
+        self.m, self.n = m, n
+        S = float(st["scale"][0])
+        self.S, self.invS = S, 1.0 / S
+        spd = st["speed"][0, :m]
+        self.spd = spd.tolist()
+        self.dp = st["dp"][0]
+        self.dback = st["dback"][0]
+        self.loc_xy = st["loc_xy"][0]
+        self.release = st["release"][0, :n].tolist()
+        self.ps, self.ds = st["ps"][0, :n].tolist(), st["ds"][0, :n].tolist()
+        self.loaded = st["loaded"][0, :n].tolist()
+        self.maxd = st["maxd"][0, :m].tolist()
+        self.prio = st["prio"][0, :m].tolist()
+        self.Sms = S * float(st["mean_speed"][0])
+        self.rts = float(st["rts"][0])
+        self.ntask_den = max(1.0, n / m)
+        due = st["due"][0, :n]
+        has_due = np.isfinite(due) & (st["dl_on"][0] > 0)
+        self.hdf = has_due.astype(float)
+        self.dS = np.where(has_due, due, 0.0) / S
+        self.rS = st["release"][0, :n] / S
+        self.aw = st["alpha"][0] * st["weight"][0, :n]
+        self.k = float(st["k"][0])
+        self.pld = (st["ps"][0, :n][None, :] + st["loaded"][0, :n][None, :] / spd[:, None]
+                    + st["ds"][0, :n][None, :]) / S  # (m, n): services and loaded leg, in units of S
+        # Dynamic state (the env's after reset; the env-format arrays serve the guard's reference head).
+        self.dyn = {k: dyn[k].copy() for k in ("t_free", "loc", "travelled", "ntask", "active", "served",
+                                                "decider")}
+        self.dyn["active"] &= np.arange(M)[None, :] < m
+        self.t_free = self.dyn["t_free"][0, :m].tolist()
+        self.locs = self.dyn["loc"][0, :m].tolist()
+        self.travelled = self.dyn["travelled"][0, :m].tolist()
+        self.ntask = self.dyn["ntask"][0, :m].tolist()
+        self.active = self.dyn["active"][0, :m].tolist()
+        self.n_active = sum(self.active)
+        self.n_served = int(self.dyn["served"][0, :n].sum())
+        self.decider = int(self.dyn["decider"][0])
+        self.tS = np.array(self.t_free) / S
+        self.ES = self.dp[np.array(self.locs)][:, :n] / spd[:, None] / S
+        self.comp = np.maximum(self.tS[:, None] + self.ES, self.rS) + self.pld
+        self.comp[~np.array(self.active, dtype=bool)] = np.inf
+        self.cols = np.flatnonzero(~self.dyn["served"][0, :n])
+        self.F = np.zeros((f.TASK_DYNAMIC, n))
+        self.A = np.zeros((m, f.AGV_DYNAMIC))
+        for a in range(m):
+            self._agv(a)
+        self.A[:, 1] = self.active
+        # Static projections of the encoded tokens.
+        hg, ha, ht, hr = h[0, 0], h[0, 2:2 + m], h[0, 2 + M:2 + M + n], h[0, 1]
+        t2 = w["task_dyn.2.weight"]
+        self.t_w = t2 @ W.kvk  # (d, 3d): dynamic task hidden -> glimpse key, value, pointer key
+        self.t_static = ht @ W.kvk + (w["task_dyn.2.bias"] @ W.kvk + W.kvk_b)  # (n, 3d)
+        a_out = np.concatenate([w["glimpse_kv.weight"], W.ctx_dec], axis=1)  # (d, 3d)
+        self.a_w = w["agv_dyn.2.weight"] @ a_out
+        a_b = np.concatenate([w["glimpse_kv.bias"], np.zeros(d, dtype=np.float32)])
+        self.a_static = ha @ a_out + (w["agv_dyn.2.bias"] @ a_out + a_b)  # (m, 3d): glimpse key, value; context
+        self.g_w = w["glob_dyn.weight"] @ W.ctx_glob  # (4, d)
+        self.q_static = hg @ W.ctx_glob + w["glob_dyn.bias"] @ W.ctx_glob + w["context.bias"]
+        self.kv_ret = (hr @ w["glimpse_kv.weight"] + w["glimpse_kv.bias"])[None]  # (1, 2d)
+        self.key_ret = hr @ w["key.weight"] + w["key.bias"]
+        self.head_q = W.head_mask / W.scale_hd
+        self.head_idx = np.repeat(np.arange(W.H), W.hd)
+        self.ar_d = np.arange(d)
+        self.go_w, self.go_b = w["glimpse_out.weight"] / W.scale_d, w["glimpse_out.bias"] / W.scale_d
+        self.routes = [[[] for _ in range(M)]]
+
+    def _agv(self, a: int) -> None:
+        """AGV features 3-9 of AGV ``a`` (``rl.features.dynamic_features``): they change only when it moves."""
+        loc, tr, tf, S = self.locs[a], self.travelled[a], self.t_free[a], self.S
+        maxd = self.maxd[a]
+        back = float(self.dback[loc, a]) / self.spd[a]
+        x, y = self.loc_xy[loc].tolist()
+        left = (maxd - tr) / self.Sms if math.isfinite(maxd) else 0.0
+        self.A[a, 3:] = (x, y, self.ntask[a] / self.ntask_den, left, back * self.rts / S, tr / self.Sms * 0.1,
+                         (tf + back * self.rts) / S * 0.1)
+
+    def _logits(self) -> tuple[np.ndarray, float]:
+        """The pending tasks' logits (in ``self.cols`` order) and the retire logit."""
+        W, w, d = self.W, self.W.w, self.W.d
+        dec = self.decider
+        t_now = self.t_free[dec]
+        tnS = t_now * self.invS
+        comp, F = self.comp, self.F
+        own = comp[dec].copy()
+        comp[dec] = np.inf
+        other = comp.min(axis=0)
+        comp[dec] = own
+        np.subtract(self.rS, tnS, out=F[1])
+        np.subtract(self.dS, tnS, out=F[2])
+        F[2] *= self.hdf
+        np.subtract(own, tnS, out=F[3])
+        np.subtract(own, self.dS, out=F[4])
+        np.maximum(F[4], 0.0, out=F[4])
+        F[4] *= self.hdf
+        if self.k == 1.0:
+            np.multiply(F[4], self.aw, out=F[5])
+        else:
+            np.power(F[4], self.k, out=F[5])
+            F[5] *= self.aw
+        F[6] = self.ES[dec]
+        np.subtract(other, tnS, out=F[7])  # inf (no other active AGV) clips to CLIP, as the reference's
+        np.subtract(other, own, out=F[8])
+        X = F[:, self.cols]
+        np.clip(X, -f.CLIP, f.CLIP, out=X)
+        task = X.T.astype(np.float32)
+        A = self.A
+        A[:, 0] = 0.0
+        A[dec, 0] = 1.0
+        A[:, 2] = self.tS - tnS
+        agv = np.clip(A, -f.CLIP, f.CLIP).astype(np.float32)
+        finish = max(self.t_free)
+        glob = np.array([t_now / self.S * 0.1, self.n_served / self.n, self.n_active / self.m,
+                         (finish - t_now) / self.S], dtype=np.float32).clip(-f.CLIP, f.CLIP)
+        zero = np.float32(0.0)
+        t_hid = np.maximum(task @ w["task_dyn.0.weight"] + w["task_dyn.0.bias"], zero)
+        kvk = self.t_static[self.cols] + t_hid @ self.t_w  # (C, 3d)
+        a_hid = np.maximum(agv @ w["agv_dyn.0.weight"] + w["agv_dyn.0.bias"], zero)
+        akv = self.a_static + a_hid @ self.a_w  # (m, 3d)
+        q0 = akv[dec, 2 * d:] + self.q_static + glob @ self.g_w
+        kv = np.concatenate([kvk[:, :2 * d], akv[:, :2 * d], self.kv_ret])
+        att = kv[:, :d] @ (q0[:, None] * self.head_q)  # (T, H)
+        att -= att.max(axis=0)
+        np.exp(att, out=att)
+        att /= att.sum(axis=0)
+        g = (att.T @ kv[:, d:])[self.head_idx, self.ar_d]
+        qs = q0 / W.scale_d + (g @ self.go_w + self.go_b)
+        lt = W.clip * np.tanh(kvk[:, 2 * d:] @ qs)
+        ret = W.clip * np.tanh(np.float32(self.key_ret @ qs))
+        return lt, float(ret)
+
+    def _reference(self, mask: np.ndarray) -> np.ndarray:
+        dyn = self.dyn
+        dyn["decider"][0] = self.decider
+        obs = f.dynamic_features(self.env.st, dyn)
+        obs["agv_mask"] = self.obs0["agv_mask"]
+        obs["decider"] = dyn["decider"].copy()
+        return self.agent.head(self.h, obs, mask)
+
+    def _mask(self) -> np.ndarray:
+        mask = np.zeros((1, self.N + 1), dtype=bool)
+        mask[0, self.cols] = True
+        mask[0, self.N] = self.n_active > 1
+        return mask
+
+    def run(self) -> tuple[list[tuple | None], dict]:
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            return [None], self.stats
+        self.h = self.agent.encoded(self.obs0)
+        act = int(self.agent.head(self.h, self.obs0, self.mask0).argmax(axis=-1)[0])
+        self._setup(self.h)
+        N = self.N
+        while True:
+            self.stats["steps"] += 1
+            if self._step1(act):
+                ci = self.instances[int(self.env.slot_instance[0])]
+                routes = tuple(tuple(x) for x in self.routes[0][:ci.num_agvs])
+                ev = evaluate(ci, routes)
+                return [(routes, float(ev.objective), len(ev.violations))], self.stats
+            if self.deadline is not None and time.monotonic() > self.deadline:
+                return [None], self.stats
+            lt, ret = self._logits()
+            i = int(lt.argmax())
+            best = float(lt[i])
+            second = float(np.partition(lt, -2)[-2]) if len(lt) > 1 else -math.inf
+            act = int(self.cols[i])
+            if self.n_active > 1:
+                if ret > best:
+                    best, second, act = ret, best, N
+                elif ret > second:
+                    second = ret
+            if self.verify:
+                mask = self._mask()
+                ref = self._reference(mask)[0]
+                mine = np.full(N + 1, NEG, dtype=np.float32)
+                mine[self.cols] = lt
+                if mask[0, N]:
+                    mine[N] = ret
+                self.stats["max_abs_logit_diff"] = max(self.stats["max_abs_logit_diff"],
+                                                       float(np.abs(ref[mask[0]] - mine[mask[0]]).max()))
+                self.stats["raw_differing"] += int(int(ref.argmax()) != act)
+            if best - second < MARGIN:
+                self.stats["guarded"] += 1
+                act = int(self._reference(self._mask())[0].argmax())
+
+    def _step1(self, act: int) -> bool:
+        """Apply the decider's action (``serve_slots``' recurrence); True when every task is served."""
+        a, M, dyn = self.decider, self.M, self.dyn
+        if act == self.N:
+            self.active[a] = False
+            dyn["active"][0, a] = False
+            self.n_active -= 1
+            self.comp[a] = np.inf
+            self.A[a, 1] = 0.0
+        else:
+            j = act
+            spd, loc = self.spd[a], self.locs[a]
+            empty = float(self.dp[loc, j])
+            arrive = self.t_free[a] + empty / spd
+            release = self.release[j]
+            start = arrive if arrive > release else release
+            comp = start + self.ps[j] + self.loaded[j] / spd + self.ds[j]
+            self.t_free[a] = comp
+            self.locs[a] = M + j
+            self.travelled[a] += empty + self.loaded[j]
+            self.ntask[a] += 1
+            self.n_served += 1
+            dyn["t_free"][0, a] = comp
+            dyn["loc"][0, a] = M + j
+            dyn["travelled"][0, a] = self.travelled[a]
+            dyn["ntask"][0, a] = self.ntask[a]
+            dyn["served"][0, j] = True
+            self.routes[0][a].append(j)
+            self.cols = self.cols[self.cols != j]
+            tS = comp * self.invS
+            self.tS[a] = tS
+            e = self.ES[a]
+            np.multiply(self.dp[M + j, :self.n], 1.0 / (spd * self.S), out=e)
+            row = self.comp[a]
+            np.add(e, tS, out=row)
+            np.maximum(row, self.rS, out=row)
+            row += self.pld[a]
+            self._agv(a)
+        if self.n_served == self.n:
+            return True
+        best = None
+        for b in range(self.m):  # the next decider: the active AGV free first, ties by priority
+            if self.active[b] and (best is None or (self.t_free[b], self.prio[b]) < (self.t_free[best],
+                                                                                    self.prio[best])):
+                best = b
+        self.decider = best
+        return False
