@@ -21,6 +21,15 @@ runs after the greedy one) instead; the two paths draw different samples.
 decisions x ``A`` augmentations, one batch) instead.
 ``--model STEM`` (repeatable) times these checkpoints instead of the shipped one,
 each in turn on every instance of the same invocation (so they share the load).
+
+The numpy row (``numpy``) is :func:`rl.decode.decode` as the solvers call it: the loop of
+:mod:`rl.fast_decode` where it applies. ``--env-loop`` also times the environment loop
+(``decode(..., fast=False)``, the reference) in the same invocation, each repeat of the two
+paths in turn (row ``numpy_env``, and ``same_routes_env``: both built the same plan).
+``--check-fast`` decodes every instance greedily with both and reports whether the routes are
+equal, the decisions the fast loop's guard sent to the actor's head, and (its ``verify`` mode)
+the largest difference of the fast logits from the actor's over valid actions and the decisions
+whose fast choice before the guard differs from the actor's.
 """
 
 from __future__ import annotations
@@ -45,19 +54,50 @@ def _instances(paths: list[str]):
     return [load_instance(f) for f in files]
 
 
-def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0, starts: int = 0, augments: int = 1) -> dict:
+def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0, starts: int = 0, augments: int = 1,
+                 paths: tuple[bool, ...] = (True,)) -> list[dict]:
+    """Timings of ``decode`` per path (``fast`` True / False), the paths' repeats in turn."""
     from rl.decode import decode
 
-    wall, cpu, res = [], [], None
+    wall = {p: [] for p in paths}
+    cpu = {p: [] for p in paths}
+    res = {}
     for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0,
-                     starts=min(starts, ci.num_tasks), augments=augments)[0]
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return {"sampled_s" if samples else "greedy_s": [round(t, 4) for t in wall],
-            "median_s": round(statistics.median(wall), 4),
-            "median_cpu_s": round(statistics.median(cpu), 4), "objective": res.objective, "routes": res.routes}
+        for p in paths:
+            t0, c0 = time.perf_counter(), time.process_time()
+            res[p] = decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0,
+                            starts=min(starts, ci.num_tasks), augments=augments, fast=p)[0]
+            wall[p].append(time.perf_counter() - t0)
+            cpu[p].append(time.process_time() - c0)
+    return [{"sampled_s" if samples else "greedy_s": [round(t, 4) for t in wall[p]],
+             "cpu_s": [round(t, 4) for t in cpu[p]], "median_s": round(statistics.median(wall[p]), 4),
+             "median_cpu_s": round(statistics.median(cpu[p]), 4), "objective": res[p].objective,
+             "routes": res[p].routes} for p in paths]
+
+
+def _check_fast(instances, agent, env_cfg) -> dict:
+    import numpy as np
+
+    from rl import fast_decode
+    from rl.decode import decode
+
+    rows = []
+    for ci in instances:
+        cfg = dataclasses.replace(env_cfg, reward_scale=1.0, dynamic_penalty=False,
+                                  max_agvs=max(env_cfg.max_agvs, ci.num_agvs),
+                                  max_tasks=max(env_cfg.max_tasks, ci.num_tasks))
+        one = np.ones(1, dtype=bool)
+        res, stats = fast_decode.rollouts(agent, [ci], cfg, np.zeros(1, dtype=np.int64), one,
+                                          -np.ones(1, dtype=np.int64), None, 0, None, verify=True)
+        ref = decode(agent, [ci], env_cfg, fast=False)[0]
+        plain = decode(agent, [ci], env_cfg)[0]
+        rows.append({"instance": ci.instance.name, "steps": stats["steps"],
+                     "same_routes": res[0][0] == ref.routes and plain.routes == ref.routes,
+                     "guarded": stats["guarded"], "raw_differing": stats["raw_differing"],
+                     "max_abs_logit_diff": stats["max_abs_logit_diff"]})
+    return {"instances": len(rows), "differing": sum(not r["same_routes"] for r in rows),
+            "raw_differing": sum(r["raw_differing"] for r in rows), "guarded": sum(r["guarded"] for r in rows),
+            "max_abs_logit_diff": max(r["max_abs_logit_diff"] for r in rows), "per_instance": rows}
 
 
 def _torch_import_s() -> float:
@@ -113,6 +153,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model", action="append", default=None, help="checkpoint stem (repeatable; default the shipped)")
     p.add_argument("--check-actions", action="store_true",
                    help="compare the greedy actions of both policies step by step instead of timing")
+    p.add_argument("--env-loop", action="store_true",
+                   help="also time the environment loop (decode fast=False) in the same invocation")
+    p.add_argument("--check-fast", action="store_true",
+                   help="compare the fast loop's greedy plans and logits with the environment loop's instead")
     args = p.parse_args(argv)
 
     from rl.np_policy import load_policy
@@ -127,6 +171,10 @@ def main(argv: list[str] | None = None) -> int:
         loads[f"load_policy_s {stem}"] = round(time.perf_counter() - t0, 4)
         models.append([stem, np_agent, cfg, None])
     instances = _instances(args.instances)
+    if args.check_fast:
+        for stem, np_agent, cfg, _ in models:
+            print(json.dumps({"model": str(stem), **_check_fast(instances, np_agent, cfg)}))
+        return 0
     if not args.no_torch or args.check_actions:
         loads["torch_import_fresh_s"] = round(_torch_import_s(), 4)
         t0 = time.perf_counter()
@@ -147,15 +195,22 @@ def main(argv: list[str] | None = None) -> int:
             row = {"model": str(stem), "instance": ci.instance.name, "num_tasks": ci.num_tasks,
                    "num_agvs": ci.num_agvs, "samples": args.samples, "starts": min(args.starts, ci.num_tasks),
                    "augments": args.augments,
-                   "numpy": _time_greedy(np_agent, ci, cfg, args.repeats, args.samples, args.starts, args.augments)}
+                   "loadavg": os.getloadavg()}
+            paths = (True, False) if args.env_loop else (True,)
+            timed = _time_greedy(np_agent, ci, cfg, args.repeats, args.samples, args.starts, args.augments, paths)
+            row["numpy"] = timed[0]
+            if args.env_loop:
+                row["numpy_env"] = timed[1]
+                row["same_routes_env"] = timed[0]["routes"] == timed[1]["routes"]
+                row["speedup_env"] = round(timed[1]["median_cpu_s"] / timed[0]["median_cpu_s"], 1)
             if torch_agent is not None:
                 row["torch"] = _time_greedy(torch_agent, ci, cfg, args.repeats, args.samples, args.starts,
-                                            args.augments)
+                                            args.augments)[0]
                 row["torch"]["threads"] = args.threads
                 if not args.samples:  # sampled rollouts differ (numpy vs torch generator)
                     row["same_routes"] = row["numpy"]["routes"] == row["torch"]["routes"]
                 row["speedup"] = round(row["torch"]["median_s"] / row["numpy"]["median_s"], 1)
-            for k in ("numpy", "torch"):
+            for k in ("numpy", "numpy_env", "torch"):
                 row.get(k, {}).pop("routes", None)
             print(json.dumps(row))
     loads["loadavg_end"] = os.getloadavg()
