@@ -139,6 +139,12 @@ class Args:
     """terminal reward: extra -cost (in reward_scale units) per hard constraint the finished plan breaks"""
     source: str = ""
     """training instances: '' (the sampler above), a folder of instance files or a JSON generator configuration"""
+    feasibility_masks: bool = False
+    """mask the actions that break a hard deadline for sure (and with range_mask the tasks past the decider's range)"""
+    range_mask: bool = True
+    """with feasibility_masks: the range layer too (rl.env.feasibility_masks)"""
+    init_from: str = ""
+    """a checkpoint stem (or run folder) whose weights start a new run (fine-tuning; no warm start then)"""
     d_model: int = 32
     """encoder width"""
     num_heads: int = 4
@@ -177,7 +183,8 @@ class Args:
                          reward_mode="structured" if self.structured_reward else
                          "terminal" if self.terminal_reward else "objective",
                          reward_scale=scale, dynamic_penalty=self.dynamic_penalty, features=self.features,
-                         hard_violation_cost=self.hard_violation_cost)
+                         hard_violation_cost=self.hard_violation_cost, feasibility_masks=self.feasibility_masks,
+                         range_mask=self.range_mask)
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(d_model=self.d_model, num_heads=self.num_heads, num_layers=self.num_layers,

@@ -63,7 +63,15 @@ from gymnasium.vector.utils import batch_space
 
 from hybrid_sched.batch_eval import serve_slots, slot_partial_objective
 from hybrid_sched.compiled import CompiledInstance
-from hybrid_sched.evaluator import balance_gap, evaluate, partial_objective, range_overrun, serve, tardiness
+from hybrid_sched.evaluator import (
+    HARD_TOLERANCE,
+    balance_gap,
+    evaluate,
+    partial_objective,
+    range_overrun,
+    serve,
+    tardiness,
+)
 from rl.collision import COLLISION_REWARD, CollisionTracker
 
 ENV_ID = "hybrid_sched/Dispatch-v0"
@@ -113,6 +121,12 @@ class EnvConfig:
         Collision-aware mode (:mod:`rl.collision`, graph and grid maps): the structured reward pays
         -500 per conflict the step's task adds to the naive timed paths, and ``info["congestion"]``
         holds the congestion features. Off by default.
+    feasibility_masks
+        Narrow the action mask (:func:`feasibility_masks`): no action that breaks a hard deadline
+        for sure, no task that takes the decider past its range while another is allowed. Off by
+        default (the MDP of the models trained before it).
+    range_mask
+        With ``feasibility_masks``: also the range layer (a heuristic: range limits are soft).
     """
 
     max_agvs: int = 8
@@ -124,6 +138,8 @@ class EnvConfig:
     features: str = "v1"
     hard_violation_cost: float = 0.0
     collisions: bool = False
+    feasibility_masks: bool = False
+    range_mask: bool = True
 
     def __post_init__(self) -> None:
         if self.features not in FEATURE_SETS:
@@ -331,13 +347,114 @@ def observe(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfi
 
 
 def action_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfig) -> np.ndarray:
-    """(B, max_tasks + 1) bool: pending real tasks, then retire (another active AGV left)."""
+    """(B, max_tasks + 1) bool: pending real tasks, then retire (another active AGV left);
+    with ``cfg.feasibility_masks`` narrowed by :func:`feasibility_masks`."""
     N = cfg.max_tasks
     task_real = np.arange(N)[None, :] < st["n"][:, None]
     pending = task_real & ~dyn["served"]
     agv_real = np.arange(cfg.max_agvs)[None, :] < st["m"][:, None]
     can_retire = (dyn["active"] & agv_real).sum(axis=1) > 1
-    return np.concatenate([pending, can_retire[:, None]], axis=1)
+    mask = np.concatenate([pending, can_retire[:, None]], axis=1)
+    return feasibility_masks(st, dyn, mask, cfg.range_mask) if cfg.feasibility_masks else mask
+
+
+def _late(completion: np.ndarray, due: np.ndarray) -> np.ndarray:
+    """A completion past its due time by more than the evaluator's tolerance (a broken hard deadline)."""
+    has = np.isfinite(due)
+    d = np.where(has, due, 0.0)
+    return has & (completion - d > HARD_TOLERANCE * np.maximum(1.0, d))
+
+
+def _completion(t_free, empty, speed, release, ps, loaded, ds):
+    """Completion of a task started from ``t_free`` after an ``empty`` leg (the recurrence of
+    :func:`hybrid_sched.batch_eval.serve_slots`, same operations; arrays broadcast)."""
+    arrive = t_free + empty / speed
+    start = np.where(arrive > release, arrive, release)
+    return start + ps + loaded / speed + ds
+
+
+def feasibility_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], mask: np.ndarray,
+                      range_layer: bool = True) -> np.ndarray:
+    """``mask`` without the actions that break a hard deadline for sure, then without the tasks that
+    would take the decider past its range; a layer that would leave a row no action (no task, for
+    the range layer) is dropped in that row, so every row keeps a valid action.
+
+    Hard deadlines (rows with ``deadlines: hard``), exact: the earliest completion of a task by an
+    AGV only grows as the AGV takes other tasks first (triangle inequality of shortest paths,
+    non-negative services), so with ``C_b(i)`` the completion of pending task ``i`` by active AGV
+    ``b`` straight from its current state,
+
+    - task ``j`` is masked when the decider would finish it late while another active AGV can
+      still finish it on time (every plan with this action breaks ``j``'s deadline);
+    - a pending hard-due task ``i`` is *critical* when no other active AGV can finish it on time
+      but the decider can; then retiring is masked, and so is every task ``j != i`` after which
+      the decider could no longer finish ``i`` on time.
+
+    Range limits (rows with a ``max_distance``; soft in the format, so a heuristic): task ``j`` is
+    masked when the decider's distance so far, plus its legs to ``j`` (plus the way back to its start
+    with ``return_to_start``, a lower bound on its final distance) exceeds its ``max_distance``,
+    as long as another task stays allowed (retiring alone is not enough: it would hand the rest on).
+    ``range_layer=False`` leaves it out.
+    """
+    B, L = mask.shape
+    N = L - 1
+    M = dyn["t_free"].shape[1]
+    out = mask.copy()
+    d = dyn["decider"].astype(np.int64)
+    pending = mask[:, :N]
+
+    def layer(rows: np.ndarray, forbid: np.ndarray, need_task: bool) -> None:
+        cand = out[rows] & ~forbid
+        keep = cand[:, :N].any(axis=1) if need_task else cand.any(axis=1)
+        out[rows[keep]] = cand[keep]
+
+    hard = np.flatnonzero((st["dl_hard"] > 0) & pending.any(axis=1))
+    if len(hard):
+        s = {k: st[k][hard] for k in ("dp", "speed", "release", "ps", "loaded", "ds", "due", "m")}
+        r = np.arange(len(hard))
+        loc, t_free, dd = dyn["loc"][hard], dyn["t_free"][hard], d[hard]
+        empty = s["dp"][r[:, None], loc]  # (R, M, N): every AGV's empty leg to every pickup
+        comp = _completion(t_free[:, :, None], empty, s["speed"][:, :, None], s["release"][:, None, :],
+                           s["ps"][:, None, :], s["loaded"][:, None, :], s["ds"][:, None, :])
+        others = dyn["active"][hard] & (np.arange(M)[None, :] < s["m"][:, None])
+        others[r, dd] = False
+        other_best = np.where(others[:, :, None], comp, np.inf).min(axis=1)
+        own = comp[r, dd]  # (R, N)
+        due = s["due"]
+        hd = pending[hard] & np.isfinite(due)
+        own_late = _late(own, due)
+        others_can = ~_late(other_best, due)
+        forbid = np.zeros((len(hard), L), dtype=bool)
+        forbid[:, :N] = hd & own_late & others_can
+        critical = hd & ~own_late & ~others_can
+        if critical.any():
+            forbid[:, N] = critical.any(axis=1)
+            rc = np.flatnonzero(critical.any(axis=1))
+            K = int(critical[rc].sum(axis=1).max())
+            ci = np.argsort(~critical[rc], axis=1, kind="stable")[:, :K]  # critical columns first
+            cvalid = np.take_along_axis(critical[rc], ci, axis=1)  # (R', K)
+            spd = s["speed"][rc, dd[rc]][:, None, None]
+            after = _completion(own[rc][:, :, None], s["dp"][rc[:, None, None], M + np.arange(N)[None, :, None],
+                                                              ci[:, None, :]],
+                                spd, np.take_along_axis(s["release"][rc], ci, axis=1)[:, None, :],
+                                np.take_along_axis(s["ps"][rc], ci, axis=1)[:, None, :],
+                                np.take_along_axis(s["loaded"][rc], ci, axis=1)[:, None, :],
+                                np.take_along_axis(s["ds"][rc], ci, axis=1)[:, None, :])  # (R', N, K)
+            lost = _late(after, np.take_along_axis(due[rc], ci, axis=1)[:, None, :]) & cvalid[:, None, :]
+            lost &= ci[:, None, :] != np.arange(N)[None, :, None]  # taking i itself does not lose i
+            forbid[rc, :N] |= lost.any(axis=2)
+        layer(hard, forbid, need_task=False)
+
+    ranged = np.flatnonzero(np.isfinite(st["maxd"][np.arange(B), d]) & pending.any(axis=1) & range_layer)
+    if len(ranged):
+        r, dd = ranged, d[ranged]
+        leg = st["dp"][r, dyn["loc"][r, dd]] + st["loaded"][r]  # (R, N)
+        back = np.where(st["rts"][r, None] > 0, st["dback"][r, M:, :][np.arange(len(r)), :, dd], 0.0)
+        over = dyn["travelled"][r, dd][:, None] + leg + back > st["maxd"][r, dd][:, None]
+        forbid = np.zeros((len(r), L), dtype=bool)
+        forbid[:, :N] = over
+        layer(ranged, forbid, need_task=True)
+    return out
 
 
 def next_decider(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfig) -> np.ndarray:

@@ -43,6 +43,9 @@ MULTI_START_ROW_COST = 1 / 8
 step's calls: measured 1/6 on 200 tasks x 20 AGVs, 1/16 on 12 x 4; benchmarks/rl-objective)."""
 SAMPLE_MARGIN = 1.25
 """A batch of k sampled rollouts starts only when k * SAMPLE_MARGIN times the estimated cost of one is left."""
+DEFAULT_SAMPLES = 65536
+"""Default most sampled rollouts: more than any budget of a few seconds runs on a small instance, so the budget
+decides (1024 ran out in 0.4 s of a 2 s budget on 8-12 tasks; benchmarks/rl-quality)."""
 
 
 class RlSolver:
@@ -54,7 +57,7 @@ class RlSolver:
         Path stem (or ``.safetensors`` / ``.json`` path) of the checkpoint.
     samples
         Sampled schedules after the greedy and multi-start ones (0: none); at most
-        this many, as many as the time left allows (``stats["samples_run"]``), in
+        this many (default :data:`DEFAULT_SAMPLES`), as many as the time left allows (``stats["samples_run"]``), in
         batches of at most :data:`SAMPLE_BATCH`; with a deterministic budget one
         batch of at most :data:`DETERMINISTIC_SAMPLES`.
     starts, augments
@@ -67,7 +70,7 @@ class RlSolver:
 
     name = "rl"
 
-    def __init__(self, checkpoint: str | Path | None = None, samples: int = 1024, starts: int = 20,
+    def __init__(self, checkpoint: str | Path | None = None, samples: int = DEFAULT_SAMPLES, starts: int = 20,
                  augments: int = 8, model_dir: str | Path | None = None) -> None:
         if samples < 0 or starts < 0 or augments < 1:
             raise ValueError(f"samples, starts: must be >= 0 and augments >= 1, got {samples}, {starts}, {augments}")

@@ -246,6 +246,15 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
         log.info("resuming %s at update %d (step %d)", out, start_update, global_step)
     elif ckpt.with_suffix(".json").exists():
         raise InputError(f"--out: {out} already holds a run; pass --resume to continue it", str(out))
+    elif args.init_from:  # fine-tuning: the weights of another run, a fresh optimizer and multipliers
+        from rl.checkpoint import resolve_model
+
+        tensors, _ = load_checkpoint(resolve_model(args.init_from))
+        try:
+            agent.load_state_dict(model_state(tensors))
+        except RuntimeError as exc:
+            raise InputError(f"config: init_from: the checkpoint does not fit the network ({exc})".splitlines()[0],
+                             args.init_from) from None
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(args), indent=1) + "\n", encoding="utf-8")
 
@@ -261,7 +270,7 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     envs = DispatchVectorEnv(pool, args.num_envs, config=args.env_config())
     val = validation_set(args) if args.eval_every > 0 else None
 
-    if not resume and args.bc_steps > 0:
+    if not resume and args.bc_steps > 0 and not args.init_from:
         bc = behaviour_clone(agent, optimizer, pool, args, np_rng)
         if val is not None:
             bc.update(validate(agent, args, val))
