@@ -25,7 +25,7 @@ SOLUTION_FORMAT = "hybrid-sched/solution@1"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True, defer_build=True)
 
 
 NonEmptyStr = Annotated[str, Field(min_length=1, max_length=256)]
@@ -269,7 +269,7 @@ class MetricsModel(_Strict):
 
 
 class SolutionModel(_Strict):
-    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True, defer_build=True)
     format: Literal["hybrid-sched/solution@1"]
     instance: NonEmptyStr
     solver: NonEmptyStr
