@@ -483,28 +483,71 @@ class _Single(_Loop):
         self.comp = np.maximum(self.tS[:, None] + self.ES, self.rS) + self.pld
         self.comp[~np.array(self.active, dtype=bool)] = np.inf
         self.cols = np.flatnonzero(~self.dyn["served"][0, :n])
+        # Task features (rows) over all tasks; row 0 (served: 0 for every pending task) holds 1 and the first
+        # layer's row 0 its bias. AGV features in float32, clipped when written, a last column of ones for
+        # the bias.
         self.F = np.zeros((f.TASK_DYNAMIC, n))
-        self.A = np.zeros((m, f.AGV_DYNAMIC))
+        self.F[0] = 1.0
+        self.w0t = w["task_dyn.0.weight"].copy()
+        self.w0t[0] = w["task_dyn.0.bias"]
+        self.A = np.zeros((m, f.AGV_DYNAMIC + 1), dtype=np.float32)
+        self.A[:, -1] = 1.0
+        self.w0a = np.vstack([w["agv_dyn.0.weight"], w["agv_dyn.0.bias"][None]])
         for a in range(m):
             self._agv(a)
         self.A[:, 1] = self.active
-        # Static projections of the encoded tokens.
-        hg, ha, ht, hr = h[0, 0], h[0, 2:2 + m], h[0, 2 + M:2 + M + n], h[0, 1]
-        t2 = w["task_dyn.2.weight"]
-        self.t_w = t2 @ W.kvk  # (d, 3d): dynamic task hidden -> glimpse key, value, pointer key
-        self.t_static = ht @ W.kvk + (w["task_dyn.2.bias"] @ W.kvk + W.kvk_b)  # (n, 3d)
-        a_out = np.concatenate([w["glimpse_kv.weight"], W.ctx_dec], axis=1)  # (d, 3d)
-        self.a_w = w["agv_dyn.2.weight"] @ a_out
-        a_b = np.concatenate([w["glimpse_kv.bias"], np.zeros(d, dtype=np.float32)])
-        self.a_static = ha @ a_out + (w["agv_dyn.2.bias"] @ a_out + a_b)  # (m, 3d): glimpse key, value; context
-        self.g_w = w["glob_dyn.weight"] @ W.ctx_glob  # (4, d)
-        self.q_static = hg @ W.ctx_glob + w["glob_dyn.bias"] @ W.ctx_glob + w["context.bias"]
-        self.kv_ret = (hr @ w["glimpse_kv.weight"] + w["glimpse_kv.bias"])[None]  # (1, 2d)
-        self.key_ret = hr @ w["key.weight"] + w["key.bias"]
+        self.flag = 0
+        self.tmp_m = np.zeros(m)
+        # The head, folded. Task token j is h_j = hs_j + t2(t_hid_j) + bt2 with t_hid_j = relu(t0(task_j) + bt0):
+        # every map after it is linear, so with y_j = [hs_j, 1, t_hid_j] each of its glimpse key, value and
+        # pointer key is y_j @ (a (2d + 1, d) matrix); the same for the AGVs (y_a = [ha_a, 1, a_hid_a]), whose
+        # context map gives the decider's part of the query. The per-step products are then small: scores
+        # (heads x tokens) = (matrix @ block-diagonal query)^T y^T, values through (attention @ y) @ matrix.
+        hg, ha, hs, hr = h[0, 0], h[0, 2:2 + m], h[0, 2 + M:2 + M + n], h[0, 1]
+        wk, wv = w["glimpse_kv.weight"][:, :d], w["glimpse_kv.weight"][:, d:]
+        bk, bv = w["glimpse_kv.bias"][:d], w["glimpse_kv.bias"][d:]
+        wkey, bkey = w["key.weight"], w["key.bias"]
+        t2, bt2 = w["task_dyn.2.weight"], w["task_dyn.2.bias"]
+        a2, ba2 = w["agv_dyn.2.weight"], w["agv_dyn.2.bias"]
+
+        def fold_t(out, b_out):  # rows for y = [hs, 1, t_hid] of (hs + t2(t_hid) + bt2) @ out + b_out
+            return np.vstack([out, (bt2 @ out + b_out)[None], t2 @ out]).astype(np.float32)
+
+        def fold_a(out, b_out):  # rows for y = [h, 1 (AGV), 1 (retire), a_hid]: AGVs, and retire (no MLP)
+            return np.vstack([out, (ba2 @ out + b_out)[None], b_out[None], a2 @ out]).astype(np.float32)
+
+        self.hs1 = np.hstack([hs, np.ones((n, 1), dtype=np.float32)])  # (n, d + 1)
+        # The tokens' y in one matrix with the two blocks of columns apart: rows 0..m-1 the AGVs, m retire
+        # (columns sp..: [h, 1, 0, a_hid] and [h_retire, 0, 1, 0]), then the pending tasks (columns ..sp:
+        # [hs, 1, t_hid]); zeros elsewhere, so one product serves both blocks.
+        sp = 2 * d + 1
+        self.split = sp
+        # The decider's row also holds the global dynamic features (4 more columns: no key, value or pointer).
+        self.Y = np.zeros((m + 1 + n, sp + 2 * d + 2 + f.GLOBAL_DYNAMIC), dtype=np.float32)
+        self.glob_col = sp + 2 * d + 2
+        self.Y[:m, sp:sp + d], self.Y[:m, sp + d] = ha, 1.0
+        self.Y[m, sp:sp + d], self.Y[m, sp + d + 1] = hr, 1.0
+        zero_d = np.zeros(d, dtype=np.float32)
+        no_glob = np.zeros((f.GLOBAL_DYNAMIC, d), dtype=np.float32)
+        self.key_stack = np.vstack([fold_t(wk, bk), fold_a(wk, bk), no_glob])  # (K, d), K = 4d + 7
+        # Glimpse value, head by head, then the glimpse's output map (over sqrt(d)): (H K, d).
+        val = np.vstack([fold_t(wv, bv), fold_a(wv, bv), no_glob])
+        go_w = w["glimpse_out.weight"] / W.scale_d
+        self.val_out = np.concatenate([val[:, i * W.hd:(i + 1) * W.hd] @ go_w[i * W.hd:(i + 1) * W.hd]
+                                       for i in range(W.H)]).astype(np.float32)
+        ret_key = fold_a(wkey, bkey)
+        ret_key[d] = 0.0  # an AGV's row has no pointer (only retire's)
+        self.ptr = np.vstack([fold_t(wkey, bkey), ret_key, no_glob])  # (K, d)
+        self.att_buf = np.zeros((W.H, m + 1 + n), dtype=np.float32)
+        # The glimpse's query q0 and q0 / sqrt(d) + the glimpse output's bias, from the decider's row at once.
+        ctx = np.vstack([fold_a(W.ctx_dec, zero_d), w["glob_dyn.weight"] @ W.ctx_glob])  # (2d + 6, d)
+        q_static = hg @ W.ctx_glob + w["glob_dyn.bias"] @ W.ctx_glob + w["context.bias"]
+        go_b = w["glimpse_out.bias"] / W.scale_d
+        self.ctx = np.hstack([ctx, ctx / W.scale_d]).astype(np.float32)
+        self.q_static = np.concatenate([q_static, q_static / W.scale_d + go_b]).astype(np.float32)
         self.head_q = W.head_mask / W.scale_hd
         self.head_idx = np.repeat(np.arange(W.H), W.hd)
         self.ar_d = np.arange(d)
-        self.go_w, self.go_b = w["glimpse_out.weight"] / W.scale_d, w["glimpse_out.bias"] / W.scale_d
         self.routes = [[[] for _ in range(M)]]
 
     def _agv(self, a: int) -> None:
@@ -514,12 +557,14 @@ class _Single(_Loop):
         back = float(self.dback[loc, a]) / self.spd[a]
         x, y = self.loc_xy[loc].tolist()
         left = (maxd - tr) / self.Sms if math.isfinite(maxd) else 0.0
-        self.A[a, 3:] = (x, y, self.ntask[a] / self.ntask_den, left, back * self.rts / S, tr / self.Sms * 0.1,
-                         (tf + back * self.rts) / S * 0.1)
+        c = f.CLIP
+        self.A[a, 3:-1] = [min(max(v, -c), c) for v in (x, y, self.ntask[a] / self.ntask_den, left,
+                                                       back * self.rts / S, tr / self.Sms * 0.1,
+                                                       (tf + back * self.rts) / S * 0.1)]
 
     def _logits(self) -> tuple[np.ndarray, float]:
         """The pending tasks' logits (in ``self.cols`` order) and the retire logit."""
-        W, w, d = self.W, self.W.w, self.W.d
+        W = self.W
         dec = self.decider
         t_now = self.t_free[dec]
         tnS = t_now * self.invS
@@ -543,32 +588,41 @@ class _Single(_Loop):
         F[6] = self.ES[dec]
         np.subtract(other, tnS, out=F[7])  # inf (no other active AGV) clips to CLIP, as the reference's
         np.subtract(other, own, out=F[8])
-        X = F[:, self.cols]
-        np.clip(X, -f.CLIP, f.CLIP, out=X)
-        task = X.T.astype(np.float32)
-        A = self.A
-        A[:, 0] = 0.0
+        cols, d, m = self.cols, W.d, self.m
+        C = len(cols)
+        X = F[:, cols]
+        np.minimum(X, f.CLIP, out=X)
+        np.maximum(X, -f.CLIP, out=X)
+        sp, Y = self.split, self.Y
+        Yv = Y[:m + 1 + C]
+        yt = Yv[m + 1:]
+        np.take(self.hs1, cols, axis=0, out=yt[:, :d + 1], mode="clip")
+        np.maximum(X.T.astype(np.float32) @ self.w0t, 0.0, out=yt[:, d + 1:sp])
+        A, tmp = self.A, self.tmp_m
+        A[self.flag, 0] = 0.0
         A[dec, 0] = 1.0
-        A[:, 2] = self.tS - tnS
-        agv = np.clip(A, -f.CLIP, f.CLIP).astype(np.float32)
-        finish = max(self.t_free)
-        glob = np.array([t_now / self.S * 0.1, self.n_served / self.n, self.n_active / self.m,
-                         (finish - t_now) / self.S], dtype=np.float32).clip(-f.CLIP, f.CLIP)
-        zero = np.float32(0.0)
-        t_hid = np.maximum(task @ w["task_dyn.0.weight"] + w["task_dyn.0.bias"], zero)
-        kvk = self.t_static[self.cols] + t_hid @ self.t_w  # (C, 3d)
-        a_hid = np.maximum(agv @ w["agv_dyn.0.weight"] + w["agv_dyn.0.bias"], zero)
-        akv = self.a_static + a_hid @ self.a_w  # (m, 3d)
-        q0 = akv[dec, 2 * d:] + self.q_static + glob @ self.g_w
-        kv = np.concatenate([kvk[:, :2 * d], akv[:, :2 * d], self.kv_ret])
-        att = kv[:, :d] @ (q0[:, None] * self.head_q)  # (T, H)
-        att -= att.max(axis=0)
+        np.subtract(self.tS, tnS, out=tmp)
+        np.minimum(tmp, f.CLIP, out=tmp)
+        np.maximum(tmp, -f.CLIP, out=tmp)
+        A[:, 2] = tmp
+        np.maximum(A @ self.w0a, 0.0, out=Y[:m, sp + d + 2:sp + 2 * d + 2])
+        c, S, gc = f.CLIP, self.S, self.glob_col
+        Y[self.flag, gc:] = 0.0
+        Y[dec, gc:] = [min(max(v, -c), c) for v in (t_now / S * 0.1, self.n_served / self.n, self.n_active / m,
+                                                    (max(self.t_free) - t_now) / S)]
+        self.flag = dec
+        q = Y[dec, sp:] @ self.ctx + self.q_static
+        q0 = q[:d]
+        kq = self.key_stack @ (q0[:, None] * self.head_q)  # (K, H): keys times the block-diagonal query
+        att = self.att_buf[:, :m + 1 + C]
+        np.matmul(kq.T, Yv.T, out=att)  # (H, T)
+        att -= att.max(axis=1, keepdims=True)
         np.exp(att, out=att)
-        att /= att.sum(axis=0)
-        g = (att.T @ kv[:, d:])[self.head_idx, self.ar_d]
-        qs = q0 / W.scale_d + (g @ self.go_w + self.go_b)
-        lt = W.clip * np.tanh(kvk[:, 2 * d:] @ qs)
-        ret = W.clip * np.tanh(np.float32(self.key_ret @ qs))
+        att /= att.sum(axis=1, keepdims=True)
+        qs = (att @ Yv).ravel() @ self.val_out + q[d:]  # the pointer's query over sqrt(d)
+        score = Yv[m:] @ (self.ptr @ qs)  # retire, then the pending tasks
+        lt = W.clip * np.tanh(score[1:])
+        ret = float(W.clip) * math.tanh(float(score[0]))
         return lt, float(ret)
 
     def _reference(self, mask: np.ndarray) -> np.ndarray:
