@@ -48,6 +48,20 @@ DEFAULT_SAMPLES = 65536
 decides (1024 ran out in 0.4 s of a 2 s budget on 8-12 tasks; benchmarks/rl-quality)."""
 
 
+class _Tempered:
+    """A numpy actor whose logits are divided by ``temperature`` (for sampling; argmax and the ranking of the
+    multi-start first decisions are unchanged)."""
+
+    def __init__(self, agent, temperature: float) -> None:
+        self._agent, self._t = agent, float(temperature)
+
+    def logits(self, obs, mask):
+        return self._agent.logits(obs, mask) / self._t
+
+    def __getattr__(self, name):
+        return getattr(self._agent, name)
+
+
 class RlSolver:
     """Greedy plus best-of-``samples`` decoding of a trained policy.
 
@@ -66,14 +80,19 @@ class RlSolver:
     model_dir
         A ``hybrid-sched train`` run folder (its ``model.*``) or a checkpoint
         stem, instead of ``checkpoint`` (``solve --model DIR``).
+    temperature
+        Softmax temperature of the sampled rollouts (1: the policy's own distribution; above 1 flatter).
     """
 
     name = "rl"
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = DEFAULT_SAMPLES, starts: int = 20,
-                 augments: int = 8, model_dir: str | Path | None = None) -> None:
+                 augments: int = 8, model_dir: str | Path | None = None, temperature: float = 1.0) -> None:
         if samples < 0 or starts < 0 or augments < 1:
             raise ValueError(f"samples, starts: must be >= 0 and augments >= 1, got {samples}, {starts}, {augments}")
+        if not temperature > 0:
+            raise ValueError(f"temperature: must be > 0, got {temperature}")
+        self.temperature = float(temperature)
         if model_dir is not None:
             from rl.checkpoint import resolve_model
 
@@ -156,7 +175,8 @@ class RlSolver:
             if k < 1:
                 break
             t_batch = time.monotonic()
-            sampled = decode(agent, [ci], cfg, greedy=False, samples=k, seed=seed + batch, deadline=deadline)[0]
+            sampler = agent if self.temperature == 1.0 else _Tempered(agent, self.temperature)
+            sampled = decode(sampler, [ci], cfg, greedy=False, samples=k, seed=seed + batch, deadline=deadline)[0]
             per_rollout = max((time.monotonic() - t_batch) / k, 1e-6)
             run, batch = run + k, batch + 1
             finished += sampled.finished
@@ -164,6 +184,7 @@ class RlSolver:
                                                                                          best.objective):
                 best = sampled
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
+                 "temperature": self.temperature,
                  "samples_run": run, "sample_batches": batch, "multi_start_rollouts": multi,
                  "starts": starts, "augments": augments, "rollouts_finished": finished,
                  "stop_reason": "complete" if run == self.samples or budget.deterministic and run else "time_limit"}
