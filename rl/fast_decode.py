@@ -87,24 +87,82 @@ def gumbel(logits: np.ndarray, mask: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 class _Weights:
-    """The head's weights, with the parts that never change per instance precomputed."""
+    """The head's weights folded once per actor (see :class:`_Single` for the layout of the tokens' rows).
+
+    Task token ``j`` is ``hs_j + t2(t_hid_j) + bt2`` with ``t_hid_j = relu(t0(task_j) + bt0)``; every map after
+    it is linear, so with ``y_j = [hs_j, 1, t_hid_j]`` its glimpse key, value and pointer key are each
+    ``y_j @ (a (2d + 1, d) matrix)``. The same for the AGVs with ``y_a = [h_a, 1, 0, a_hid_a]`` (retire:
+    ``[h_retire, 0, 1, 0]``, no MLP), whose context map gives the decider's part of the query; four more
+    columns carry the global dynamic features in the decider's row (no key, value or pointer). One token
+    matrix then holds both blocks of columns, so the glimpse scores are one product with the block-diagonal
+    query, its values ``(attention @ y) @ (value and output maps, head by head)``.
+    """
 
     def __init__(self, agent) -> None:
         w, d, H = agent.w, agent.cfg.d_model, agent.cfg.num_heads
-        self.d, self.H, self.hd = d, H, d // H
+        hd = d // H
+        self.d, self.H, self.hd = d, H, hd
         self.w = w
-        self.ctx_dec, self.ctx_glob = agent._ctx_dec, agent._ctx_glob
-        # Task tokens: glimpse key, value and pointer key in one product.
-        self.kvk = np.ascontiguousarray(np.concatenate([w["glimpse_kv.weight"], w["key.weight"]], axis=1))
-        self.kvk_b = np.concatenate([w["glimpse_kv.bias"], w["key.bias"]])
-        hm = np.zeros((d, H), dtype=np.float32)
-        for i in range(H):
-            hm[i * self.hd:(i + 1) * self.hd, i] = 1.0
-        self.head_mask = hm  # (d, H): which head each query coordinate belongs to
-        self.head_mask_t = np.ascontiguousarray(hm.T)
-        self.scale_hd = np.float32(math.sqrt(self.hd))
+        self.scale_hd = np.float32(math.sqrt(hd))
         self.scale_d = np.float32(math.sqrt(d))
         self.clip = np.float32(agent.cfg.tanh_clip)
+        ctx_dec, ctx_glob = agent._ctx_dec, agent._ctx_glob
+        self.ctx_glob = ctx_glob
+        wk, wv = w["glimpse_kv.weight"][:, :d], w["glimpse_kv.weight"][:, d:]
+        bk, bv = w["glimpse_kv.bias"][:d], w["glimpse_kv.bias"][d:]
+        wkey, bkey = w["key.weight"], w["key.bias"]
+        t2, bt2 = w["task_dyn.2.weight"], w["task_dyn.2.bias"]
+        a2, ba2 = w["agv_dyn.2.weight"], w["agv_dyn.2.bias"]
+
+        def fold_t(out, b_out):  # rows for y = [hs, 1, t_hid] of (hs + t2(t_hid) + bt2) @ out + b_out
+            return np.vstack([out, (bt2 @ out + b_out)[None], t2 @ out])
+
+        def fold_a(out, b_out):  # rows for y = [h, 1 (AGV), 1 (retire), a_hid]
+            return np.vstack([out, (ba2 @ out + b_out)[None], b_out[None], a2 @ out])
+
+        self.split = sp = 2 * d + 1  # task columns ..sp, AGV / retire columns sp..glob_col, then the global ones
+        self.glob_col = sp + 2 * d + 2
+        self.width = self.glob_col + f.GLOBAL_DYNAMIC
+        no_glob = np.zeros((f.GLOBAL_DYNAMIC, d), dtype=np.float32)
+        f32 = np.float32
+        self.key_stack = np.vstack([fold_t(wk, bk), fold_a(wk, bk), no_glob]).astype(f32)  # (K, d)
+        val = np.vstack([fold_t(wv, bv), fold_a(wv, bv), no_glob])
+        go_w = w["glimpse_out.weight"] / self.scale_d
+        self.val_out = np.concatenate([val[:, i * hd:(i + 1) * hd] @ go_w[i * hd:(i + 1) * hd]
+                                       for i in range(H)]).astype(f32)  # (H K, d)
+        ret_key = fold_a(wkey, bkey)
+        ret_key[d] = 0.0  # an AGV's row has no pointer (only retire's)
+        self.ptr = np.vstack([fold_t(wkey, bkey), ret_key, no_glob]).astype(f32)  # (K, d)
+        # The glimpse's query q0 and q0 / sqrt(d) + the glimpse output's bias, from the decider's row at once.
+        ctx = np.vstack([fold_a(ctx_dec, np.zeros(d, dtype=f32)), w["glob_dyn.weight"] @ ctx_glob])
+        self.ctx = np.hstack([ctx, ctx / self.scale_d]).astype(f32)  # (2d + 6, 2d)
+        self.go_b = w["glimpse_out.bias"] / self.scale_d
+        hm = np.zeros((d, H), dtype=f32)
+        for i in range(H):
+            hm[i * hd:(i + 1) * hd, i] = 1.0
+        self.head_q = hm / self.scale_hd  # (d, H): which head each query coordinate belongs to, scaled
+        # First layers with the bias in a row: the tasks' feature 0 (served: 0 for a pending task) holds 1;
+        # the AGVs' features get a column of ones.
+        self.w0t = w["task_dyn.0.weight"].copy()
+        self.w0t[0] = w["task_dyn.0.bias"]
+        self.w0a = np.vstack([w["agv_dyn.0.weight"], w["agv_dyn.0.bias"][None]])
+
+    def q_static(self, h_glob: np.ndarray) -> np.ndarray:
+        """The static part of ``[q0, q0 / sqrt(d) + glimpse output bias]`` from the encoded global token(s)."""
+        w = self.w
+        q = h_glob @ self.ctx_glob + w["glob_dyn.bias"] @ self.ctx_glob + w["context.bias"]
+        return np.concatenate([q, q / self.scale_d + self.go_b], axis=-1).astype(np.float32)
+
+    def tokens(self, h: np.ndarray, M: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The static parts of the token rows of encoded rows ``h`` (B, 2 + M + N, d): ``Y`` (B, M + 1 + n, K)
+        with the AGVs' and retire's rows filled, and the tasks' ``[hs, 1]`` (B, n, d + 1)."""
+        d, sp = self.d, self.split
+        B = h.shape[0]
+        Y = np.zeros((B, M + 1 + n, self.width), dtype=np.float32)
+        Y[:, :M, sp:sp + d], Y[:, :M, sp + d] = h[:, 2:2 + M], 1.0
+        Y[:, M, sp:sp + d], Y[:, M, sp + d + 1] = h[:, 1], 1.0
+        hs1 = np.concatenate([h[:, 2 + M:2 + M + n], np.ones((B, n, 1), dtype=np.float32)], axis=2)
+        return Y, hs1
 
 
 def rollouts(agent, instances: Sequence[CompiledInstance], cfg: EnvConfig, inst_idx: np.ndarray,
@@ -150,7 +208,6 @@ class _Loop:
         st, dyn, M, N, W = self.env.st, self.env.dyn, self.M, self.N, self.W
         B = self.B
         rows = np.arange(B)
-        w = W.w
         s: dict[str, np.ndarray] = {}
         s["ids"] = rows.copy()
         S = st["scale"].astype(float)
@@ -189,12 +246,10 @@ class _Loop:
         self.s = s
         self._agv_moved(rows[:, None].repeat(M, 1).ravel(), np.tile(np.arange(M), B))
         # Encoded tokens and their static projections.
-        s["h_glob"] = h[:, 0]
-        s["h_agv"] = h[:, 2:2 + M]
-        s["h_task"] = h[:, 2 + M:]
-        ret = h[:, 1]
-        s["kv_ret"] = (ret @ w["glimpse_kv.weight"] + w["glimpse_kv.bias"])[:, None]  # (B, 1, 2d)
-        s["key_ret"] = ret @ w["key.weight"] + w["key.bias"]  # (B, d)
+        s["Y"], s["hs1"] = W.tokens(h, M, N)
+        s["q_static"] = W.q_static(h[:, 0])
+        s["ret_ptr"] = s["Y"][:, M] @ W.ptr  # retire's pointer key
+        self.tcols: np.ndarray | None = None
         s["greedy"] = self.is_greedy.copy()
         self.routes: list[list[list[int]]] = [[[] for _ in range(M)] for _ in range(B)]
 
@@ -233,14 +288,16 @@ class _Loop:
         t_now = s["t_free"][ar, d]
         tn = t_now[:, None]
         Sc = s["Sc"]
-        own = s["comp"][ar[:, None], d[:, None], cols]  # (L, C)
+        own = s["comp"][ar, d]  # (L, N)
         ca = s["comp_act"]
         ca[ar, d] = np.inf
-        other = ca[:, :, cols].min(axis=1)
-        ca[ar, d] = s["comp"][ar, d]
+        other = ca.min(axis=1)[:, cols]
+        ca[ar, d] = own
+        own = own[:, cols]
         fin = np.isfinite(other)
         has_due = s["has_due"][:, cols]
         T = np.zeros((f.TASK_DYNAMIC, L, len(cols)))
+        T[0] = 1.0  # served: 0 for a pending task; here 1, the first layer's bias (_Weights.w0t)
         T[1] = (s["release"][:, cols] - tn) / Sc
         T[2] = np.where(has_due, (s["due0"][:, cols] - tn) / Sc, 0.0)
         T[3] = (own - tn) / Sc
@@ -265,38 +322,42 @@ class _Loop:
         return glob, agv, task
 
     def _head(self, cols: np.ndarray, pending: np.ndarray, can_retire: np.ndarray) -> np.ndarray:
-        """Masked logits (L, N + 1) of the live rows (the actor's head, static parts precomputed)."""
+        """Masked logits (L, N + 1) of the live rows (the actor's head, folded as in :class:`_Weights`)."""
         s, W = self.s, self.W
-        w, d = W.w, W.d
+        d, sp, M = W.d, W.split, self.M
         L = len(s["ids"])
         ar = np.arange(L)
+        dec = s["decider"]
         glob, agv, task = self._features(cols)
-        zero = np.float32(0.0)
-        h_glob = s["h_glob"] + (glob @ w["glob_dyn.weight"] + w["glob_dyn.bias"])
-        a_hid = np.maximum(agv @ w["agv_dyn.0.weight"] + w["agv_dyn.0.bias"], zero)
-        h_agv = s["h_agv"] + (a_hid @ w["agv_dyn.2.weight"] + w["agv_dyn.2.bias"])
-        t_hid = np.maximum(task @ w["task_dyn.0.weight"] + w["task_dyn.0.bias"], zero)
-        h_task = s["h_task"][:, cols] + (t_hid @ w["task_dyn.2.weight"] + w["task_dyn.2.bias"])
-        h_dec = h_agv[ar, s["decider"]]
-        q0 = h_dec @ W.ctx_dec + h_glob @ W.ctx_glob + w["context.bias"]  # (L, d)
-        kvk = h_task @ W.kvk + W.kvk_b  # (L, C, 3d): glimpse key, value, pointer key
-        kv = np.concatenate([kvk[..., :2 * d], h_agv @ w["glimpse_kv.weight"] + w["glimpse_kv.bias"],
-                             s["kv_ret"]], axis=1)  # (L, C + M + 1, 2d)
-        qb = q0[:, :, None] * W.head_mask  # (L, d, H): block-diagonal query
-        score = (kv[..., :d] @ qb) / W.scale_hd  # (L, T, H)
-        seen = np.concatenate([pending, s["agv_real"], np.ones((L, 1), dtype=bool)], axis=1)
+        C = len(cols)
+        Y = s["Y"]  # the task rows' static parts are those of ``cols`` (_decide)
+        Yv = Y[:, :M + 1 + C]
+        yt = Yv[:, M + 1:]
+        np.maximum((task.reshape(L * C, -1) @ W.w0t).reshape(L, C, d), 0.0, out=yt[:, :, d + 1:sp])
+        w = W.w
+        a_pre = agv.reshape(L * M, -1) @ w["agv_dyn.0.weight"] + w["agv_dyn.0.bias"]
+        np.maximum(a_pre.reshape(L, M, d), 0.0, out=Y[:, :M, sp + d + 2:W.glob_col])
+        Y[:, :M, W.glob_col:] = 0.0
+        Y[ar, dec, W.glob_col:] = glob
+        q = Y[ar, dec, sp:] @ W.ctx + s["q_static"]  # (L, 2d)
+        kq = (W.key_stack @ (q[:, :d, None] * W.head_q)).transpose(0, 2, 1)  # (L, H, K)
+        att = np.empty((L, W.H, M + 1 + C), dtype=np.float32)  # AGVs, retire, tasks; each block its columns
+        np.matmul(kq[:, :, sp:], Y[:, :M + 1, sp:].transpose(0, 2, 1), out=att[:, :, :M + 1])
+        np.matmul(kq[:, :, :sp], yt[:, :, :sp].transpose(0, 2, 1), out=att[:, :, M + 1:])
+        seen = np.concatenate([s["agv_real"], np.ones((L, 1), dtype=bool), pending], axis=1)
         if not seen.all():
-            score = np.where(seen[:, :, None], score, np.float32(-np.inf))
-        score -= score.max(axis=1, keepdims=True)
-        np.exp(score, out=score)
-        score /= score.sum(axis=1, keepdims=True)
-        g = ((score.transpose(0, 2, 1) @ kv[..., d:]) * W.head_mask_t).sum(axis=1)  # (L, d)
-        qv = q0 + (g @ w["glimpse_out.weight"] + w["glimpse_out.bias"])
-        ptr = (kvk[..., 2 * d:] @ qv[:, :, None])[:, :, 0] / W.scale_d  # (L, C)
-        ret = (s["key_ret"] * qv).sum(axis=1) / W.scale_d
+            np.copyto(att, np.float32(-np.inf), where=~seen[:, None, :])
+        att -= att.max(axis=2, keepdims=True)
+        np.exp(att, out=att)
+        att /= att.sum(axis=2, keepdims=True)
+        gy = np.empty((L, W.H, W.width), dtype=np.float32)
+        np.matmul(att[:, :, M + 1:], yt[:, :, :sp], out=gy[:, :, :sp])
+        np.matmul(att[:, :, :M + 1], Y[:, :M + 1, sp:], out=gy[:, :, sp:])
+        qs = gy.reshape(L, -1) @ W.val_out + q[:, d:]  # (L, d): the pointer's query over sqrt(d)
+        kp = qs @ W.ptr[:sp].T  # (L, 2d + 1)
         out = np.full((L, self.N + 1), NEG, dtype=np.float32)
-        out[:, cols] = np.where(pending, W.clip * np.tanh(ptr), NEG)
-        out[:, self.N] = np.where(can_retire, W.clip * np.tanh(ret), NEG)
+        out[:, cols] = np.where(pending, W.clip * np.tanh((yt[:, :, :sp] @ kp[:, :, None])[:, :, 0]), NEG)
+        out[:, self.N] = np.where(can_retire, W.clip * np.tanh((s["ret_ptr"] * qs).sum(axis=1)), NEG)
         return out
 
     def _reference(self, sel: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -354,7 +415,14 @@ class _Loop:
         s = self.s
         served = s["served"]
         pending_all = ~served & (np.arange(self.N)[None, :] < s["n"][:, None])
-        cols = np.flatnonzero(pending_all.any(axis=0))
+        need = np.flatnonzero(pending_all.any(axis=0))
+        cols = self.tcols
+        if cols is None or len(cols) > len(need) * 5 // 4 + 8:
+            # The task columns kept in the token rows: a superset of the pending ones (served ones masked),
+            # renewed when a fifth of them is served, so their static parts are copied seldom.
+            cols = self.tcols = need
+            d, M = self.W.d, self.M
+            s["Y"][:, M + 1:M + 1 + len(cols), :d + 1] = s["hs1"][:, cols]
         pending = pending_all[:, cols]
         can_retire = s["n_active"] > 1
         logits = self._head(cols, pending, can_retire)
@@ -439,7 +507,6 @@ class _Single(_Loop):
 
     def _setup(self, h: np.ndarray) -> None:
         st, dyn, W, M = self.env.st, self.env.dyn, self.W, self.M
-        w, d = W.w, W.d
         m, n = int(st["m"][0]), int(st["n"][0])
         self.m, self.n = m, n
         S = float(st["scale"][0])
@@ -483,71 +550,25 @@ class _Single(_Loop):
         self.comp = np.maximum(self.tS[:, None] + self.ES, self.rS) + self.pld
         self.comp[~np.array(self.active, dtype=bool)] = np.inf
         self.cols = np.flatnonzero(~self.dyn["served"][0, :n])
-        # Task features (rows) over all tasks; row 0 (served: 0 for every pending task) holds 1 and the first
-        # layer's row 0 its bias. AGV features in float32, clipped when written, a last column of ones for
-        # the bias.
+        # Task features (rows) over all tasks, row 0 (served: 0 for every pending task) holding 1 for the first
+        # layer's bias; AGV features in float32, clipped when written, a last column of ones.
         self.F = np.zeros((f.TASK_DYNAMIC, n))
         self.F[0] = 1.0
-        self.w0t = w["task_dyn.0.weight"].copy()
-        self.w0t[0] = w["task_dyn.0.bias"]
         self.A = np.zeros((m, f.AGV_DYNAMIC + 1), dtype=np.float32)
         self.A[:, -1] = 1.0
-        self.w0a = np.vstack([w["agv_dyn.0.weight"], w["agv_dyn.0.bias"][None]])
         for a in range(m):
             self._agv(a)
         self.A[:, 1] = self.active
         self.flag = 0
         self.tmp_m = np.zeros(m)
-        # The head, folded. Task token j is h_j = hs_j + t2(t_hid_j) + bt2 with t_hid_j = relu(t0(task_j) + bt0):
-        # every map after it is linear, so with y_j = [hs_j, 1, t_hid_j] each of its glimpse key, value and
-        # pointer key is y_j @ (a (2d + 1, d) matrix); the same for the AGVs (y_a = [ha_a, 1, a_hid_a]), whose
-        # context map gives the decider's part of the query. The per-step products are then small: scores
-        # (heads x tokens) = (matrix @ block-diagonal query)^T y^T, values through (attention @ y) @ matrix.
-        hg, ha, hs, hr = h[0, 0], h[0, 2:2 + m], h[0, 2 + M:2 + M + n], h[0, 1]
-        wk, wv = w["glimpse_kv.weight"][:, :d], w["glimpse_kv.weight"][:, d:]
-        bk, bv = w["glimpse_kv.bias"][:d], w["glimpse_kv.bias"][d:]
-        wkey, bkey = w["key.weight"], w["key.bias"]
-        t2, bt2 = w["task_dyn.2.weight"], w["task_dyn.2.bias"]
-        a2, ba2 = w["agv_dyn.2.weight"], w["agv_dyn.2.bias"]
-
-        def fold_t(out, b_out):  # rows for y = [hs, 1, t_hid] of (hs + t2(t_hid) + bt2) @ out + b_out
-            return np.vstack([out, (bt2 @ out + b_out)[None], t2 @ out]).astype(np.float32)
-
-        def fold_a(out, b_out):  # rows for y = [h, 1 (AGV), 1 (retire), a_hid]: AGVs, and retire (no MLP)
-            return np.vstack([out, (ba2 @ out + b_out)[None], b_out[None], a2 @ out]).astype(np.float32)
-
-        self.hs1 = np.hstack([hs, np.ones((n, 1), dtype=np.float32)])  # (n, d + 1)
-        # The tokens' y in one matrix with the two blocks of columns apart: rows 0..m-1 the AGVs, m retire
-        # (columns sp..: [h, 1, 0, a_hid] and [h_retire, 0, 1, 0]), then the pending tasks (columns ..sp:
-        # [hs, 1, t_hid]); zeros elsewhere, so one product serves both blocks.
-        sp = 2 * d + 1
-        self.split = sp
-        # The decider's row also holds the global dynamic features (4 more columns: no key, value or pointer).
-        self.Y = np.zeros((m + 1 + n, sp + 2 * d + 2 + f.GLOBAL_DYNAMIC), dtype=np.float32)
-        self.glob_col = sp + 2 * d + 2
-        self.Y[:m, sp:sp + d], self.Y[:m, sp + d] = ha, 1.0
-        self.Y[m, sp:sp + d], self.Y[m, sp + d + 1] = hr, 1.0
-        zero_d = np.zeros(d, dtype=np.float32)
-        no_glob = np.zeros((f.GLOBAL_DYNAMIC, d), dtype=np.float32)
-        self.key_stack = np.vstack([fold_t(wk, bk), fold_a(wk, bk), no_glob])  # (K, d), K = 4d + 7
-        # Glimpse value, head by head, then the glimpse's output map (over sqrt(d)): (H K, d).
-        val = np.vstack([fold_t(wv, bv), fold_a(wv, bv), no_glob])
-        go_w = w["glimpse_out.weight"] / W.scale_d
-        self.val_out = np.concatenate([val[:, i * W.hd:(i + 1) * W.hd] @ go_w[i * W.hd:(i + 1) * W.hd]
-                                       for i in range(W.H)]).astype(np.float32)
-        ret_key = fold_a(wkey, bkey)
-        ret_key[d] = 0.0  # an AGV's row has no pointer (only retire's)
-        self.ptr = np.vstack([fold_t(wkey, bkey), ret_key, no_glob])  # (K, d)
+        # The head, folded (_Weights): the token rows' static parts.
+        Y, hs1 = W.tokens(h, M, n)
+        self.Y = np.concatenate([Y[0, :m], Y[0, M:]])  # the real AGVs' rows only, then retire, then the tasks
+        self.hs1 = hs1[0]
+        self.q_static = W.q_static(h[0, 0])
         self.att_buf = np.zeros((W.H, m + 1 + n), dtype=np.float32)
-        # The glimpse's query q0 and q0 / sqrt(d) + the glimpse output's bias, from the decider's row at once.
-        ctx = np.vstack([fold_a(W.ctx_dec, zero_d), w["glob_dyn.weight"] @ W.ctx_glob])  # (2d + 6, d)
-        q_static = hg @ W.ctx_glob + w["glob_dyn.bias"] @ W.ctx_glob + w["context.bias"]
-        go_b = w["glimpse_out.bias"] / W.scale_d
-        self.ctx = np.hstack([ctx, ctx / W.scale_d]).astype(np.float32)
-        self.q_static = np.concatenate([q_static, q_static / W.scale_d + go_b]).astype(np.float32)
-        self.head_q = W.head_mask / W.scale_hd
-        self.head_idx = np.repeat(np.arange(W.H), W.hd)
-        self.ar_d = np.arange(d)
+        self.gy = np.zeros((W.H, W.width), dtype=np.float32)
+        self.ret_ptr = self.Y[m] @ W.ptr  # retire's pointer key
         self.routes = [[[] for _ in range(M)]]
 
     def _agv(self, a: int) -> None:
@@ -593,11 +614,11 @@ class _Single(_Loop):
         X = F[:, cols]
         np.minimum(X, f.CLIP, out=X)
         np.maximum(X, -f.CLIP, out=X)
-        sp, Y = self.split, self.Y
+        sp, Y = W.split, self.Y
         Yv = Y[:m + 1 + C]
         yt = Yv[m + 1:]
         np.take(self.hs1, cols, axis=0, out=yt[:, :d + 1], mode="clip")
-        np.maximum(X.T.astype(np.float32) @ self.w0t, 0.0, out=yt[:, d + 1:sp])
+        np.maximum(X.T.astype(np.float32) @ W.w0t, 0.0, out=yt[:, d + 1:sp])
         A, tmp = self.A, self.tmp_m
         A[self.flag, 0] = 0.0
         A[dec, 0] = 1.0
@@ -605,24 +626,27 @@ class _Single(_Loop):
         np.minimum(tmp, f.CLIP, out=tmp)
         np.maximum(tmp, -f.CLIP, out=tmp)
         A[:, 2] = tmp
-        np.maximum(A @ self.w0a, 0.0, out=Y[:m, sp + d + 2:sp + 2 * d + 2])
-        c, S, gc = f.CLIP, self.S, self.glob_col
+        np.maximum(A @ W.w0a, 0.0, out=Y[:m, sp + d + 2:sp + 2 * d + 2])
+        c, S, gc = f.CLIP, self.S, W.glob_col
         Y[self.flag, gc:] = 0.0
         Y[dec, gc:] = [min(max(v, -c), c) for v in (t_now / S * 0.1, self.n_served / self.n, self.n_active / m,
                                                     (max(self.t_free) - t_now) / S)]
         self.flag = dec
-        q = Y[dec, sp:] @ self.ctx + self.q_static
+        q = Y[dec, sp:] @ W.ctx + self.q_static
         q0 = q[:d]
-        kq = self.key_stack @ (q0[:, None] * self.head_q)  # (K, H): keys times the block-diagonal query
-        att = self.att_buf[:, :m + 1 + C]
-        np.matmul(kq.T, Yv.T, out=att)  # (H, T)
+        kq = W.key_stack @ (q0[:, None] * W.head_q)  # (K, H): keys times the block-diagonal query
+        att = self.att_buf[:, :m + 1 + C]  # (H, T): AGVs, retire, tasks; each block with its own columns
+        np.matmul(kq[sp:].T, Yv[:m + 1, sp:].T, out=att[:, :m + 1])
+        np.matmul(kq[:sp].T, yt[:, :sp].T, out=att[:, m + 1:])
         att -= att.max(axis=1, keepdims=True)
         np.exp(att, out=att)
         att /= att.sum(axis=1, keepdims=True)
-        qs = (att @ Yv).ravel() @ self.val_out + q[d:]  # the pointer's query over sqrt(d)
-        score = Yv[m:] @ (self.ptr @ qs)  # retire, then the pending tasks
-        lt = W.clip * np.tanh(score[1:])
-        ret = float(W.clip) * math.tanh(float(score[0]))
+        gy = self.gy
+        np.matmul(att[:, m + 1:], yt[:, :sp], out=gy[:, :sp])
+        np.matmul(att[:, :m + 1], Yv[:m + 1, sp:], out=gy[:, sp:])
+        qs = gy.ravel() @ W.val_out + q[d:]  # the pointer's query over sqrt(d)
+        lt = W.clip * np.tanh(yt[:, :sp] @ (W.ptr[:sp] @ qs))
+        ret = float(W.clip) * math.tanh(float(self.ret_ptr @ qs))
         return lt, float(ret)
 
     def _reference(self, mask: np.ndarray) -> np.ndarray:
