@@ -164,11 +164,23 @@ class NumpyObjectiveAgent:
                 return c["h"]
             new = np.flatnonzero(~same)
             h = c["h"].copy()
-            h[new] = self._encode({k: obs[k][new] for k in keys})
+            h[new] = self._encode_unique({k: obs[k][new] for k in keys})
         else:
-            h = self._encode(obs)
+            h = self._encode_unique(obs)
         self._cache = {**{k: np.array(obs[k]) for k in keys}, "h": h}
         return h
+
+    def _encode_unique(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """:meth:`_encode` of each distinct row once (multi-start rows share their augmentation's tokens)."""
+        keys = f.STATIC_KEYS + ("agv_mask", "task_mask")
+        B = obs["agv_s"].shape[0]
+        if B == 1:
+            return self._encode(obs)
+        flat = np.concatenate([np.asarray(obs[k], dtype=np.float32).reshape(B, -1) for k in keys], axis=1)
+        _, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
+        if len(first) == B:
+            return self._encode(obs)
+        return self._encode({k: obs[k][first] for k in keys})[inverse.reshape(-1)]
 
     # -- the per-step head -------------------------------------------------------------
     def head(self, h: np.ndarray, obs: dict[str, np.ndarray], mask: np.ndarray) -> np.ndarray:
