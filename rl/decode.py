@@ -10,6 +10,11 @@ with ``np.random.default_rng(seed)``) or the torch :class:`rl.policy.Agent`
 (training and evaluation code; torch is imported only on that path, and its
 sampling keeps its ``torch.Generator`` so earlier recorded figures
 reproduce). Greedy decoding takes the same actions with either.
+
+For the numpy objective-aware actor the rollouts run in :mod:`rl.fast_decode`
+(the same batch, the same actions and draws, without stepping the environment;
+:func:`rl.fast_decode.applies` says when); ``decode(..., fast=False)`` keeps
+the environment loop, the reference it is tested against.
 """
 
 from __future__ import annotations
