@@ -81,6 +81,21 @@ def forced(logits: np.ndarray, mask: np.ndarray, start: np.ndarray) -> np.ndarra
     return order[np.arange(len(order)), np.maximum(rank, 0)]
 
 
+SCORE_EPS = 1e-3
+"""How far a fast pointer score may lie from the actor's (observed: ~1e-5) for :func:`on_plateau`."""
+
+
+def on_plateau(logits: np.ndarray, raw: np.ndarray, best: float, clip: np.float32) -> bool:
+    """Whether the near-best ``logits`` (``clip * tanh(raw)``, float32) stay the same numbers for every score
+    within :data:`SCORE_EPS` of ``raw``. Near saturation float32 ``tanh`` is a step function, so tasks tie
+    exactly at the top; when no near-best score lies near a step, the actor's own logits of those actions are
+    the same numbers and the others stay below them, so the first of the tied actions is its argmax too."""
+    near = logits >= best - MARGIN
+    r, v = raw[near], logits[near]
+    eps = np.float32(SCORE_EPS)
+    return bool(np.array_equal(clip * np.tanh(r - eps), v) and np.array_equal(clip * np.tanh(r + eps), v))
+
+
 def gumbel(logits: np.ndarray, mask: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Gumbel-perturbed logits of ``rl.decode``'s sampling (masked actions ``NEG``)."""
     return np.where(mask, logits - np.log(-np.log(u)), NEG)
@@ -355,10 +370,14 @@ class _Loop:
         np.matmul(att[:, :, :M + 1], Y[:, :M + 1, sp:], out=gy[:, :, sp:])
         qs = gy.reshape(L, -1) @ W.val_out + q[:, d:]  # (L, d): the pointer's query over sqrt(d)
         kp = qs @ W.ptr[:sp].T  # (L, 2d + 1)
-        out = np.full((L, self.N + 1), NEG, dtype=np.float32)
-        out[:, cols] = np.where(pending, W.clip * np.tanh((yt[:, :, :sp] @ kp[:, :, None])[:, :, 0]), NEG)
-        out[:, self.N] = np.where(can_retire, W.clip * np.tanh((s["ret_ptr"] * qs).sum(axis=1)), NEG)
-        return out
+        raw = np.zeros((L, self.N + 1), dtype=np.float32)  # the scores before tanh (for on_plateau)
+        raw[:, cols] = (yt[:, :, :sp] @ kp[:, :, None])[:, :, 0]
+        raw[:, self.N] = (s["ret_ptr"] * qs).sum(axis=1)
+        self.raw = raw
+        mask = np.zeros((L, self.N + 1), dtype=bool)
+        mask[:, cols] = pending
+        mask[:, self.N] = can_retire
+        return np.where(mask, W.clip * np.tanh(raw), NEG)
 
     def _reference(self, sel: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The actor's own logits for live rows ``sel`` (features of ``rl.features.dynamic_features``)."""
@@ -446,6 +465,10 @@ class _Loop:
                                                    float(np.abs(ref[mask] - logits[mask]).max()))
             rval = ref if u is None else np.where(greedy[:, None], ref, gumbel(ref, mask, u))
             self.stats["raw_differing"] += int((rval.argmax(axis=-1) != act).sum())
+        if len(close):  # greedy rows whose near-best actions tie on a tanh plateau need no guard
+            plateau = [r for r in close.tolist() if greedy[r] and on_plateau(logits[r], self.raw[r],
+                                                                              float(logits[r].max()), self.W.clip)]
+            close = np.setdiff1d(close, plateau)
         if len(close):
             self.stats["guarded"] += len(close)
             if mask is None:
@@ -583,7 +606,7 @@ class _Single(_Loop):
                                                        back * self.rts / S, tr / self.Sms * 0.1,
                                                        (tf + back * self.rts) / S * 0.1)]
 
-    def _logits(self) -> tuple[np.ndarray, float]:
+    def _logits(self) -> tuple[np.ndarray, float]:  # also keeps the scores before tanh (self.raw, self.raw_ret)
         """The pending tasks' logits (in ``self.cols`` order) and the retire logit."""
         W = self.W
         dec = self.decider
@@ -645,9 +668,16 @@ class _Single(_Loop):
         np.matmul(att[:, m + 1:], yt[:, :sp], out=gy[:, :sp])
         np.matmul(att[:, :m + 1], Yv[:m + 1, sp:], out=gy[:, sp:])
         qs = gy.ravel() @ W.val_out + q[d:]  # the pointer's query over sqrt(d)
-        lt = W.clip * np.tanh(yt[:, :sp] @ (W.ptr[:sp] @ qs))
-        ret = float(W.clip) * math.tanh(float(self.ret_ptr @ qs))
-        return lt, float(ret)
+        self.raw = yt[:, :sp] @ (W.ptr[:sp] @ qs)
+        self.raw_ret = np.float32(self.ret_ptr @ qs)
+        return W.clip * np.tanh(self.raw), float(W.clip * np.tanh(self.raw_ret))
+
+    def _exact_tie(self, lt: np.ndarray, ret: float, best: float) -> bool:
+        """:func:`on_plateau` over the near-best tasks and, when it may retire, retire."""
+        raw = self.raw
+        if self.n_active > 1 and ret >= best - MARGIN:
+            lt, raw = np.append(lt, np.float32(ret)), np.append(raw, self.raw_ret)
+        return on_plateau(lt, raw, best, self.W.clip)
 
     def _reference(self, mask: np.ndarray) -> np.ndarray:
         dyn = self.dyn
@@ -699,7 +729,7 @@ class _Single(_Loop):
                 self.stats["max_abs_logit_diff"] = max(self.stats["max_abs_logit_diff"],
                                                        float(np.abs(ref[mask[0]] - mine[mask[0]]).max()))
                 self.stats["raw_differing"] += int(int(ref.argmax()) != act)
-            if best - second < MARGIN:
+            if best - second < MARGIN and not self._exact_tie(lt, ret, best):
                 self.stats["guarded"] += 1
                 act = int(self._reference(self._mask())[0].argmax())
 

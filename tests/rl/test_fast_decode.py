@@ -121,3 +121,18 @@ def test_past_deadline_finishes_nothing(shipped, pool):
     assert decode(agent, pool[:2], cfg, deadline=0.0, samples=2) == decode(agent, pool[:2], cfg, deadline=0.0,
                                                                            samples=2, fast=False)
     assert decode(agent, pool[:1], cfg, deadline=0.0)[0].routes is None
+
+
+def test_on_plateau_only_where_no_score_is_near_a_step():
+    """Saturated ties far from tanh's last steps are exact; a score near a step or an unsaturated near-tie is not."""
+    clip = np.float32(10.0)
+    raw = np.array([12.0, 11.0, -3.0], dtype=np.float32)
+    lt = clip * np.tanh(raw)
+    assert lt[0] == lt[1]
+    assert fast_decode.on_plateau(lt, raw, float(lt.max()), clip)
+    near_step = np.array([12.0, 10.0 + fast_decode.SCORE_EPS / 2], dtype=np.float32)
+    lt = clip * np.tanh(near_step)
+    assert not fast_decode.on_plateau(lt, near_step, float(lt.max()), clip)
+    close = np.array([1.0, 1.0 + 1e-6], dtype=np.float32)
+    lt = clip * np.tanh(close)
+    assert not fast_decode.on_plateau(lt, close, float(lt.max()), clip)
