@@ -2,7 +2,7 @@
 
 ``python -m rl.bench_infer instances/large/large-wh100x100-t200a20-s300.json --repeats 4``
 prints one JSON line per instance with the wall (and process CPU) time of
-each greedy rollout (policy forward passes plus environment steps, one
+each greedy rollout (after one untimed one) (policy forward passes plus environment steps, one
 decision per task), through :class:`rl.np_policy.NumpyAgent` and through the
 torch :class:`rl.policy.Agent` (one torch thread) in the same process, the
 schedule's objective and whether both paths built the same routes; then one
@@ -56,9 +56,12 @@ def _instances(paths: list[str]):
 
 def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0, starts: int = 0, augments: int = 1,
                  paths: tuple[bool, ...] = (True,)) -> list[dict]:
-    """Timings of ``decode`` per path (``fast`` True / False), the paths' repeats in turn."""
+    """Timings of ``decode`` per path (``fast`` True / False), the paths' repeats in turn, after one untimed
+    decode (the compiled instance computes its distance rows on first use)."""
     from rl.decode import decode
 
+    decode(agent, [ci], cfg, greedy=not samples, samples=samples, seed=0, starts=min(starts, ci.num_tasks),
+           augments=augments, fast=paths[0])
     wall = {p: [] for p in paths}
     cpu = {p: [] for p in paths}
     res = {}
