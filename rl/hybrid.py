@@ -38,8 +38,12 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    :data:`ROUTING_MIN_S` seconds left, conflicts ``off``): :class:`solvers.routing.RoutingSolver` (one node
    per task, cheapest insertion, guided local search re-scored by the evaluator) on at least
    :data:`ROUTING_SHARE` of the time left, more when its insertion needs it, never more than
-   :data:`ROUTING_MAX_SHARE`; its plan is a candidate start of the search. ``hybrid-norouting`` is the
-   ablation.
+   :data:`ROUTING_MAX_SHARE`; its plan is a candidate start of the search. Up to
+   ``ls_first_max_tasks`` (100) tasks the order is the other way round: local search first (the ``ls`` solver's
+   start and stream, :data:`LS_FIRST_SHARE` of the time), guided local search from its plan
+   (:data:`ROUTING_AFTER_LS_SHARE` of what is left), local search again. ``hybrid-norouting``,
+   ``hybrid-lsfirst`` (that order at every size) and ``hybrid-insertfirst`` (insertion first at every size) are
+   the ablations.
 4. **Search** (:class:`solvers.portfolio.SearchPortfolio`, which needs no
    policy): switch ``ls``, a local-search portfolio from the best distinct
    starts, the rule plan always among them with the ``ls`` solver's random
@@ -115,6 +119,14 @@ loaded 2-core machine: 0.04 s at 12 tasks, 0.12 s at 50, 1.0 s at 200, over 15 s
 GREEDY_SLACK = 3.0
 """The greedy rollout may take up to this many times its (load-scaled) estimate, past the stage's share."""
 QP_SHARE = 0.1
+LS_FIRST_SHARE = 0.4
+"""Routing after local search (instances of at most ``ls_first_max_tasks`` tasks): share of the time left that local
+search takes before the routing stage. Tuning t50 at 10 s, two runs (benchmarks/hybrid-lsfirst): 0.4 with
+ROUTING_AFTER_LS_SHARE 0.5 against the insertion-first hybrid 10 wins, 1 tie, 5 losses, against ls 12 / 1 / 3
+(0.25, 0.55, or 0.3 for the routing share: one run each, no better); on tuning t200 it lost to insertion first at
+10 s (1 / 3, 1.74x) and at 60 s (1 / 3, 1.28x): there the insertion's start is what local search cannot reach."""
+ROUTING_AFTER_LS_SHARE = 0.5
+"""``routing_after_ls``: share of the time left after that first local search that guided local search takes."""
 ROUTING_MIN_TASKS = 30
 """The routing stage (``use_routing``) runs on instances of at least this many tasks (below, local search and
 CP-SAT's whole-instance solve have the time to themselves)."""
@@ -191,6 +203,7 @@ class HybridSolver:
     use_policy = False  # test t50 at 10 s: hybrid with it lost to hybrid without on 6 of 12, won 1 (p = 0.047)
     use_qp = False  # no gain in the ablation (docs/results.md); the variant hybrid-qp has it
     use_routing = True  # tuning t50/t200 at 10 s: better than without on 9 of 12 (benchmarks/hybrid-routing)
+    ls_first_max_tasks = 100  # up to this many tasks: local search, routing from its plan, local search again
     use_ls = True
     use_mip = True
 
@@ -335,18 +348,29 @@ class HybridSolver:
                        "changed_tasks": int(np.sum(qp.allocation != pref.argmax(axis=1)))}
         return qp_routes
 
-    def _routing(self, ci, budget: Budget, seed: int, stats: dict):
-        """OR-Tools routing (one node per task, cheapest insertion, guided local search) on a share of the time."""
-        from solvers.routing import INSERTION_SHARE, TIME_MARGIN_S, insertion_seconds
+    def _routing(self, ci, budget: Budget, seed: int, stats: dict, start=None, share: float = ROUTING_SHARE):
+        """OR-Tools routing (one node per task, guided local search) on ``share`` of the time left: from its
+        cheapest insertion, or with ``start`` (a plan) from that plan."""
+        from solvers.routing import INSERTION_SHARE, RULE_START, TIME_MARGIN_S, RoutingSolver, insertion_seconds
 
         left = budget.remaining()
+        if start is not None:
+            give = share * left
+            if give < TIME_MARGIN_S + ROUTING_SLACK_S:
+                stats["routing"] = {"skipped": f"{give:.1f} s is too little for the model and a search"}
+                return None
+            sub = Budget(time_limit_s=give, deadline=time.monotonic() + give, workers=budget.workers,
+                         deterministic=budget.deterministic)
+            sol = RoutingSolver(first_solution=RULE_START, hint_routes=start).solve(ci, sub, seed=seed)
+            stats["routing"] = {"status": sol.status, "objective": sol.objective, "start": "incumbent",
+                                "seconds": round(sol.runtime_s, 3), "stop_reason": sol.stats.get("stop_reason"),
+                                "plan_from": sol.stats.get("plan_from")}
+            return None if sol.routes is None else [list(r) for r in sol.routes]
         need = insertion_seconds(ci.num_tasks, ci.num_agvs) / INSERTION_SHARE + TIME_MARGIN_S + ROUTING_SLACK_S
         give = max(ROUTING_SHARE * left, need)
         if give > ROUTING_MAX_SHARE * left:
             stats["routing"] = {"skipped": f"the insertion needs about {need:.1f} s of {left:.1f} s left"}
             return None
-        from solvers.routing import RoutingSolver
-
         sub = Budget(time_limit_s=give, deadline=time.monotonic() + give, workers=budget.workers,
                      deterministic=budget.deterministic)
         sol = RoutingSolver(insertion_only=True).solve(ci, sub, seed=seed)
@@ -430,8 +454,22 @@ class HybridSolver:
             best.offer(ci, qp_routes, "qp")
             candidates.append(qp_routes)
             mark("qp")
-        if self.use_routing and n >= ROUTING_MIN_TASKS and budget.remaining() >= ROUTING_MIN_S \
-                and ci.instance.constraints.conflicts == "off":
+        routing_ok = self.use_routing and n >= ROUTING_MIN_TASKS and budget.remaining() >= ROUTING_MIN_S \
+            and ci.instance.constraints.conflicts == "off"
+        if routing_ok and n <= self.ls_first_max_tasks and (self.use_ls or self.use_mip):
+            # local search first (the ls solver's start and stream), then guided local search from its plan,
+            # then local search again from the best
+            left = budget.remaining()
+            first = Budget(time_limit_s=budget.time_limit_s, deadline=time.monotonic() + LS_FIRST_SHARE * left,
+                           workers=budget.workers, deterministic=budget.deterministic, iterations=budget.iterations)
+            search.run(ci, first, seed, best, stats, mark, [rule_routes] + candidates, pref=pref)
+            routing_routes = self._routing(ci, budget, seed, stats, start=best.routes,
+                                           share=ROUTING_AFTER_LS_SHARE)
+            if routing_routes is not None:
+                best.offer(ci, routing_routes, "routing")
+                mark("routing")
+            return search.run(ci, budget, seed + 1, best, stats, mark, [best.routes], pref=pref)
+        if routing_ok:
             routing_routes = self._routing(ci, budget, seed, stats)
             if routing_routes is not None:
                 best.offer(ci, routing_routes, "routing")
@@ -441,6 +479,21 @@ class HybridSolver:
             return ("", None)
         # the rule plan first: the portfolio keeps it as one arm (the ls solver's start)
         return search.run(ci, budget, seed, best, stats, mark, [rule_routes] + candidates, pref=pref)
+
+
+class HybridLsFirstSolver(HybridSolver):
+    """Variant: local search first, then OR-Tools' guided local search from its plan, then local search again, at
+    every size (``hybrid`` does this up to ``ls_first_max_tasks`` tasks, above it the insertion comes first)."""
+
+    name = "hybrid-lsfirst"
+    ls_first_max_tasks = 10**9
+
+
+class HybridInsertionFirstSolver(HybridSolver):
+    """Ablation: the routing stage from OR-Tools' cheapest insertion before local search at every size."""
+
+    name = "hybrid-insertfirst"
+    ls_first_max_tasks = -1
 
 
 class HybridQpSolver(HybridSolver):

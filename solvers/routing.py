@@ -115,8 +115,12 @@ class RoutingSolver:
     def __init__(self, metaheuristic: str = "GUIDED_LOCAL_SEARCH",
                  first_solution: str = "LOCAL_CHEAPEST_COST_INSERTION", stall_solutions: int = 2000,
                  tie_break: float = TIE_BREAK, gls_lambda: float = 0.1, lns_time_limit_s: float = 0.1,
-                 disable_scheduling: bool = True, full_propagation: bool = False, insertion_only: bool = False):
+                 disable_scheduling: bool = True, full_propagation: bool = False, insertion_only: bool = False,
+                 hint_routes=None):
         self.metaheuristic = metaheuristic
+        # with first_solution "RULE": the plan the search starts from instead of the rule plan (the hybrid's
+        # incumbent); offered to the incumbent too, so the plan returned is never worse than it
+        self.hint_routes = None if hint_routes is None else tuple(tuple(int(j) for j in r) for r in hint_routes)
         self.insertion_only = bool(insertion_only)  # hybrid's stage: no plan rather than the rule plan's search
         self.first_solution = first_solution
         self.stall_solutions = int(stall_solutions)
@@ -137,6 +141,12 @@ class RoutingSolver:
         best = Incumbent()
         rule_routes = dispatch_shortest_first(ci)
         best.offer(ci, rule_routes, "rule")
+        start_routes = rule_routes
+        if self.hint_routes is not None:
+            if len(self.hint_routes) != ci.num_agvs:
+                raise ValueError(f"hint_routes: expected {ci.num_agvs} routes, got {len(self.hint_routes)}")
+            best.offer(ci, self.hint_routes, "hint")
+            start_routes = self.hint_routes
         model = build_model(ci, tie_break=self.tie_break)
         routing = model.routing
         stats: dict = {"time_res": TIME_RES, "cost_res": COST_RES, "metaheuristic": self.metaheuristic,
@@ -190,7 +200,7 @@ class RoutingSolver:
             params.time_limit.FromMilliseconds(max(1, int((budget.remaining() - TIME_MARGIN_S) * 1000)))
             routing.CloseModelWithParameters(params)
             if hinted:
-                hint = routing.ReadAssignmentFromRoutes(model.routes_as_indices(rule_routes), True)
+                hint = routing.ReadAssignmentFromRoutes(model.routes_as_indices(start_routes), True)
                 stats["hinted"] = hint is not None
         left = budget.remaining() - TIME_MARGIN_S
         if left > 0.01:

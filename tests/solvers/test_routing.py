@@ -111,3 +111,19 @@ def test_routing_stats_record_the_native_status():
     assert sol.stats["routing_status"].startswith("ROUTING_")
     rule = RuleSolver().solve(ci, Budget(time_limit_s=1.0))
     assert sol.objective <= rule.objective + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_routing_from_a_hint_is_never_worse_than_the_hint(seed):
+    """``hint_routes`` (the hybrid's incumbent) starts the search and is offered to the result: never worse."""
+    from hybrid_sched.evaluator import evaluate, plan_key
+
+    rng = random.Random(100 + seed)
+    ci = compile_instance(parse_instance(tiny_instance(rng, 6, 2)))
+    tasks = list(range(ci.num_tasks))
+    rng.shuffle(tasks)
+    hint = (tuple(tasks[:3]), tuple(tasks[3:]))
+    sol = RoutingSolver(first_solution="RULE", hint_routes=hint).solve(ci, _work_capped(), seed=0)
+    assert plan_key(evaluate(ci, sol.routes)) <= plan_key(evaluate(ci, hint))
+    with pytest.raises(ValueError, match="hint_routes"):
+        RoutingSolver(first_solution="RULE", hint_routes=[hint[0]]).solve(ci, _work_capped(), seed=0)
