@@ -102,6 +102,7 @@ def test_env_loop_for_what_the_fast_path_does_not_implement(shipped, pool, monke
     v1_agent, v1_cfg = load_policy(V1_CHECKPOINT)
     assert not fast_decode.applies(v1_agent, v1_cfg)
     assert not fast_decode.applies(agent, dataclasses.replace(cfg, features="v1"))
+    assert not fast_decode.applies(agent, dataclasses.replace(cfg, feasibility_masks=True))
     Extended = dataclasses.make_dataclass("Extended", [("feasibility_mask", bool, False)], bases=(EnvConfig,),
                                           frozen=True)
     base = {fl.name: getattr(cfg, fl.name) for fl in dataclasses.fields(EnvConfig)}
