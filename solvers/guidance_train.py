@@ -30,17 +30,10 @@ import numpy as np
 
 from hybrid_sched.compiled import CompiledInstance
 from solvers.base import Budget
-from solvers.guidance import FEATURE_NAMES, Arm, Context, fit_ridge, level_arms, make_selector
-from solvers.incumbent import Incumbent, as_plan
-from solvers.lns import MAX_FREE_TASKS, STRATEGIES, search
-from solvers.portfolio import (
-    LNS_BURST_SHARE,
-    LS_LNS_RATIO,
-    MAX_SUBSOLVE_S,
-    MIN_SUBSOLVE_S,
-    RESERVE_S,
-    SearchPortfolio,
-)
+from solvers.guidance import FEATURE_NAMES, Arm, Context, fit_ridge, level_arms
+from solvers.incumbent import Incumbent
+from solvers.lns import STRATEGIES
+from solvers.portfolio import SearchPortfolio
 
 logger = logging.getLogger(__name__)
 
@@ -67,58 +60,12 @@ class Uniform:
 
 
 class GuidedPortfolio(SearchPortfolio):
-    """:class:`solvers.portfolio.SearchPortfolio` whose LNS stage is :func:`solvers.lns.search` with a selector.
-
-    The local-search turns between bursts are the portfolio's (from the
-    incumbent and the elite in turn); when the LNS has no new neighbourhood
-    left, one last turn from the incumbent takes the time left (the
-    portfolio's own loop stopped there, leaving it unused). ``selector`` is a name of
-    :data:`solvers.guidance.SELECTORS` or a callable ``(ci) -> Selector``;
-    ``log`` is passed to :func:`solvers.lns.search`.
-    """
+    """:class:`solvers.portfolio.SearchPortfolio` with a named LNS ``selector`` and a per-move ``log`` (both
+    passed to :func:`solvers.lns.search`; ``selector`` a name of :data:`solvers.guidance.SELECTORS` or a
+    callable ``(ci) -> Selector``)."""
 
     def __init__(self, selector="round-robin", log=None, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.selector, self.log = selector, log
-
-    def lns(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, pref, rng, improve,
-            mark) -> tuple[str, float | None]:
-        turns = [0]
-        lns_burst = max(2 * MIN_SUBSOLVE_S, LNS_BURST_SHARE * budget.time_limit_s)
-
-        def ls_turn(final: bool) -> None:
-            left = budget.remaining() - RESERVE_S
-            if left <= 0:
-                return
-            elite = self._elite
-            turns[0] += 1
-            from_elite = elite is not None and turns[0] % 2 == 0 and not final
-            before = best.routes
-            share = 1.0 if final else min(1.0, LS_LNS_RATIO * lns_burst / left)
-            out = self.ls(ci, improve, elite if from_elite else best.routes, budget, rng, best, stats, share)
-            if out is not None:
-                out = as_plan(out)
-                if best.routes != before:  # a new incumbent: the old one becomes the elite
-                    self._elite = before if from_elite else elite
-                elif from_elite:
-                    self._elite = out
-            mark("ls")
-
-        selector = self.selector
-        if callable(selector):
-            selector = selector(ci)
-        elif isinstance(selector, str):
-            selector = make_selector(selector, self.strategies, ci.num_agvs, self.neighbourhood, self.free_tasks,
-                                     MAX_FREE_TASKS)
-        reason = search(ci, budget, seed, best, stats, rng, selector=selector, pref=pref, strategies=self.strategies,
-                        agvs=self.neighbourhood, free=self.free_tasks,
-                        slice_s=max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, 0.1 * budget.time_limit_s)),
-                        burst_s=lns_burst, ls_turn=ls_turn if improve is not None else None, mark=mark,
-                        reserve_s=RESERVE_S, min_subsolve_s=MIN_SUBSOLVE_S, log=self.log)
-        if reason:
-            stats["stop_reason"] = reason
-        mark("lns")
-        return ("", None)
+        super().__init__(selector=selector, log=log, **kwargs)
 
 
 def run_search(ci: CompiledInstance, time_limit_s: float, seed: int, selector="round-robin", log=None,

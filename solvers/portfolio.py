@@ -70,7 +70,8 @@ from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate, plan_key
 from solvers.base import Budget
 from solvers.incumbent import Incumbent, Routes, as_plan
-from solvers.lns import MAX_FREE_TASKS, STRATEGIES, cpsat_solve, lns_move, pick_neighbourhood
+from solvers.lns import MAX_FREE_TASKS, STRATEGIES, cpsat_solve
+from solvers.lns import search as lns_search
 from solvers.local_search import improve
 
 logger = logging.getLogger(__name__)
@@ -196,10 +197,14 @@ class SearchPortfolio:
     lns_min_limit_s
         Under this time limit no LNS turns (with local search on, above :data:`FULL_MAX_TASKS` tasks;
         the ``hybrid`` solver passes :data:`LNS_MIN_LIMIT_S`).
+    selector, log
+        The LNS move selector (a name of :data:`solvers.guidance.SELECTORS` or a callable ``(ci) -> Selector``;
+        default the round robin) and the per-move log, both passed to :func:`solvers.lns.search`.
     """
 
     def __init__(self, ls: bool = True, mip: bool = True, neighbourhood: int = 2, free_tasks: int = 8,
-                 strategies: tuple[str, ...] = STRATEGIES, lns_min_limit_s: float = 0.0) -> None:
+                 strategies: tuple[str, ...] = STRATEGIES, lns_min_limit_s: float = 0.0,
+                 selector="round-robin", log=None) -> None:
         if neighbourhood < 1:
             raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
         if not 1 <= free_tasks <= MAX_FREE_TASKS:
@@ -210,6 +215,7 @@ class SearchPortfolio:
         self.use_ls, self.use_mip = bool(ls), bool(mip)
         self.lns_min_limit_s = float(lns_min_limit_s)
         self.neighbourhood, self.free_tasks, self.strategies = int(neighbourhood), int(free_tasks), strategies
+        self.selector, self.log = selector, log
         self._importer: threading.Thread | None = None
         self._elite: Routes | None = None
 
@@ -451,65 +457,39 @@ class SearchPortfolio:
 
     def lns(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, pref, rng, improve,
             mark) -> tuple[str, float | None]:
-        """LNS moves in bursts, local-search turns between them, until the budget ends."""
-        m = ci.num_agvs
-        size, free = min(self.neighbourhood, m), self.free_tasks
-        tried: set = set()
-        fails = skips = turn = tries = ls_turns = 0
+        """LNS moves in bursts (:func:`solvers.lns.search`, round robin), local-search turns between them, until
+        the budget ends; when no new neighbourhood is left, local search takes all the time left."""
         slice_s = max(MIN_SUBSOLVE_S, min(MAX_SUBSOLVE_S, 0.1 * budget.time_limit_s))
         # local search and CP-SAT take turns: a burst of LNS moves, then a local-search slice
         # LS_LNS_RATIO times as long (measured: local search gains more per second on 50-1000 tasks)
         lns_burst = max(2 * MIN_SUBSOLVE_S, LNS_BURST_SHARE * budget.time_limit_s)
-        burst_start = time.monotonic()
-        while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
-            if improve is not None and time.monotonic() - burst_start >= lns_burst:
-                left = budget.remaining() - RESERVE_S
-                elite = self._elite
-                ls_turns += 1
-                from_elite = elite is not None and ls_turns % 2 == 0
-                before = best.routes
-                out = self.ls(ci, improve, elite if from_elite else best.routes, budget, rng, best, stats,
-                              min(1.0, LS_LNS_RATIO * lns_burst / left))
-                if out is not None:
-                    out = as_plan(out)
-                    if best.routes != before:  # a new incumbent: the old one becomes the elite
-                        self._elite = before if from_elite else elite
-                    elif from_elite:
-                        self._elite = out
-                mark("ls")
-                burst_start = time.monotonic()
-                continue
-            if budget.iterations is not None and tries >= budget.iterations:
-                stats["stop_reason"] = "iterations"
-                break
-            if skips > 8 * len(self.strategies):
-                if size >= m and free >= MAX_FREE_TASKS:
-                    stats["stop_reason"] = "exhausted"
-                    break
-                size, free, skips = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
-            strategy = self.strategies[turn % len(self.strategies)]
-            turn += 1
-            agvs, keep = pick_neighbourhood(strategy, ci, best, pref, size, free, rng)
-            key = (tuple(agvs), tuple(keep[a] for a in agvs), tuple(best.routes[a] for a in agvs))
-            if key in tried or not any(len(best.routes[a]) > keep[a] for a in agvs):
-                skips += 1
-                continue
-            tried.add(key)
-            skips = 0
-            tries += 1
-            gain = lns_move(ci, agvs, keep, best, min(slice_s, budget.remaining() - RESERVE_S), budget,
-                            seed + turn, strategy)
-            rec = stats["lns"][strategy]
-            rec["tries"] += 1
-            if gain > 0:
-                rec["accepted"] += 1
-                rec["gain"] += gain
-                fails = 0
-                mark(f"lns:{strategy}")
-            else:
-                fails += 1
-                if fails >= 2 * len(self.strategies):
-                    size, free, fails = min(m, size + 1), min(MAX_FREE_TASKS, free + 2), 0
-        stats["lns_final"] = {"agvs": size, "free_tasks": free, "tries": tries}
+        turns = [0]
+
+        def ls_turn(rest: bool) -> None:
+            """A local-search turn from the incumbent or, every other turn, the elite; ``rest``: all the time left."""
+            left = budget.remaining() - RESERVE_S
+            if left <= 0:
+                return
+            elite = self._elite
+            turns[0] += 1
+            from_elite = elite is not None and turns[0] % 2 == 0 and not rest
+            before = best.routes
+            out = self.ls(ci, improve, elite if from_elite else best.routes, budget, rng, best, stats,
+                          1.0 if rest else min(1.0, LS_LNS_RATIO * lns_burst / left))
+            if out is not None:
+                out = as_plan(out)
+                if best.routes != before:  # a new incumbent: the old one becomes the elite
+                    self._elite = before if from_elite else elite
+                elif from_elite:
+                    self._elite = out
+            mark("ls")
+
+        selector = self.selector(ci) if callable(self.selector) else self.selector
+        reason = lns_search(ci, budget, seed, best, stats, rng, selector=selector, pref=pref,
+                            strategies=self.strategies, agvs=self.neighbourhood, free=self.free_tasks,
+                            slice_s=slice_s, burst_s=lns_burst, ls_turn=ls_turn if improve is not None else None,
+                            mark=mark, reserve_s=RESERVE_S, min_subsolve_s=MIN_SUBSOLVE_S, log=self.log)
+        if reason == "iterations" or (reason == "exhausted" and improve is None):
+            stats["stop_reason"] = reason  # with local search, an exhausted LNS handed it the rest of the time
         mark("lns")
         return ("", None)
