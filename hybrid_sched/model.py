@@ -79,6 +79,24 @@ class GridNodes(Sequence):
     def __repr__(self) -> str:
         return f"GridNodes({len(self)} free cells of {len(self.rows)} x {len(self.rows[0])})"
 
+    def position(self, node_id: str) -> tuple[float, float]:
+        """``(x, y)`` of the free cell ``node_id`` (``r{row}c{col}``) without making every node."""
+        r, sep, c = node_id[1:].partition("c")
+        if not (node_id[:1] == "r" and sep and r.isdigit() and c.isdigit()):
+            raise KeyError(node_id)
+        row, col = int(r), int(c)
+        if not (row < len(self.rows) and col < len(self.rows[row]) and self.rows[row][col] == "."):
+            raise KeyError(node_id)
+        return float(col), float(row)
+
+
+def node_positions(nodes: Sequence[Node], ids: Sequence[str]) -> list[tuple[float, float]]:
+    """``(x, y)`` of each node of ``ids`` (a grid's cells are read from their ids, not from a dict of every cell)."""
+    if isinstance(nodes, GridNodes):
+        return [nodes.position(k) for k in ids]
+    xy = {nd.id: (nd.x, nd.y) for nd in nodes}
+    return [xy[k] for k in ids]
+
 
 @dataclass(frozen=True)
 class Edge:
