@@ -184,7 +184,7 @@ class Args:
                          "terminal" if self.terminal_reward else "objective",
                          reward_scale=scale, dynamic_penalty=self.dynamic_penalty, features=self.features,
                          hard_violation_cost=self.hard_violation_cost, feasibility_masks=self.feasibility_masks,
-                         range_mask=self.range_mask)
+                         range_mask=self.range_mask or not self.feasibility_masks)  # off: the default MDP
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(d_model=self.d_model, num_heads=self.num_heads, num_layers=self.num_layers,

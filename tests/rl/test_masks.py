@@ -191,3 +191,13 @@ def test_fine_tuning_starts_from_the_given_weights(tmp_path):
     with pytest.raises(InputError, match="init_from"):
         train(args_from_dict({**tiny, "d_model": 8, "init_from": str(tmp_path / "base")}), tmp_path / "bad",
               progress=False)
+
+
+def test_masks_off_gives_the_default_mdp():
+    """With the masks off the range switch does not reach the env config (the default MDP, which the fast decoder
+    of rl.fast_decode implements); with them on it does."""
+    from rl.config import Args
+
+    assert Args(feasibility_masks=False, range_mask=False).env_config() == Args().env_config()
+    cfg = Args(feasibility_masks=True, range_mask=False).env_config()
+    assert cfg.feasibility_masks and not cfg.range_mask
