@@ -25,7 +25,17 @@ from hybrid_sched.errors import STDIN, HybridSchedError, InputError, error_line 
 log = logging.getLogger("hybrid_sched")
 
 OUTPUT_RESERVE_S = 0.25
-"""Seconds kept back from ``--time-limit`` for writing the solution and exiting."""
+"""Seconds kept back from ``--time-limit`` for writing the solution and exiting (at most; see
+:func:`output_reserve_s`)."""
+OUTPUT_MIN_S, OUTPUT_PER_TASK_S = 0.05, 2.5e-4
+"""``solve`` keeps ``OUTPUT_MIN_S + OUTPUT_PER_TASK_S * tasks`` seconds, at most OUTPUT_RESERVE_S. Measured (load 1.8):
+the solution with its node paths took 4 ms to build and serialise at 50 tasks, 28-35 ms at 200, 0.11-0.25 s at
+1,000. A flat 0.25 s took a quarter of a 1 s limit whose start-up had used 0.8 s, and the plan was cut."""
+
+
+def output_reserve_s(num_tasks: int) -> float:
+    """Seconds ``solve`` keeps back from ``--time-limit`` for an instance of ``num_tasks`` tasks."""
+    return min(OUTPUT_RESERVE_S, OUTPUT_MIN_S + OUTPUT_PER_TASK_S * num_tasks)
 
 
 OPTIONAL_EXTRAS = {"torch": "train", "ray": "ray"}
@@ -190,8 +200,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
     terminal = _stdout_is_terminal() and args.output != STDIN
     _check_output(args.output)
     solver = get_solver(args.solver, **_model_option(args))
-    deadline = _T0 + args.time_limit - OUTPUT_RESERVE_S
-    ci = load_instance(args.instance, deadline=deadline)
+    ci = load_instance(args.instance, deadline=_T0 + args.time_limit - OUTPUT_RESERVE_S)
+    reserve = output_reserve_s(ci.num_tasks)
+    deadline = _T0 + args.time_limit - reserve
     budget = Budget(time_limit_s=max(0.0, deadline - time.monotonic()), deadline=deadline,
                     workers=args.workers, deterministic=args.deterministic)
     from solvers.guard import solve_within
@@ -200,7 +211,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if terminal and not args.output:
         print(_human_summary(ci, sol, None))
         return sol.exit_code
-    doc = solution_to_dict(ci, sol, paths=not args.no_paths, deadline=deadline + OUTPUT_RESERVE_S * 0.6)
+    doc = solution_to_dict(ci, sol, paths=not args.no_paths, deadline=deadline + reserve * 0.6)
     _emit(doc, args.output)
     if terminal:
         print(_human_summary(ci, sol, args.output))

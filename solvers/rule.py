@@ -37,6 +37,13 @@ DENSE_SHARE = 0.5
 time left (:meth:`hybrid_sched.compiled.KeyDistances.dense_seconds`)."""
 
 
+RULE_GRACE_S = 0.1
+"""Seconds past its deadline the rule may still place tasks itself: the first plan of every solver, and what is
+returned when nothing else fits. A command's deadline keeps 0.25 s for the output, which this grace uses a part
+of: with ``--time-limit 1`` on a 50-task grid instance whose start-up took 0.75 s (load 1.5), the plan cut at the
+deadline (release order) scored 384,220 against 11,011 for the whole rule plan, which takes 11 ms."""
+
+
 def dispatch_shortest_first(ci: CompiledInstance, deadline: float | None = None,
                             stats: dict | None = None) -> tuple[tuple[int, ...], ...]:
     """Task orders of the shortest-distance-first rule.
@@ -44,7 +51,7 @@ def dispatch_shortest_first(ci: CompiledInstance, deadline: float | None = None,
     Parameters
     ----------
     deadline
-        A ``time.monotonic()`` value: past it the pending tasks go in release
+        A ``time.monotonic()`` value: :data:`RULE_GRACE_S` past it the pending tasks go in release
         order to the AGV free earliest (``stats["rule_cut_after"]`` is then the
         number of tasks placed by the rule itself).
     """
@@ -78,7 +85,7 @@ def dispatch_shortest_first(ci: CompiledInstance, deadline: float | None = None,
     num_alive = len(keys)
     placed = 0
     while placed < n:
-        if deadline is not None and (placed & 63) == 0 and time.monotonic() > deadline:
+        if deadline is not None and (placed & 63) == 0 and time.monotonic() > deadline + RULE_GRACE_S:
             break
         t_free, a = heapq.heappop(free)
         here = pos[a]

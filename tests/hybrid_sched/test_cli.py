@@ -582,3 +582,13 @@ def test_closed_stdout_ends_quietly_with_sigpipe_code():
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 141, err
     assert b"internal error" not in err and b"Traceback" not in err
+
+
+def test_the_output_reserve_grows_with_the_instance_and_is_capped():
+    """``solve`` keeps less of a short limit for a small solution file than for a large one, never above the cap."""
+    from hybrid_sched.cli import OUTPUT_RESERVE_S, output_reserve_s
+
+    sizes = [0, 10, 50, 200, 1000, 10_000]
+    reserves = [output_reserve_s(n) for n in sizes]
+    assert reserves == sorted(reserves)
+    assert reserves[2] < 0.1 < OUTPUT_RESERVE_S == reserves[-1]
