@@ -23,7 +23,8 @@ OUTPUT_S_PER_TASK = 3e-5
 the CLI's own reserve is a constant."""
 GRACE_S = 0.35
 """Seconds past the solver's deadline during which distance rows may still be made (the plan's own
-evaluation); the CLI's deadline keeps 0.25 s for output and the bound allows 0.1 T + 1 s more."""
+evaluation); the CLI's deadline keeps up to 0.25 s for output (hybrid_sched.cli.output_reserve_s) and the bound allows
+0.1 T + 1 s more."""
 
 
 EXECUTED_OUTPUT_S_PER_TASK = 5e-3

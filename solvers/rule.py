@@ -39,7 +39,7 @@ time left (:meth:`hybrid_sched.compiled.KeyDistances.dense_seconds`)."""
 
 RULE_GRACE_S = 0.1
 """Seconds past its deadline the rule may still place tasks itself: the first plan of every solver, and what is
-returned when nothing else fits. A command's deadline keeps 0.25 s for the output, which this grace uses a part
+returned when nothing else fits. A command's deadline keeps up to 0.25 s for the output, which this grace uses a part
 of: with ``--time-limit 1`` on a 50-task grid instance whose start-up took 0.75 s (load 1.5), the plan cut at the
 deadline (release order) scored 384,220 against 11,011 for the whole rule plan, which takes 11 ms."""
 
