@@ -72,6 +72,7 @@ from hybrid_sched.evaluator import (
     serve,
     tardiness,
 )
+from hybrid_sched.model import node_positions
 from rl.collision import COLLISION_REWARD, CollisionTracker
 
 ENV_ID = "hybrid_sched/Dispatch-v0"
@@ -202,8 +203,7 @@ def pack(ci: CompiledInstance, cfg: EnvConfig, rule: bool = True) -> dict[str, n
     dback = np.zeros((M + N, M))
     dback[np.ix_(loc_real, np.arange(M) < m)] = ci.dist[np.ix_(loc_key[loc_real], ci.agv_start)]
 
-    xy = {nd.id: (nd.x, nd.y) for nd in inst.map.nodes}
-    pts = np.array([xy[k] for k in ci.key_nodes], dtype=float)
+    pts = np.array(node_positions(inst.map.nodes, ci.key_nodes), dtype=float)  # not a dict of every grid cell
     lo, span = pts.min(axis=0), np.maximum(pts.max(axis=0) - pts.min(axis=0), 1e-9)
     key_xy = (pts - lo) / span
     loc_xy = np.zeros((M + N, 2))
