@@ -102,13 +102,6 @@ PORTFOLIO_SHARE = 0.3
 """Share of the time left for the local-search slices from the distinct starts."""
 PORTFOLIO_MAX_STARTS = 3
 """Most starts of the portfolio: the best, the rule plan (the ``ls`` solver's start), the next best."""
-WHOLE_LS_SHARE = 0.75
-"""Share of the time left that local search takes before a whole-instance CP-SAT solve (<= FULL_MAX_TASKS tasks),
-at most PORTFOLIO_WHOLE_MAX_S seconds. Tuning small suite (16 instances, 8-12 tasks), rule start, seed 0: local search
-alone was at the optimum of 12 after 0.25 s, 13 after 0.5 s, all 16 after 1 s (benchmarks/whole-split); before, the
-whole solve came after a slice of 0.3 of the time, and took the time local search needed to get there. At 2 s
-(hybrid, tuning small + instances/small, 38 instances, load 2-3.4) the mean gap to the optimum was 0.57 / 0.09 % with
-the old split, 0.56 / 0 % with 0.75 and 0.70 / 0 % with 0.6: the runs are noisy at that load."""
 PORTFOLIO_WHOLE_MAX_S = 3.0
 """Seconds at most of the portfolio before a whole-instance CP-SAT solve (<= FULL_MAX_TASKS tasks): the
 proof comes from CP-SAT, so a long limit (``--time-limit 1e9``) does not hold it back (3 s: the share of a
@@ -267,22 +260,8 @@ class SearchPortfolio:
             stats["errors"].append("local search: solvers.local_search is not available")
         if self.whole(ci):
             if improve is not None:
-                # local search first, uninterrupted, with the ls solver's stream when the caller's rule plan is
-                # the only start (measured on the tuning small suite: 1 s of it reaches the optimum of most
-                # 8-12-task instances; CP-SAT hinted with that plan then proves fast, hinted with a worse one it
-                # rarely improves it within a short limit)
-                left = budget.remaining() - RESERVE_S
-                first_s = min(PORTFOLIO_WHOLE_MAX_S, WHOLE_LS_SHARE * max(0.0, left))
-                capped = first_s < WHOLE_LS_SHARE * max(0.0, left)
-                if len(set(as_plan(c) for c in starts)) <= 1 and not budget.deterministic:
-                    rng = np.random.default_rng(seed)
-                    stats["portfolio_starts"] = 1
-                    self.ls(ci, improve, best.routes, budget, rng, best, stats, min(1.0, first_s / max(left, 1e-9)))
-                else:
-                    self._portfolio(ci, improve, starts, budget, rng, best, stats, first_s)
+                self._portfolio(ci, improve, starts, budget, rng, best, stats, PORTFOLIO_WHOLE_MAX_S)
                 mark("ls")
-            else:
-                capped = True
             proof: tuple[str, float | None] = ("", None)
             tried = False
             while budget.remaining() > RESERVE_S + MIN_SUBSOLVE_S:
@@ -290,9 +269,7 @@ class SearchPortfolio:
                 if not tried and (not importing or improve is None):
                     tried = True  # OR-Tools is there (or nothing else can use the time): CP-SAT's one solve
                     if self.ortools_ready(budget, stats):
-                        # after local search's first run on its full share, CP-SAT takes all that is left; when
-                        # that run was capped (a long limit), FULL_SHARE, and local search has the rest
-                        proof = self.full(ci, budget, seed, best, stats, mark, FULL_SHARE if capped else 1.0)
+                        proof = self.full(ci, budget, seed, best, stats, mark)
                         if proof[0]:
                             return proof
                     continue
@@ -431,13 +408,11 @@ class SearchPortfolio:
             rec["accepted"] += 1
         return out
 
-    def full(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, mark,
-             share: float = FULL_SHARE) -> tuple[str, float | None]:
-        """One CP-SAT solve of the whole instance, hinted with the incumbent, on ``share`` of the time left (all
-        of it without local search); its proof if any."""
+    def full(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, mark) -> tuple[str, float | None]:
+        """One CP-SAT solve of the whole instance, hinted with the incumbent; its proof if any."""
         left = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
         # local search goes on after an unproven solve (when CP-SAT proves, it proves fast)
-        time_s = left if not self.use_ls else max(min(left, 3 * MIN_SUBSOLVE_S), share * left)
+        time_s = left if not self.use_ls else max(min(left, 3 * MIN_SUBSOLVE_S), FULL_SHARE * left)
         if time_s < MIN_SUBSOLVE_S:
             return ("", None)
         sol = cpsat_solve(ci, budget, time_s, seed, best.routes)
