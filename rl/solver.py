@@ -38,9 +38,11 @@ SAMPLE_BATCH = 128
 """Most sampled rollouts in one batch (a batch cut by the deadline yields nothing)."""
 DETERMINISTIC_SAMPLES = 64
 """Sampled rollouts with a deterministic budget: one batch of at most this many, whatever the clock."""
-MULTI_START_ROW_COST = 1 / 8
-"""Estimated cost of one row of the multi-start batch, as a share of the greedy rollout's (the rows share each
-step's calls: measured 1/6 on 200 tasks x 20 AGVs, 1/16 on 12 x 4; benchmarks/rl-objective)."""
+MULTI_START_ROW_COST = 1 / 4
+"""Estimated cost of one row of the multi-start batch, as a share of the greedy rollout's. With ``rl.fast_decode``
+(benchmarks/rl-inference, load 3.2-3.7): 160 rows took 3.76 s CPU against 0.102 s for the greedy rollout on 200
+tasks x 20 AGVs (0.23 each), 96 rows 0.057 s on 12 x 4; the env loop's 1/6 and 1/16 (benchmarks/rl-objective) made
+1/8 too low once greedy got 3x faster and the rows 1.8x, and a batch cut by the deadline yields nothing."""
 SAMPLE_MARGIN = 1.25
 """A batch of k sampled rollouts starts only when k * SAMPLE_MARGIN times the estimated cost of one is left."""
 DEFAULT_SAMPLES = 65536
