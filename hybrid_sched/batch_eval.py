@@ -391,6 +391,17 @@ def batch_objective(ci: CompiledInstance, order: np.ndarray, agv: np.ndarray) ->
 # ``loc``, ``travelled``, ``ntask``; per task: ``served``, ``completion``).
 
 
+def leg_completion(t_free, empty, speed, release, ps, loaded, ds):
+    """Completion of a task that an AGV free at ``t_free`` reaches after an ``empty`` leg (arrays broadcast).
+
+    The recurrence of :func:`hybrid_sched.evaluator.serve` with the same floating-point operations in the
+    same order, as :func:`serve_slots` uses it.
+    """
+    arrive = t_free + empty / speed
+    start = np.where(arrive > release, arrive, release)
+    return start + ps + loaded / speed + ds
+
+
 def serve_slots(st: dict, dyn: dict, rows: np.ndarray, agv: np.ndarray, task: np.ndarray):
     """Timing of task ``task[i]`` by AGV ``agv[i]`` in slot ``rows[i]``.
 
@@ -408,9 +419,8 @@ def serve_slots(st: dict, dyn: dict, rows: np.ndarray, agv: np.ndarray, task: np
     arrive = dyn["t_free"][rows, agv] + empty / speed
     release = st["release"][rows, task]
     start = np.where(arrive > release, arrive, release)
-    pickup_end = start + st["ps"][rows, task]
-    delivery_start = pickup_end + loaded / speed
-    completion = delivery_start + st["ds"][rows, task]
+    completion = leg_completion(dyn["t_free"][rows, agv], empty, speed, release, st["ps"][rows, task], loaded,
+                                st["ds"][rows, task])
     return start, arrive, completion, empty + loaded
 
 

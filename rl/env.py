@@ -61,7 +61,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from hybrid_sched.batch_eval import serve_slots, slot_partial_objective
+from hybrid_sched.batch_eval import leg_completion, serve_slots, slot_partial_objective
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import (
     HARD_TOLERANCE,
@@ -360,17 +360,7 @@ def action_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: Env
 
 def _late(completion: np.ndarray, due: np.ndarray) -> np.ndarray:
     """A completion past its due time by more than the evaluator's tolerance (a broken hard deadline)."""
-    has = np.isfinite(due)
-    d = np.where(has, due, 0.0)
-    return has & (completion - d > HARD_TOLERANCE * np.maximum(1.0, d))
-
-
-def _completion(t_free, empty, speed, release, ps, loaded, ds):
-    """Completion of a task started from ``t_free`` after an ``empty`` leg (the recurrence of
-    :func:`hybrid_sched.batch_eval.serve_slots`, same operations; arrays broadcast)."""
-    arrive = t_free + empty / speed
-    start = np.where(arrive > release, arrive, release)
-    return start + ps + loaded / speed + ds
+    return tardiness(completion, due) > HARD_TOLERANCE * np.maximum(1.0, np.where(np.isfinite(due), due, 0.0))
 
 
 def feasibility_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], mask: np.ndarray,
@@ -414,7 +404,7 @@ def feasibility_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], mas
         r = np.arange(len(hard))
         loc, t_free, dd = dyn["loc"][hard], dyn["t_free"][hard], d[hard]
         empty = s["dp"][r[:, None], loc]  # (R, M, N): every AGV's empty leg to every pickup
-        comp = _completion(t_free[:, :, None], empty, s["speed"][:, :, None], s["release"][:, None, :],
+        comp = leg_completion(t_free[:, :, None], empty, s["speed"][:, :, None], s["release"][:, None, :],
                            s["ps"][:, None, :], s["loaded"][:, None, :], s["ds"][:, None, :])
         others = dyn["active"][hard] & (np.arange(M)[None, :] < s["m"][:, None])
         others[r, dd] = False
@@ -434,7 +424,7 @@ def feasibility_masks(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], mas
             ci = np.argsort(~critical[rc], axis=1, kind="stable")[:, :K]  # critical columns first
             cvalid = np.take_along_axis(critical[rc], ci, axis=1)  # (R', K)
             spd = s["speed"][rc, dd[rc]][:, None, None]
-            after = _completion(own[rc][:, :, None], s["dp"][rc[:, None, None], M + np.arange(N)[None, :, None],
+            after = leg_completion(own[rc][:, :, None], s["dp"][rc[:, None, None], M + np.arange(N)[None, :, None],
                                                               ci[:, None, :]],
                                 spd, np.take_along_axis(s["release"][rc], ci, axis=1)[:, None, :],
                                 np.take_along_axis(s["ps"][rc], ci, axis=1)[:, None, :],
