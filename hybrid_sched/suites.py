@@ -285,11 +285,11 @@ class SuiteSpec:
 SUITES = {s.name: s for s in (
     SuiteSpec("tuning/small", 16, (8, 12), (2, 4), 500_000),
     SuiteSpec("tuning/t50", 8, 50, (5, 10), 510_000),
-    SuiteSpec("tuning/t200", 4, 200, 20, 520_000),
+    SuiteSpec("tuning/t200", 8, 200, 20, 520_000),
     SuiteSpec("test/small", 40, (8, 12), (2, 4), 7_000_000),
     SuiteSpec("test/t50", 12, 50, (5, 10), 7_010_000),
     SuiteSpec("test/t200", 8, 200, 20, 7_020_000),
-    SuiteSpec("test/t1000", 4, 1000, 50, 7_030_000),
+    SuiteSpec("test/t1000", 6, 1000, 50, 7_030_000),
 )}
 """Every suite :func:`make_suite` writes, by name."""
 
