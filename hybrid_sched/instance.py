@@ -6,7 +6,8 @@ reads a file into a dict (guarded, see :mod:`hybrid_sched.jsonio`),
 :func:`instance_to_dict` writes one back so that ``parse(to_dict(x)) == x``.
 
 Types, ranges, defaults and unknown keys are checked by the pydantic models of
-:mod:`hybrid_sched.schema`; this module adds the semantic rules of spec
+:mod:`hybrid_sched.schema` (a document they surely accept by its plain-Python
+twin, :func:`hybrid_sched.schema.quick_instance`); this module adds the semantic rules of spec
 section 2 (unique ids, node references, ``due >= release``, equal grid rows).
 Reachability is checked when the instance is compiled
 (:func:`hybrid_sched.compiled.compile_instance`, connected components, no
@@ -22,8 +23,6 @@ import math
 import os
 import re
 from typing import Any
-
-from pydantic import ValidationError
 
 from hybrid_sched import schema
 from hybrid_sched.compiled import CompiledInstance, compile_instance
@@ -81,11 +80,12 @@ def _node_list(models: list[schema.NodeModel], source: str | None) -> tuple[Node
     return tuple(nodes)
 
 
-def _build_map(m: Any, source: str | None) -> MapSpec:
-    if isinstance(m, schema.GridMapModel):
+def _build_map(m: Any, kind: str, source: str | None) -> MapSpec:
+    """The map of a checked document; ``kind`` is its form (:func:`hybrid_sched.schema.map_kind`)."""
+    if kind == "grid":
         return _grid_map(list(m.grid), source)
     nodes = _node_list(m.nodes, source)
-    if isinstance(m, schema.EuclideanMapModel):
+    if kind == "euclidean":
         return MapSpec("euclidean", nodes)
     coords = {n.id: n for n in nodes}
     edges = []
@@ -146,12 +146,15 @@ def parse_instance(data: Any, source: str | None = None) -> Instance:
     over = schema.first_cap_exceeded(data)  # counts only: before the per-field checks (linear, seconds)
     if over:
         raise _fail(over, source)
-    try:
-        m = schema.InstanceModel.model_validate(data)
-    except ValidationError as exc:
-        raise _fail(schema.first_error_message(exc, data), source) from None
+    m = schema.quick_instance(data)  # plain Python, without pydantic (start-up); None: the models decide
+    if m is None:
+        model = schema.InstanceModel  # made here, on first use
+        try:
+            m = model.model_validate(data)
+        except schema.ValidationError as exc:
+            raise _fail(schema.first_error_message(exc, data), source) from None
 
-    mp = _build_map(m.map, source)
+    mp = _build_map(m.map, schema.map_kind(data["map"]), source)
     check = _node_checker(mp)
 
     agvs = []

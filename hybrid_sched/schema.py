@@ -7,28 +7,33 @@ are checked on top in :mod:`hybrid_sched.instance`. The published JSON
 Schemas in ``hybrid_sched/schemas/`` are generated from these models
 (:func:`json_schemas`; rewrite them with ``python -m hybrid_sched.schema``)
 and a test holds the files equal to them.
+
+The models are made on first use (``schema.InstanceModel`` and the others are
+module attributes built by :func:`_define_models`): importing pydantic and
+making the models took 0.1-0.15 s of a ``solve`` on the quiet machine, which
+``--time-limit`` counts. :func:`quick_instance` checks an instance document in
+plain Python first and accepts only what the models accept, with the values
+they would give; anything else (every bad file) goes to the models, whose
+first error is the message, so the messages are theirs.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import threading
 from pathlib import Path
-from typing import Annotated, Any, Literal
-
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from hybrid_sched.model import Agv, Constraints, Objective, Task, field_default
+
+if TYPE_CHECKING:
+    from pydantic import ValidationError
 
 INSTANCE_FORMAT = "hybrid-sched/instance@1"
 SOLUTION_FORMAT = "hybrid-sched/solution@1"
 
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True, defer_build=True)
-
-
-NonEmptyStr = Annotated[str, Field(min_length=1, max_length=256)]
 MAX_MAGNITUDE = 1e9
 """Largest absolute value of any number of an instance (coordinates, lengths, times, weights).
 
@@ -91,118 +96,7 @@ def first_cap_exceeded(data: dict[str, Any]) -> str | None:
     return None
 
 
-Coordinate = Annotated[float, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
-NonNeg = Annotated[float, Field(ge=0, le=MAX_MAGNITUDE)]
-Positive = Annotated[float, Field(gt=0, le=MAX_MAGNITUDE)]
-Exponent = Annotated[float, Field(ge=1, le=MAX_EXPONENT)]
-
-
-class NodeModel(_Strict):
-    id: NonEmptyStr
-    x: Coordinate
-    y: Coordinate
-
-
-class EdgeModel(_Strict):
-    from_: NonEmptyStr = Field(alias="from")
-    to: NonEmptyStr
-    length: Positive | None = None
-    bidirectional: bool = True
-
-
-class GraphMapModel(_Strict):
-    nodes: Annotated[list[NodeModel], Field(min_length=1)]
-    edges: list[EdgeModel]
-
-
-class GridMapModel(_Strict):
-    grid: Annotated[list[Annotated[str, Field(min_length=1)]], Field(min_length=1)]
-
-
-class EuclideanMapModel(_Strict):
-    metric: Literal["euclidean"]
-    nodes: Annotated[list[NodeModel], Field(min_length=1)]
-
-
-def _map_kind(value: Any) -> str:
-    if isinstance(value, dict):
-        if "grid" in value:
-            return "grid"
-        if "metric" in value:
-            return "euclidean"
-    return "graph"
-
-
-MapModel = Annotated[
-    Annotated[GraphMapModel, Tag("graph")]
-    | Annotated[GridMapModel, Tag("grid")]
-    | Annotated[EuclideanMapModel, Tag("euclidean")],
-    Discriminator(_map_kind),
-]
-
-
-class AgvModel(_Strict):
-    id: NonEmptyStr
-    start: NonEmptyStr
-    speed: Annotated[float, Field(ge=MIN_SPEED, le=MAX_MAGNITUDE)] = field_default(Agv, "speed")
-    available_at: NonNeg = field_default(Agv, "available_at")
-    max_distance: Positive | None = field_default(Agv, "max_distance")
-
-
-class TaskModel(_Strict):
-    id: NonEmptyStr
-    pickup: NonEmptyStr
-    delivery: NonEmptyStr
-    release: NonNeg = field_default(Task, "release")
-    due: NonNeg | None = field_default(Task, "due")
-    pickup_service: NonNeg = field_default(Task, "pickup_service")
-    delivery_service: NonNeg = field_default(Task, "delivery_service")
-    weight: Positive = field_default(Task, "weight")
-
-
-class TardinessModel(_Strict):
-    alpha: NonNeg = field_default(Objective, "alpha")
-    k: Exponent = field_default(Objective, "k")
-
-
-class ObjectiveModel(_Strict):
-    makespan: NonNeg = field_default(Objective, "makespan")
-    mean_completion: NonNeg = field_default(Objective, "mean_completion")
-    distance: NonNeg = field_default(Objective, "distance")
-    tardiness: TardinessModel = TardinessModel()
-
-
-class PenaltyModel(_Strict):
-    mu: NonNeg = field_default(Constraints, "mu")
-    a: Exponent = field_default(Constraints, "a")
-    b: Exponent = field_default(Constraints, "b")
-
-
 Mode = Literal["hard", "soft", "off"]
-
-
-class ConstraintsModel(_Strict):
-    zeta: Annotated[float, Field(ge=1, le=MAX_MAGNITUDE)] = field_default(Constraints, "zeta")
-    balance: Mode = field_default(Constraints, "balance")
-    deadlines: Mode = field_default(Constraints, "deadlines")
-    return_to_start: bool = field_default(Constraints, "return_to_start")
-    penalty: PenaltyModel = PenaltyModel()
-    conflicts: Literal["off", "avoid"] = field_default(Constraints, "conflicts")
-    clearance: Positive = field_default(Constraints, "clearance")
-
-
-class InstanceModel(_Strict):
-    format: Literal["hybrid-sched/instance@1"]
-    name: NonEmptyStr
-    time_unit: Literal["s", "min", "h"] = "s"
-    map: MapModel
-    agvs: Annotated[list[AgvModel], Field(min_length=1)]
-    tasks: Annotated[list[TaskModel], Field(min_length=1)]
-    objective: ObjectiveModel = ObjectiveModel()
-    constraints: ConstraintsModel = ConstraintsModel()
-
-
-# --- solution file -----------------------------------------------------------
 
 METRIC_NAMES = (
     "makespan",
@@ -220,69 +114,409 @@ CONFLICT_METRIC_NAMES = ("conflicts", "execution_delay")
 """The metrics of conflicts.md section 4, written only when ``constraints.conflicts`` is ``"avoid"``."""
 
 
-class ScheduledTaskModel(_Strict):
-    task: NonEmptyStr
-    pickup_start: float
-    pickup_end: float
-    delivery_start: float
-    completion: float
-    path: list[NonEmptyStr] | None = None
+def map_kind(value: Any) -> str:
+    """The form of a ``map`` object: ``grid`` (it has ``grid``), ``euclidean`` (``metric``), else ``graph``.
+
+    The models' discriminator: the map is validated as that form's model."""
+    if isinstance(value, dict):
+        if "grid" in value:
+            return "grid"
+        if "metric" in value:
+            return "euclidean"
+    return "graph"
 
 
-TimedStayModel = Annotated[tuple[NonEmptyStr, float, float | None], Field(strict=False)]
-"""One stay ``[node, arrive, depart]`` of a timed path (depart null: parked); the items stay strict."""
+_MODEL_NAMES = frozenset({
+    "NonEmptyStr", "Coordinate", "NonNeg", "Positive", "Exponent", "NodeModel", "EdgeModel", "GraphMapModel",
+    "GridMapModel", "EuclideanMapModel", "MapModel", "AgvModel", "TaskModel", "TardinessModel", "ObjectiveModel",
+    "PenaltyModel", "ConstraintsModel", "InstanceModel", "ScheduledTaskModel", "TimedStayModel", "RouteModel",
+    "ViolationModel", "MetricsModel", "SolutionModel",
+})
+"""The module attributes made by :func:`_define_models` on first use."""
+_PYDANTIC_NAMES = frozenset({"ValidationError"})
+"""pydantic's names, module attributes as before (``schema.ValidationError``)."""
 
 
-class RouteModel(_Strict):
-    agv: NonEmptyStr
-    tasks: list[ScheduledTaskModel]
-    timed_path: list[TimedStayModel] | None = None
+def _define_models() -> dict[str, Any]:
+    """The pydantic models of both formats (pydantic is imported here, on first use: see the module docstring)."""
+    from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError  # noqa: F401
+
+    class _Strict(BaseModel):
+        model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True, defer_build=True)
+
+    NonEmptyStr = Annotated[str, Field(min_length=1, max_length=256)]
+    Coordinate = Annotated[float, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+    NonNeg = Annotated[float, Field(ge=0, le=MAX_MAGNITUDE)]
+    Positive = Annotated[float, Field(gt=0, le=MAX_MAGNITUDE)]
+    Exponent = Annotated[float, Field(ge=1, le=MAX_EXPONENT)]
+
+    class NodeModel(_Strict):
+        id: NonEmptyStr
+        x: Coordinate
+        y: Coordinate
+
+    class EdgeModel(_Strict):
+        from_: NonEmptyStr = Field(alias="from")
+        to: NonEmptyStr
+        length: Positive | None = None
+        bidirectional: bool = True
+
+    class GraphMapModel(_Strict):
+        nodes: Annotated[list[NodeModel], Field(min_length=1)]
+        edges: list[EdgeModel]
+
+    class GridMapModel(_Strict):
+        grid: Annotated[list[Annotated[str, Field(min_length=1)]], Field(min_length=1)]
+
+    class EuclideanMapModel(_Strict):
+        metric: Literal["euclidean"]
+        nodes: Annotated[list[NodeModel], Field(min_length=1)]
+
+    MapModel = Annotated[
+        Annotated[GraphMapModel, Tag("graph")]
+        | Annotated[GridMapModel, Tag("grid")]
+        | Annotated[EuclideanMapModel, Tag("euclidean")],
+        Discriminator(map_kind),
+    ]
+
+    class AgvModel(_Strict):
+        id: NonEmptyStr
+        start: NonEmptyStr
+        speed: Annotated[float, Field(ge=MIN_SPEED, le=MAX_MAGNITUDE)] = field_default(Agv, "speed")
+        available_at: NonNeg = field_default(Agv, "available_at")
+        max_distance: Positive | None = field_default(Agv, "max_distance")
+
+    class TaskModel(_Strict):
+        id: NonEmptyStr
+        pickup: NonEmptyStr
+        delivery: NonEmptyStr
+        release: NonNeg = field_default(Task, "release")
+        due: NonNeg | None = field_default(Task, "due")
+        pickup_service: NonNeg = field_default(Task, "pickup_service")
+        delivery_service: NonNeg = field_default(Task, "delivery_service")
+        weight: Positive = field_default(Task, "weight")
+
+    class TardinessModel(_Strict):
+        alpha: NonNeg = field_default(Objective, "alpha")
+        k: Exponent = field_default(Objective, "k")
+
+    class ObjectiveModel(_Strict):
+        makespan: NonNeg = field_default(Objective, "makespan")
+        mean_completion: NonNeg = field_default(Objective, "mean_completion")
+        distance: NonNeg = field_default(Objective, "distance")
+        tardiness: TardinessModel = TardinessModel()
+
+    class PenaltyModel(_Strict):
+        mu: NonNeg = field_default(Constraints, "mu")
+        a: Exponent = field_default(Constraints, "a")
+        b: Exponent = field_default(Constraints, "b")
+
+    class ConstraintsModel(_Strict):
+        zeta: Annotated[float, Field(ge=1, le=MAX_MAGNITUDE)] = field_default(Constraints, "zeta")
+        balance: Mode = field_default(Constraints, "balance")
+        deadlines: Mode = field_default(Constraints, "deadlines")
+        return_to_start: bool = field_default(Constraints, "return_to_start")
+        penalty: PenaltyModel = PenaltyModel()
+        conflicts: Literal["off", "avoid"] = field_default(Constraints, "conflicts")
+        clearance: Positive = field_default(Constraints, "clearance")
+
+    class InstanceModel(_Strict):
+        format: Literal["hybrid-sched/instance@1"]
+        name: NonEmptyStr
+        time_unit: Literal["s", "min", "h"] = "s"
+        map: MapModel
+        agvs: Annotated[list[AgvModel], Field(min_length=1)]
+        tasks: Annotated[list[TaskModel], Field(min_length=1)]
+        objective: ObjectiveModel = ObjectiveModel()
+        constraints: ConstraintsModel = ConstraintsModel()
+
+    class ScheduledTaskModel(_Strict):
+        task: NonEmptyStr
+        pickup_start: float
+        pickup_end: float
+        delivery_start: float
+        completion: float
+        path: list[NonEmptyStr] | None = None
+
+    TimedStayModel = Annotated[tuple[NonEmptyStr, float, float | None], Field(strict=False)]
+    """One stay ``[node, arrive, depart]`` of a timed path (depart null: parked); the items stay strict."""
+
+    class RouteModel(_Strict):
+        agv: NonEmptyStr
+        tasks: list[ScheduledTaskModel]
+        timed_path: list[TimedStayModel] | None = None
+
+    class ViolationModel(_Strict):
+        constraint: Literal["balance", "deadline", "range", "assignment", "timetable", "conflict", "timed_path"]
+        amount: float
+        task: NonEmptyStr | None = None
+        agv: NonEmptyStr | None = None
+        kind: Literal["node", "head-on", "overtaking"] | None = None
+        agvs: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)] | None = None
+        node: NonEmptyStr | None = None
+        edge: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)] | None = None
+        times: Annotated[list[Annotated[list[float | None], Field(min_length=2, max_length=2)]],
+                         Field(min_length=2, max_length=2)] | None = None
+        detail: str | None = None
+
+    class MetricsModel(_Strict):
+        makespan: float
+        mean_agv_completion: float
+        balance_ratio: float
+        mean_completion: float
+        mean_tardiness: float
+        tardiness_penalty: float
+        distance: float
+        penalty: float
+        objective: float
+        throughput_per_hour: float | None
+        conflicts: Annotated[int, Field(ge=0)] | None = None
+        execution_delay: float | None = None
+
+    class SolutionModel(_Strict):
+        model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True, defer_build=True)
+        format: Literal["hybrid-sched/solution@1"]
+        instance: NonEmptyStr
+        solver: NonEmptyStr
+        status: Literal["optimal", "feasible", "infeasible", "unknown"]
+        objective: float | None
+        bound: float | None
+        runtime_s: Annotated[float, Field(ge=0)]
+        seed: int
+        routes: list[RouteModel]
+        unassigned: list[NonEmptyStr]
+        metrics: MetricsModel | None
+        violations: list[ViolationModel]
+        stats: dict[str, Any] = Field(default_factory=dict)
+    made = {k: v for k, v in locals().items() if k in _MODEL_NAMES or k in _PYDANTIC_NAMES}
+    for k, v in made.items():
+        if isinstance(v, type) and issubclass(v, BaseModel):
+            v.__qualname__ = k  # module attributes, as when they were defined at the top level (reprs, pickle)
+    return made
+
+_MADE_LOCK = threading.Lock()
 
 
-class ViolationModel(_Strict):
-    constraint: Literal["balance", "deadline", "range", "assignment", "timetable", "conflict", "timed_path"]
-    amount: float
-    task: NonEmptyStr | None = None
-    agv: NonEmptyStr | None = None
-    kind: Literal["node", "head-on", "overtaking"] | None = None
-    agvs: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)] | None = None
-    node: NonEmptyStr | None = None
-    edge: Annotated[list[NonEmptyStr], Field(min_length=2, max_length=2)] | None = None
-    times: Annotated[list[Annotated[list[float | None], Field(min_length=2, max_length=2)]],
-                     Field(min_length=2, max_length=2)] | None = None
-    detail: str | None = None
+def _models() -> dict[str, Any]:
+    """The models and pydantic's names, made once (a lock: two threads must not make two sets of classes)."""
+    with _MADE_LOCK:
+        made = globals().get("_MADE")
+        if made is None:
+            made = _define_models()
+            globals().update(made)
+            globals()["_MADE"] = made
+    return made
 
 
-class MetricsModel(_Strict):
-    makespan: float
-    mean_agv_completion: float
-    balance_ratio: float
-    mean_completion: float
-    mean_tardiness: float
-    tardiness_penalty: float
-    distance: float
-    penalty: float
-    objective: float
-    throughput_per_hour: float | None
-    conflicts: Annotated[int, Field(ge=0)] | None = None
-    execution_delay: float | None = None
+def __getattr__(name: str) -> Any:
+    """The models (and ``ValidationError``), made when first asked for (PEP 562)."""
+    if name in _MODEL_NAMES or name in _PYDANTIC_NAMES:
+        return _models()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-class SolutionModel(_Strict):
-    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True, defer_build=True)
-    format: Literal["hybrid-sched/solution@1"]
-    instance: NonEmptyStr
-    solver: NonEmptyStr
-    status: Literal["optimal", "feasible", "infeasible", "unknown"]
-    objective: float | None
-    bound: float | None
-    runtime_s: Annotated[float, Field(ge=0)]
-    seed: int
-    routes: list[RouteModel]
-    unassigned: list[NonEmptyStr]
-    metrics: MetricsModel | None
-    violations: list[ViolationModel]
-    stats: dict[str, Any] = Field(default_factory=dict)
+# --- the plain-Python check of an instance document ---------------------------
+# It accepts a document only when the models accept it, and gives the values they give (numbers as
+# floats, defaults filled in); it gives None for anything it is not sure of, so that the models check
+# that document and their first error is the message. tests/hybrid_sched/test_quick_schema.py holds
+# both to the same verdict and values on every instance file and on mutations of them.
+
+QUICK_MAX_ENTRIES = 50_000
+"""Documents with more list entries (nodes, edges, grid rows, AGVs, tasks) go to the models: the check is
+for start-up, where pydantic's import and model build cost more than the check (docs/limits.md sizes)."""
+
+_TOP_KEYS = frozenset({"format", "name", "time_unit", "map", "agvs", "tasks", "objective", "constraints"})
+_TOP_REQUIRED = frozenset({"format", "name", "map", "agvs", "tasks"})
+_NODE_KEYS = frozenset({"id", "x", "y"})
+_EDGE_KEYS = frozenset({"from", "to", "length", "bidirectional"})
+_AGV_KEYS = frozenset({"id", "start", "speed", "available_at", "max_distance"})
+_TASK_KEYS = frozenset({"id", "pickup", "delivery", "release", "due", "pickup_service", "delivery_service",
+                        "weight"})
+_OBJECTIVE_KEYS = frozenset({"makespan", "mean_completion", "distance", "tardiness"})
+_TARDINESS_KEYS = frozenset({"alpha", "k"})
+_CONSTRAINT_KEYS = frozenset({"zeta", "balance", "deadlines", "return_to_start", "penalty", "conflicts",
+                              "clearance"})
+_PENALTY_KEYS = frozenset({"mu", "a", "b"})
+_MODES = frozenset({"hard", "soft", "off"})
+_CONFLICT_MODES = frozenset({"off", "avoid"})
+_TIME_UNITS = frozenset({"s", "min", "h"})
+
+
+class _NotSure(Exception):
+    """The quick check leaves this document to the models."""
+
+
+def _text(value: Any, max_len: int | None = 256) -> str:
+    """A string the models take: a ``str`` of 1 to ``max_len`` characters that UTF-8 can encode."""
+    if type(value) is not str or not value or (max_len is not None and len(value) > max_len):
+        raise _NotSure
+    if not value.isascii():
+        try:
+            value.encode("utf-8")  # a lone surrogate (JSON "\ud800") is refused by pydantic-core
+        except UnicodeEncodeError:
+            raise _NotSure from None
+    return value
+
+
+def _number(value: Any, low: float, high: float, low_open: bool = False) -> float:
+    """A number the models take (an int or a float, not a bool) within ``[low, high]`` (``(low, high]``)."""
+    kind = type(value)
+    if kind is not float and kind is not int:
+        raise _NotSure
+    x = float(value)
+    if not (low < x if low_open else low <= x) or not x <= high:  # NaN fails too
+        raise _NotSure
+    return x
+
+
+def _optional_number(obj: dict, key: str, default: Any, low: float, high: float, low_open: bool = False) -> Any:
+    if key not in obj:
+        return default
+    value = obj[key]
+    return None if value is None else _number(value, low, high, low_open)
+
+
+def _field(obj: dict, key: str, default: Any, low: float, high: float, low_open: bool = False) -> Any:
+    return _number(obj[key], low, high, low_open) if key in obj else default
+
+
+def _keys(obj: Any, allowed: frozenset, required: frozenset = frozenset()) -> dict:
+    if type(obj) is not dict or not obj.keys() <= allowed or not required <= obj.keys():
+        raise _NotSure
+    return obj
+
+
+def _entries(value: Any, min_len: int = 1) -> list:
+    if type(value) is not list or len(value) < min_len:
+        raise _NotSure
+    return value
+
+
+def _choice(obj: dict, key: str, default: str, allowed: frozenset) -> str:
+    if key not in obj:
+        return default
+    value = obj[key]
+    if type(value) is not str or value not in allowed:
+        raise _NotSure
+    return value
+
+
+def _flag(obj: dict, key: str, default: bool) -> bool:
+    if key not in obj:
+        return default
+    value = obj[key]
+    if type(value) is not bool:
+        raise _NotSure
+    return value
+
+
+def _quick_nodes(nodes: Any) -> list[SimpleNamespace]:
+    out = []
+    for n in _entries(nodes):
+        _keys(n, _NODE_KEYS, _NODE_KEYS)
+        out.append(SimpleNamespace(id=_text(n["id"]), x=_number(n["x"], -MAX_MAGNITUDE, MAX_MAGNITUDE),
+                                   y=_number(n["y"], -MAX_MAGNITUDE, MAX_MAGNITUDE)))
+    return out
+
+
+def _quick_map(mp: Any) -> SimpleNamespace:
+    kind = map_kind(mp)
+    if kind == "grid":
+        _keys(mp, frozenset({"grid"}), frozenset({"grid"}))
+        return SimpleNamespace(grid=[_text(row, None) for row in _entries(mp["grid"])])
+    if kind == "euclidean":
+        _keys(mp, frozenset({"metric", "nodes"}), frozenset({"metric", "nodes"}))
+        if type(mp["metric"]) is not str or mp["metric"] != "euclidean":
+            raise _NotSure
+        return SimpleNamespace(metric="euclidean", nodes=_quick_nodes(mp["nodes"]))
+    _keys(mp, frozenset({"nodes", "edges"}), frozenset({"nodes", "edges"}))
+    nodes = _quick_nodes(mp["nodes"])
+    edges = []
+    for e in _entries(mp["edges"], 0):
+        _keys(e, _EDGE_KEYS, frozenset({"from", "to"}))
+        edges.append(SimpleNamespace(from_=_text(e["from"]), to=_text(e["to"]),
+                                     length=_optional_number(e, "length", None, 0.0, MAX_MAGNITUDE, True),
+                                     bidirectional=_flag(e, "bidirectional", True)))
+    return SimpleNamespace(nodes=nodes, edges=edges)
+
+
+def quick_instance(data: Any) -> SimpleNamespace | None:
+    """``data`` checked as :class:`InstanceModel` checks it, in plain Python, or None when not sure.
+
+    Returns
+    -------
+    SimpleNamespace or None
+        The same attributes, values and defaults as ``InstanceModel.model_validate(data)`` (the map as the
+        model of its form, :func:`map_kind`), for a document the model accepts; None for every other
+        document and for one it does not decide (over :data:`QUICK_MAX_ENTRIES` list entries, a type the
+        JSON reader does not make): check those with the model.
+    """
+    try:
+        _keys(data, _TOP_KEYS, _TOP_REQUIRED)
+        mp = data["map"]
+        size = len(data["agvs"]) + len(data["tasks"])
+        if type(mp) is dict:
+            size += sum(len(mp[k]) for k in ("nodes", "edges", "grid") if type(mp.get(k)) is list)
+        if size > QUICK_MAX_ENTRIES:
+            return None
+        if type(data["format"]) is not str or data["format"] != INSTANCE_FORMAT:
+            return None
+        name = _text(data["name"])
+        time_unit = _choice(data, "time_unit", "s", _TIME_UNITS)
+        the_map = _quick_map(mp)
+        agvs = []
+        for a in _entries(data["agvs"]):
+            _keys(a, _AGV_KEYS, frozenset({"id", "start"}))
+            agvs.append(SimpleNamespace(
+                id=_text(a["id"]), start=_text(a["start"]),
+                speed=_field(a, "speed", _AGV_SPEED, MIN_SPEED, MAX_MAGNITUDE),
+                available_at=_field(a, "available_at", _AGV_AVAILABLE, 0.0, MAX_MAGNITUDE),
+                max_distance=_optional_number(a, "max_distance", _AGV_RANGE, 0.0, MAX_MAGNITUDE, True)))
+        tasks = []
+        for t in _entries(data["tasks"]):
+            _keys(t, _TASK_KEYS, frozenset({"id", "pickup", "delivery"}))
+            tasks.append(SimpleNamespace(
+                id=_text(t["id"]), pickup=_text(t["pickup"]), delivery=_text(t["delivery"]),
+                release=_field(t, "release", _TASK_DEFAULTS["release"], 0.0, MAX_MAGNITUDE),
+                due=_optional_number(t, "due", _TASK_DEFAULTS["due"], 0.0, MAX_MAGNITUDE),
+                pickup_service=_field(t, "pickup_service", _TASK_DEFAULTS["pickup_service"], 0.0, MAX_MAGNITUDE),
+                delivery_service=_field(t, "delivery_service", _TASK_DEFAULTS["delivery_service"], 0.0,
+                                        MAX_MAGNITUDE),
+                weight=_field(t, "weight", _TASK_DEFAULTS["weight"], 0.0, MAX_MAGNITUDE, True)))
+        o = _keys(data.get("objective", {}), _OBJECTIVE_KEYS)
+        td = _keys(o.get("tardiness", {}), _TARDINESS_KEYS)
+        objective = SimpleNamespace(
+            makespan=_field(o, "makespan", _OBJ_DEFAULTS["makespan"], 0.0, MAX_MAGNITUDE),
+            mean_completion=_field(o, "mean_completion", _OBJ_DEFAULTS["mean_completion"], 0.0, MAX_MAGNITUDE),
+            distance=_field(o, "distance", _OBJ_DEFAULTS["distance"], 0.0, MAX_MAGNITUDE),
+            tardiness=SimpleNamespace(alpha=_field(td, "alpha", _OBJ_DEFAULTS["alpha"], 0.0, MAX_MAGNITUDE),
+                                      k=_field(td, "k", _OBJ_DEFAULTS["k"], 1.0, MAX_EXPONENT)))
+        c = _keys(data.get("constraints", {}), _CONSTRAINT_KEYS)
+        p = _keys(c.get("penalty", {}), _PENALTY_KEYS)
+        constraints = SimpleNamespace(
+            zeta=_field(c, "zeta", _CON_DEFAULTS["zeta"], 1.0, MAX_MAGNITUDE),
+            balance=_choice(c, "balance", _CON_DEFAULTS["balance"], _MODES),
+            deadlines=_choice(c, "deadlines", _CON_DEFAULTS["deadlines"], _MODES),
+            return_to_start=_flag(c, "return_to_start", _CON_DEFAULTS["return_to_start"]),
+            penalty=SimpleNamespace(mu=_field(p, "mu", _CON_DEFAULTS["mu"], 0.0, MAX_MAGNITUDE),
+                                    a=_field(p, "a", _CON_DEFAULTS["a"], 1.0, MAX_EXPONENT),
+                                    b=_field(p, "b", _CON_DEFAULTS["b"], 1.0, MAX_EXPONENT)),
+            conflicts=_choice(c, "conflicts", _CON_DEFAULTS["conflicts"], _CONFLICT_MODES),
+            clearance=_field(c, "clearance", _CON_DEFAULTS["clearance"], 0.0, MAX_MAGNITUDE, True))
+    except (_NotSure, KeyError, TypeError):
+        return None
+    return SimpleNamespace(format=INSTANCE_FORMAT, name=name, time_unit=time_unit, map=the_map, agvs=agvs,
+                           tasks=tasks, objective=objective, constraints=constraints)
+
+
+_AGV_SPEED = field_default(Agv, "speed")
+_AGV_AVAILABLE = field_default(Agv, "available_at")
+_AGV_RANGE = field_default(Agv, "max_distance")
+_TASK_DEFAULTS = {k: field_default(Task, k) for k in ("release", "due", "pickup_service", "delivery_service",
+                                                      "weight")}
+_OBJ_DEFAULTS = {k: field_default(Objective, k) for k in ("makespan", "mean_completion", "distance", "alpha", "k")}
+_CON_DEFAULTS = {k: field_default(Constraints, k) for k in ("zeta", "balance", "deadlines", "return_to_start",
+                                                            "mu", "a", "b", "conflicts", "clearance")}
 
 
 def display_id(value: str) -> str:
@@ -387,10 +621,11 @@ def first_error_message(exc: ValidationError, data: Any) -> str:
 
 def json_schemas() -> dict[str, dict[str, Any]]:
     """The JSON Schemas of the instance and solution formats, by file name."""
-    inst = InstanceModel.model_json_schema(by_alias=True)
+    models = _models()
+    inst = models["InstanceModel"].model_json_schema(by_alias=True)
     inst["$id"] = "https://hybrid-sched.invalid/schemas/instance@1.json"
     inst["title"] = "hybrid-sched instance (format hybrid-sched/instance@1)"
-    sol = SolutionModel.model_json_schema(by_alias=True)
+    sol = models["SolutionModel"].model_json_schema(by_alias=True)
     sol["$id"] = "https://hybrid-sched.invalid/schemas/solution@1.json"
     sol["title"] = "hybrid-sched solution (format hybrid-sched/solution@1)"
     return {"instance.schema.json": inst, "solution.schema.json": sol}

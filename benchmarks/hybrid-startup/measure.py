@@ -2,8 +2,9 @@
 
 Runs ``python -m hybrid_sched.cli solve INSTANCE --solver S --time-limit T`` ``--repeat`` times per tree
 (``--tree DIR`` puts DIR first on PYTHONPATH: a copy of an older commit's packages, for a before/after in one
-invocation), and prints per run the wall time of the whole process and, when the solution's stats have it,
-``first_incumbent_s`` (process age when the rule plan existed), then the median per tree.
+invocation; the trees take turns run by run), and prints per run the wall time of the whole process and, when
+the solution's stats have it, ``first_incumbent_s`` (process age when the rule plan existed), then the median
+per tree.
 
     python benchmarks/hybrid-startup/measure.py --tree /tmp/before --tree . --repeat 7 INSTANCE...
 """
@@ -47,15 +48,18 @@ def main() -> None:
     args = ap.parse_args()
     print("load average:", open("/proc/loadavg").read().split()[:3], flush=True)
     for instance in args.instances:
-        for tree in args.tree:
-            rows = []
-            for _ in range(args.repeat):  # trees alternate per instance; repeats back to back
-                rows.append(run_once(tree, os.path.abspath(instance), args.solver, args.time_limit))
-                print(json.dumps({"tree": tree, "instance": os.path.basename(instance), **rows[-1]}), flush=True)
+        runs: dict[str, list[dict]] = {tree: [] for tree in args.tree}
+        for _ in range(args.repeat):  # the trees take turns run by run (a load change hits both)
+            for tree in args.tree:
+                runs[tree].append(run_once(tree, os.path.abspath(instance), args.solver, args.time_limit))
+                print(json.dumps({"tree": tree, "instance": os.path.basename(instance), **runs[tree][-1]}),
+                      flush=True)
+        for tree, rows in runs.items():
             fi = [r["first_incumbent_s"] for r in rows if r["first_incumbent_s"] is not None]
             print(f"MEDIAN tree={tree} {os.path.basename(instance)} solver={args.solver} T={args.time_limit}: "
                   f"wall {statistics.median(r['wall_s'] for r in rows):.3f} s"
-                  + (f", first incumbent {statistics.median(fi):.3f} s" if fi else ""), flush=True)
+                  + (f", first incumbent {statistics.median(fi):.3f} s ({min(fi):.3f}-{max(fi):.3f})" if fi else "")
+                  + f", {sum(r['rc'] == 0 for r in rows)} of {len(rows)} with a schedule", flush=True)
     print("load average:", open("/proc/loadavg").read().split()[:3], flush=True)
 
 
