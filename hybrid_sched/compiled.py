@@ -9,7 +9,8 @@ Nothing is computed when an instance is compiled. Euclidean distances are
 computed on demand from the coordinates. Graph and grid distances come in
 *rows*: one shortest-path search from a key node over the sparse map
 (``scipy.sparse.csgraph``: breadth-first on unit-length maps such as grids,
-Dijkstra otherwise), of which only the K key columns are kept; a row is made
+Dijkstra otherwise; small maps in plain Python, see :data:`PLAIN_BFS_MAX_WORK` and
+:data:`PLAIN_GRAPH_MAX_WORK`), of which only the K key columns are kept; a row is made
 the first time it is read and cached up to :data:`ROW_CACHE_BYTES`. On an
 undirected map a row also serves as a column. No matrix over all map nodes is
 ever built, and a full (K, K) matrix only by ``np.asarray(ci.dist)``; a solver
@@ -25,6 +26,7 @@ solution files come from one search with predecessors per leg.
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 import re
@@ -55,6 +57,20 @@ Python, without scipy: importing ``scipy.sparse.csgraph`` takes 0.2 s on a quiet
 0.4-0.9 s on a loaded one, more than every search of such a grid (a 20 x 20 grid with 28 key nodes:
 2 ms for all rows); ``solve --time-limit`` counts it. Measured on the loaded machine: all 47 rows of a
 2,400-cell grid took 0.56 s in Python, 0.08 s with scipy once imported."""
+PLAIN_GRID_MAX_WORK = 300_000
+"""Grids above :data:`PLAIN_BFS_MAX_WORK` whose cells times key nodes are at most this (the grids of 50-task
+instances: 30 x 60 to 40 x 60 cells, about 110 key nodes) are searched without scipy too: every key row at
+once by a bit-parallel breadth-first search in numpy (bit ``k`` of a cell's word: key ``k`` has reached it;
+4-6 ms for all rows of a 2,400-cell grid on the quiet machine, as fast as scipy's searches), and node paths
+by plain breadth-first searches that stop at their target (0.2-0.5 ms each; a solution file of 50 tasks
+takes about 100), against 0.2 s (quiet) to 1.3 s (loaded) for importing ``scipy.sparse.csgraph``."""
+PLAIN_GRAPH_MAX_WORK = 60_000
+"""Graph maps whose (nodes + edges) times key nodes are at most this are searched in plain Python too
+(breadth-first, or Dijkstra with a binary heap), without scipy: the graphs of the small suites (20-30 nodes,
+40-60 edges, at most 28 key nodes) take 0.3-2 ms for every row, against the 0.2 s of the import. The
+distances are scipy's (each is the least of ``dist[u] + length`` over the arcs into the node, summed in
+the same order); a search for a node path whose shortest paths tie somewhere is left to scipy, whose
+Fibonacci heap decides which predecessor a tie keeps."""
 
 
 class DistanceDeadline(HybridSchedError):
@@ -85,14 +101,29 @@ class MapGraph:
     _index: dict[str, int] | None = None
     free: np.ndarray | None = None  # grids: free-cell mask, row-major
     _edges: dict = field(default_factory=dict, repr=False)  # graphs: (u, v) -> length, made when first asked
-    _neighbours: list | None = None  # small grids: each cell's free 4-neighbours, ascending (plain searches)
+    _neighbours: list | None = None  # small maps: each node's out-neighbours, ascending (plain searches)
+    _lengths: list | None = None  # small weighted graphs: the arc lengths, parallel to _neighbours
+    _arcs: tuple | None = None  # small graphs: the arcs (u, v, length) of the CSR matrix, as arrays
+    bit_rows: bool = False  # mid-size grids: key rows by the bit-parallel search (see PLAIN_GRID_MAX_WORK)
 
     @property
     def csr(self):
-        """The adjacency as a ``scipy.sparse`` CSR matrix (a small grid's is made when first asked)."""
+        """The adjacency as a ``scipy.sparse`` CSR matrix (a small map's is made when first asked)."""
         if self._csr is None:
-            object.__setattr__(self, "_csr", _grid_csr(self.free.reshape(-1, self.width)))
+            if self.free is not None:
+                object.__setattr__(self, "_csr", _grid_csr(self.free.reshape(-1, self.width)))
+            else:
+                from scipy.sparse import csr_matrix
+
+                u, v, w = self._arcs
+                n = len(self._neighbours)
+                object.__setattr__(self, "_csr", csr_matrix((w, (u, v)), shape=(n, n)))
         return self._csr
+
+    @property
+    def plain(self) -> bool:
+        """Whether searches run in plain Python (a small map), without scipy."""
+        return self._neighbours is not None
 
     @property
     def num_nodes(self) -> int:
@@ -126,8 +157,12 @@ class MapGraph:
                 return None
             return 1.0
         if not self._edges:
-            coo = self.csr.tocoo()
-            self._edges.update(zip(zip(coo.row.tolist(), coo.col.tolist()), coo.data.tolist()))
+            if self._arcs is not None:
+                au, av, aw = self._arcs
+                self._edges.update(zip(zip(au.tolist(), av.tolist()), aw.tolist()))
+            else:
+                coo = self.csr.tocoo()
+                self._edges.update(zip(zip(coo.row.tolist(), coo.col.tolist()), coo.data.tolist()))
         index = self._index or {}
         iu, iv = index.get(u), index.get(v)
         return None if iu is None or iv is None else self._edges.get((iu, iv))
@@ -189,10 +224,71 @@ class MapGraph:
                     order.append(v)
         return np.array(order, dtype=np.int32), np.array(pred, dtype=np.int32)
 
+    def plain_path(self, source: int, target: int) -> list[int]:
+        """The node path ``source -> target`` of :meth:`_plain_bfs` (a unit map), searching only until the
+        target is found: a node's predecessor is fixed when it is found, so the chain is the full search's."""
+        nbrs = self._neighbours
+        pred = [-1] * len(nbrs)
+        pred[source] = source
+        queue = [source]
+        if source != target:
+            for u in queue:  # the list grows while it is read: a queue
+                for v in nbrs[u]:
+                    if pred[v] < 0:
+                        pred[v] = u
+                        queue.append(v)
+                if pred[target] >= 0:
+                    break
+        if pred[target] < 0:
+            raise ValueError(f"node {self.node_id(target)!r} is unreachable from {self.node_id(source)!r}")
+        nodes = [target]
+        while nodes[-1] != source:
+            nodes.append(pred[nodes[-1]])
+        return nodes[::-1]
+
+    def _plain_dijkstra(self, source: int) -> tuple[list[float], list[int], bool]:
+        """Dijkstra from ``source``: distances, predecessors (-9999: none) and whether any shortest path ties.
+
+        A predecessor is the first node found at the node's distance; ``tied`` says that some other arc
+        reaches a node at exactly its distance (then scipy, whose heap orders ties its own way, may keep
+        another predecessor; the distances are the same either way).
+        """
+        nbrs, lens = self._neighbours, self._lengths
+        n = len(nbrs)
+        dist = [math.inf] * n
+        pred = [-9999] * n
+        tie = bytearray(n)
+        done = bytearray(n)
+        dist[source] = 0.0
+        heap = [(0.0, source)]
+        while heap:
+            d, u = heapq.heappop(heap)
+            if done[u]:
+                continue
+            done[u] = 1
+            for v, length in zip(nbrs[u], lens[u]):
+                nd = d + length
+                dv = dist[v]
+                if nd < dv:
+                    dist[v] = nd
+                    pred[v] = u
+                    tie[v] = 0
+                    heapq.heappush(heap, (nd, v))
+                elif nd == dv:
+                    tie[v] = 1
+        return dist, pred, any(tie)
+
     def search(self, source: int, predecessors: bool = False):
-        """One search from ``source``: ``(order, pred)`` on unit maps, ``(dist, pred)`` otherwise."""
+        """One search from ``source``: ``(order, pred)`` on unit maps, ``(dist, pred)`` otherwise (``dist``
+        alone without ``predecessors``), as scipy's ``breadth_first_order`` and ``dijkstra`` give them."""
         if self._neighbours is not None:
-            return self._plain_bfs(int(source))
+            if self.unit:
+                return self._plain_bfs(int(source))
+            dist, pred, tied = self._plain_dijkstra(int(source))
+            if not predecessors:
+                return np.array(dist)
+            if not tied:
+                return np.array(dist), np.array(pred, dtype=np.int32)
         from scipy.sparse.csgraph import breadth_first_order, dijkstra
 
         if self.unit:
@@ -203,12 +299,62 @@ class MapGraph:
         """Boolean mask of the nodes reachable from ``source``."""
         mask = np.zeros(self.num_nodes, dtype=bool)
         if self._neighbours is not None:
-            mask[self._plain_bfs(int(source))[0]] = True
+            mask[self._plain_bfs(int(source))[0]] = True  # the order of a breadth-first search, lengths aside
             return mask
         from scipy.sparse.csgraph import breadth_first_order
 
         mask[breadth_first_order(self.csr, int(source), directed=True, return_predecessors=False)] = True
         return mask
+
+
+_ALL_BITS = np.uint64(0xFFFF_FFFF_FFFF_FFFF)
+
+
+def _grid_key_rows(g: MapGraph, cols: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """Hop counts ``(len(sources), K)`` from the key nodes ``sources`` to every key node of a grid.
+
+    One breadth-first search for all sources together: each cell holds a bit set (``ceil(S / 64)`` words) of
+    the sources that have reached it; a step ORs each cell's four neighbours' new bits into it, keeps the
+    free cells' bits not set before, and reads the key cells' new bits: those sources are ``step`` away.
+    The hop counts are those of any breadth-first search (ties between paths change paths, not lengths).
+    """
+    w = g.width
+    h = g.num_nodes // w
+    free = np.zeros((h + 2, w + 2), dtype=bool)  # a blocked border: no wrap-around
+    free[1:-1, 1:-1] = g.free.reshape(h, w)
+    free_bits = np.where(free, _ALL_BITS, np.uint64(0))
+    n_src, n_key = len(sources), len(cols)
+    words = (n_src + 63) // 64
+    reached = np.zeros((words, h + 2, w + 2), dtype=np.uint64)
+    src_cells = cols[sources]
+    bit = np.arange(n_src)
+    np.bitwise_or.at(reached, (bit // 64, src_cells // w + 1, src_cells % w + 1),
+                     np.left_shift(np.uint64(1), (bit % 64).astype(np.uint64)))
+    key_r, key_c = cols // w + 1, cols % w + 1
+    dist = np.full((n_src, n_key), np.inf)
+    dist[cols[sources][:, None] == cols[None, :]] = 0.0
+    frontier = reached.copy()
+    nxt = np.empty_like(reached)
+    step = 0
+    while True:
+        step += 1
+        nxt.fill(0)
+        nxt[:, 1:, :] |= frontier[:, :-1, :]
+        nxt[:, :-1, :] |= frontier[:, 1:, :]
+        nxt[:, :, 1:] |= frontier[:, :, :-1]
+        nxt[:, :, :-1] |= frontier[:, :, 1:]
+        nxt &= free_bits
+        nxt &= ~reached
+        if not nxt.any():
+            break
+        reached |= nxt
+        frontier, nxt = nxt, frontier
+        hit = frontier[:, key_r, key_c]  # (words, K): the sources first reaching each key cell now
+        if hit.any():
+            bits = np.unpackbits(np.ascontiguousarray(hit.T).view(np.uint8), axis=1, bitorder="little")
+            key, src = np.nonzero(bits[:, :n_src])
+            dist[src, key] = float(step)
+    return dist
 
 
 def _grid_edges(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -236,13 +382,15 @@ def build_map_graph(inst: Instance) -> MapGraph:
         rows = mp.grid or ()
         h, w = len(rows), len(rows[0])
         free = (np.frombuffer("".join(rows).encode("ascii"), dtype=np.uint8) == ord(".")).reshape(h, w)
-        if h * w * (len(inst.agvs) + 2 * len(inst.tasks)) <= PLAIN_BFS_MAX_WORK:  # no scipy; CSR made if asked
+        work = h * w * (len(inst.agvs) + 2 * len(inst.tasks))
+        if work <= PLAIN_GRID_MAX_WORK:  # no scipy; CSR made if asked
             uu, vv = _grid_edges(free)
             order = np.lexsort((vv, uu))
             nbrs: list[list[int]] = [[] for _ in range(h * w)]
             for a, b in zip(uu[order].tolist(), vv[order].tolist()):
                 nbrs[a].append(b)
-            return MapGraph(None, unit=True, symmetric=True, width=w, free=free.ravel(), _neighbours=nbrs)
+            return MapGraph(None, unit=True, symmetric=True, width=w, free=free.ravel(), _neighbours=nbrs,
+                            bit_rows=work > PLAIN_BFS_MAX_WORK)
         return MapGraph(_grid_csr(free), unit=True, symmetric=True, width=w, free=free.ravel())
     if mp.kind != "graph":
         raise ValueError("a euclidean map has no sparse graph")
@@ -268,12 +416,22 @@ def build_map_graph(inst: Instance) -> MapGraph:
     first = np.ones(len(u), dtype=bool)
     first[1:] = (u[1:] != u[:-1]) | (v[1:] != v[:-1])
     u, v, w = u[first], v[first], w[first]
+    unit = bool(len(w) == 0 or np.all(w == 1.0))
+    if (n + len(w)) * (len(inst.agvs) + 2 * len(inst.tasks)) <= PLAIN_GRAPH_MAX_WORK:  # no scipy
+        arcs = dict(zip(zip(u.tolist(), v.tolist()), w.tolist()))
+        symmetric = all(arcs.get((b, a)) == length for (a, b), length in arcs.items())
+        nbrs: list[list[int]] = [[] for _ in range(n)]
+        lens: list[list[float]] = [[] for _ in range(n)]
+        for (a, b), length in arcs.items():  # ascending (u, v): scipy's CSR order
+            nbrs[a].append(b)
+            lens[a].append(length)
+        return MapGraph(None, unit=unit, symmetric=symmetric, ids=ids, _index=index, _neighbours=nbrs,
+                        _lengths=None if unit else lens, _arcs=(u, v, w))
     from scipy.sparse import csr_matrix
 
     csr = csr_matrix((w, (u, v)), shape=(n, n))
     symmetric = (csr != csr.T).nnz == 0
-    return MapGraph(csr, unit=bool(len(w) == 0 or np.all(w == 1.0)), symmetric=bool(symmetric), ids=ids,
-                    _index=index)
+    return MapGraph(csr, unit=unit, symmetric=bool(symmetric), ids=ids, _index=index)
 
 
 def _edge_list(inst: Instance) -> list[tuple[str, str, float]]:
@@ -371,10 +529,25 @@ class KeyDistances:
         """Compute the rows of ``keys`` (not cached yet) in blocks, checking the deadline before each."""
         g, cols = self._graph, self._key_index
         assert g is not None and cols is not None
+        if g.bit_rows:  # every row not made yet, in one search (about as fast as one row)
+            self._check_deadline()
+            todo = [k for k in range(len(cols)) if k not in self._rows][: self._max_rows]
+            for k in keys:
+                if k not in todo:
+                    todo.append(k)
+            for k, row in zip(todo, _grid_key_rows(g, cols, np.asarray(todo, dtype=np.int64))):
+                self._store(k, row)
+            return
         if g.unit:
             for k in keys:
                 self._check_deadline()
                 self._store(k, self._bfs_row(int(cols[k])))
+            return
+        if g.plain:
+            for k in keys:
+                self._check_deadline()
+                dist = g.search(int(cols[k]))
+                self._store(k, np.ascontiguousarray(dist[cols]))
             return
         from scipy.sparse.csgraph import dijkstra
 
@@ -722,6 +895,9 @@ class CompiledInstance:
             return cached
         if self.instance.map.kind == "euclidean" or source == target:
             result = [source] if source == target else [source, target]
+        elif self.map_graph.plain and self.map_graph.unit:
+            g = self.map_graph
+            result = [g.node_id(k) for k in g.plain_path(g.index(source), g.index(target))]
         else:
             g = self.map_graph
             assert g is not None
@@ -773,10 +949,13 @@ def _unreachable(inst: Instance, g: MapGraph, key_nodes: list[str], cols: np.nda
     if j is not None:
         pair = (0, j)
     elif not g.symmetric:
-        from scipy.sparse.csgraph import connected_components
+        if g.plain:  # every key is reached from key 0: its strong component's keys are those that reach key 0
+            outside = np.flatnonzero(~_reaching(g, int(cols[0]))[cols])
+        else:
+            from scipy.sparse.csgraph import connected_components
 
-        _, label = connected_components(g.csr, directed=True, connection="strong")
-        outside = np.flatnonzero(label[cols] != label[cols[0]])
+            _, label = connected_components(g.csr, directed=True, connection="strong")
+            outside = np.flatnonzero(label[cols] != label[cols[0]])
         if len(outside):
             i = int(outside[0])
             j = first_missing(i)
@@ -795,6 +974,23 @@ def _unreachable(inst: Instance, g: MapGraph, key_nodes: list[str], cols: np.nda
         "all starts, pickups and deliveries must be mutually reachable",
         source,
     )
+
+
+def _reaching(g: MapGraph, target: int) -> np.ndarray:
+    """Boolean mask of the nodes from which ``target`` is reachable (a plain map: a search over reversed arcs)."""
+    into: list[list[int]] = [[] for _ in range(g.num_nodes)]
+    for u, out in enumerate(g._neighbours):
+        for v in out:
+            into[v].append(u)
+    mask = np.zeros(g.num_nodes, dtype=bool)
+    mask[target] = True
+    stack = [target]
+    while stack:
+        for u in into[stack.pop()]:
+            if not mask[u]:
+                mask[u] = True
+                stack.append(u)
+    return mask
 
 
 def compile_instance(inst: Instance, source: str | None = None) -> CompiledInstance:
