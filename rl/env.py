@@ -51,8 +51,10 @@ in ``info["final_info"]``).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import gymnasium as gym
@@ -250,6 +252,27 @@ def pack(ci: CompiledInstance, cfg: EnvConfig, rule: bool = True) -> dict[str, n
         "scale": np.float64(scale), "rscale": np.float64(rscale), "mean_speed": np.float64(mean_speed),
         "rule_obj": np.float64(rule_obj),
     }
+
+
+_PACKS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def packed(ci: CompiledInstance, cfg: EnvConfig, rule: bool = True) -> dict[str, np.ndarray]:
+    """:func:`pack`, kept per instance object (while it lives) for the fields it reads, its arrays read-only:
+    the decoders build their batch from it on every call (greedy, then multi-start or sampled rows on the
+    same instance)."""
+    key = (cfg.max_agvs, cfg.max_tasks, bool(rule), cfg.reward_mode, cfg.reward_scale)
+    per = _PACKS.get(ci)
+    if per is None:
+        per = _PACKS[ci] = {}
+    hit = per.get(key)
+    if hit is None:
+        hit = pack(ci, cfg, rule=rule)
+        for v in hit.values():
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
+        per[key] = hit
+    return hit
 
 
 def stack(packs: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -707,14 +730,27 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         self.cfg = config if config is not None else EnvConfig(**config_kwargs)
         self.num_envs = int(num_envs)
         self.instances = list(instances)
-        self.pool = stack([pack(ci, self.cfg, rule=self.rewards) for ci in self.instances])
-        self.single_observation_space = observation_space(self.cfg)
-        self.single_action_space = spaces.Discrete(self.cfg.max_tasks + 1)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.pool = stack([packed(ci, self.cfg, rule=self.rewards) for ci in self.instances])
         self._rng = np.random.default_rng()
         self.st: dict[str, np.ndarray] = {}
         self.dyn: dict[str, np.ndarray] = {}
+
+    # The spaces are built when first read (gymnasium's batched spaces cost more than a decoding rollout).
+    @cached_property
+    def single_observation_space(self) -> spaces.Dict:
+        return observation_space(self.cfg)
+
+    @cached_property
+    def single_action_space(self) -> spaces.Discrete:
+        return spaces.Discrete(self.cfg.max_tasks + 1)
+
+    @cached_property
+    def observation_space(self) -> spaces.Dict:
+        return batch_space(self.single_observation_space, self.num_envs)
+
+    @cached_property
+    def action_space(self) -> spaces.Space:
+        return batch_space(self.single_action_space, self.num_envs)
 
     def _augment(self, rows: np.ndarray, aug: np.ndarray) -> None:
         """Augmentation ``aug`` of slots ``rows``: positions under symmetry ``aug % 8``

@@ -31,8 +31,10 @@ The env loop stays the reference (``decode(..., fast=False)``) and the path for 
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 import time
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -43,6 +45,11 @@ from hybrid_sched.evaluator import evaluate
 from rl import features as f
 from rl.env import DispatchVectorEnv, EnvConfig
 from rl.np_policy import NEG
+
+try:
+    from numpy._core.umath import clip as _clip  # the ufunc itself: np.clip's wrapper costs ~2 us a call
+except ImportError:  # numpy < 2
+    _clip = np.clip
 
 MARGIN = 1e-4
 """Two logits closer than this send the decision to the actor's own head (the fast head is within ~1e-6)."""
@@ -80,6 +87,9 @@ def forced(logits: np.ndarray, mask: np.ndarray, start: np.ndarray) -> np.ndarra
     rank = np.where(start < valid, start, 0)
     return order[np.arange(len(order)), np.maximum(rank, 0)]
 
+
+TANH_SLACK = 2e-5
+"""How far ``clip * tanh`` in float64 may lie from the actor's float32 logits, twice (observed: ~1e-6)."""
 
 SCORE_EPS = 1e-3
 """How far a fast pointer score may lie from the actor's (observed: ~1e-5) for :func:`on_plateau`."""
@@ -197,6 +207,37 @@ def rollouts(agent, instances: Sequence[CompiledInstance], cfg: EnvConfig, inst_
         return loop(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify).run()
 
 
+_WEIGHTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_STARTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _weights(agent) -> _Weights:
+    """The actor's folded head, made once per actor object."""
+    got = _WEIGHTS.get(agent)
+    if got is None:
+        got = _WEIGHTS[agent] = _Weights(agent)
+    return got
+
+
+def _start(ci: CompiledInstance, cfg: EnvConfig) -> tuple[dict, dict, dict, np.ndarray]:
+    """``(st, dyn, obs, mask)`` of a one-row :class:`rl.env.DispatchVectorEnv` on ``ci`` after ``reset``
+    (no augmentation), kept per instance object and config: the same arrays for every greedy decode of the
+    instance (read, never written)."""
+    per = _STARTS.get(ci)
+    if per is None:
+        per = _STARTS[ci] = {}
+    got = per.get(cfg)
+    if got is None:
+        env = DispatchVectorEnv([ci], 1, config=cfg, rewards=False)
+        obs, info = env.reset(seed=0, options={"instances": np.zeros(1, dtype=np.int64)})
+        got = per[cfg] = (env.st, env.dyn, obs, info["action_mask"])
+        for part in got[:3]:
+            for v in part.values():
+                v.setflags(write=False)
+        got[3].setflags(write=False)
+    return got
+
+
 class _Loop:
     def __init__(self, agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify):
         self.agent, self.instances, self.cfg = agent, list(instances), cfg
@@ -213,7 +254,7 @@ class _Loop:
         self.start = np.asarray(start, dtype=np.int64)
         self.rng = np.random.default_rng(seed)
         self.any_sampled = not self.is_greedy.all()
-        self.W = _Weights(agent)
+        self.W = _weights(agent)
         self.stats = {"steps": 0, "guarded": 0}
         if verify:
             self.stats.update({"max_abs_logit_diff": 0.0, "raw_differing": 0})
@@ -524,12 +565,29 @@ class _Loop:
 
 
 class _Single(_Loop):
-    """One greedy row: the state in Python scalars and 1-d / 2-d arrays over the real AGVs and tasks only, the
-    head's linear maps folded where they meet (``h_task = h_static + mlp(task_d)``: the static part's glimpse
-    key / value and pointer key are computed once, the dynamic part's through the product of the two maps)."""
+    """One greedy row: the state in Python scalars, the per-task arrays over the pending tasks only, in *slot*
+    order (a served task's slot takes the last pending task's column, so nothing is gathered per decision),
+    the tasks' token columns transposed (one row per coordinate, one column per slot), the head's linear maps
+    folded where they meet (``h_task = h_static + mlp(task_d)``: the static part's glimpse key / value and
+    pointer key are computed once, the dynamic part's through the product of the two maps). Exact ties are
+    broken by task index, as the actor's argmax breaks them."""
+
+    # Rows of the task features as this loop keeps them: the four "minus now" ones first (one subtraction).
+    FEATURE_ORDER = (0, 1, 2, 3, 7, 4, 5, 6, 8, 9)
+
+    def __init__(self, agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify):
+        self.agent, self.cfg = agent, cfg
+        self.ci = instances[int(inst_idx[0])]
+        self.deadline, self.verify = deadline, verify
+        self.M, self.N = cfg.max_agvs, cfg.max_tasks
+        self.st, self.dyn_start, self.obs0, self.mask0 = _start(self.ci, cfg)
+        self.W = _weights(agent)
+        self.stats = {"steps": 0, "guarded": 0}
+        if verify:
+            self.stats.update({"max_abs_logit_diff": 0.0, "raw_differing": 0})
 
     def _setup(self, h: np.ndarray) -> None:
-        st, dyn, W, M = self.env.st, self.env.dyn, self.W, self.M
+        st, dyn, W, M = self.st, self.dyn_start, self.W, self.M
         m, n = int(st["m"][0]), int(st["n"][0])
         self.m, self.n = m, n
         S = float(st["scale"][0])
@@ -537,8 +595,8 @@ class _Single(_Loop):
         spd = st["speed"][0, :m]
         self.spd = spd.tolist()
         self.dp = st["dp"][0]
-        self.dback = st["dback"][0]
-        self.loc_xy = st["loc_xy"][0]
+        self.dback = st["dback"][0, :, :m].tolist()
+        self.loc_xy = st["loc_xy"][0].tolist()
         self.release = st["release"][0, :n].tolist()
         self.ps, self.ds = st["ps"][0, :n].tolist(), st["ds"][0, :n].tolist()
         self.loaded = st["loaded"][0, :n].tolist()
@@ -547,149 +605,198 @@ class _Single(_Loop):
         self.Sms = S * float(st["mean_speed"][0])
         self.rts = float(st["rts"][0])
         self.ntask_den = max(1.0, n / m)
+        self.k = float(st["k"][0])
+        # Dynamic state (the env's after reset), in Python lists; the env-format arrays are rebuilt for the
+        # guard's reference head (_dyn).
+        self.dyn0 = {k: dyn[k].copy() for k in ("t_free", "loc", "travelled", "ntask", "active", "served",
+                                                 "decider")}
+        self.dyn0["active"] &= np.arange(M)[None, :] < m
+        self.t_free = self.dyn0["t_free"][0, :m].tolist()
+        self.t_max = max(self.t_free)
+        self.locs = self.dyn0["loc"][0, :m].tolist()
+        self.travelled = self.dyn0["travelled"][0, :m].tolist()
+        self.ntask = self.dyn0["ntask"][0, :m].tolist()
+        self.active = self.dyn0["active"][0, :m].tolist()
+        self.served = self.dyn0["served"][0, :n].tolist()
+        self.n_active = sum(self.active)
+        self.n_served = sum(self.served)
+        self.decider = int(self.dyn0["decider"][0])
+        # The next decider is the top of a heap of (free time, priority, AGV) over the active AGVs: the
+        # active AGV free first, ties by the slot's priority (rl.env.next_decider).
+        self.heap = [(self.t_free[a], self.prio[a], a) for a in range(m) if self.active[a]]
+        heapq.heapify(self.heap)
+        # Slots: the pending tasks; tid[s] is slot s's task, pos[j] task j's slot.
+        tid = np.flatnonzero(~self.dyn0["served"][0, :n])
+        self.tid = tid.tolist()
+        self.pos = [0] * n
+        for s_, j in enumerate(self.tid):
+            self.pos[j] = s_
+        self.C = len(tid)
+        # One float64 array (rows x slots) holds every per-task row, so a served task's column moves in one
+        # copy: completion if AGV a takes the task next (units of S; inf for an inactive AGV), a's empty leg
+        # (units of S), a's services and loaded leg (units of S); release, due (0 without one), the decider's
+        # completion and the best other AGV's (both written per decision); has due, due (inf without one),
+        # alpha * weight; then the distances from each location (the AGVs' starts, the deliveries) to the
+        # pickups.
+        self.r_es, self.r_pld, self.r_rel = m, 2 * m, 3 * m
+        self.r_due, self.r_own, self.r_oth = 3 * m + 1, 3 * m + 2, 3 * m + 3
+        self.r_hd, self.r_due_inf, self.r_aw, self.r_d = 3 * m + 4, 3 * m + 5, 3 * m + 6, 3 * m + 7
+        T = np.zeros((4 * m + 7 + n, n))
+        dpl = st["dp"][0]
+        T[self.r_d:self.r_d + m] = dpl[:m, :n]
+        T[self.r_d + m:] = dpl[M:M + n, :n]
         due = st["due"][0, :n]
         has_due = np.isfinite(due) & (st["dl_on"][0] > 0)
-        self.hdf = has_due.astype(float)
-        self.dS = np.where(has_due, due, 0.0) / S
-        self.rS = st["release"][0, :n] / S
-        self.aw = st["alpha"][0] * st["weight"][0, :n]
-        self.k = float(st["k"][0])
-        self.pld = (st["ps"][0, :n][None, :] + st["loaded"][0, :n][None, :] / spd[:, None]
-                    + st["ds"][0, :n][None, :]) / S  # (m, n): services and loaded leg, in units of S
-        # Dynamic state (the env's after reset; the env-format arrays serve the guard's reference head).
-        self.dyn = {k: dyn[k].copy() for k in ("t_free", "loc", "travelled", "ntask", "active", "served",
-                                                "decider")}
-        self.dyn["active"] &= np.arange(M)[None, :] < m
-        self.t_free = self.dyn["t_free"][0, :m].tolist()
-        self.locs = self.dyn["loc"][0, :m].tolist()
-        self.travelled = self.dyn["travelled"][0, :m].tolist()
-        self.ntask = self.dyn["ntask"][0, :m].tolist()
-        self.active = self.dyn["active"][0, :m].tolist()
-        self.n_active = sum(self.active)
-        self.n_served = int(self.dyn["served"][0, :n].sum())
-        self.decider = int(self.dyn["decider"][0])
+        T[self.r_rel] = st["release"][0, :n] / S
+        T[self.r_due] = np.where(has_due, due, 0.0) / S
+        T[self.r_hd] = has_due
+        T[self.r_due_inf] = np.where(has_due, T[self.r_due], np.inf)
+        T[self.r_aw] = st["alpha"][0] * st["weight"][0, :n]
+        T[self.r_pld:self.r_pld + m] = (st["ps"][0, :n][None, :] + st["loaded"][0, :n][None, :] / spd[:, None]
+                                        + st["ds"][0, :n][None, :]) / S
         self.tS = np.array(self.t_free) / S
-        self.ES = self.dp[np.array(self.locs)][:, :n] / spd[:, None] / S
-        self.comp = np.maximum(self.tS[:, None] + self.ES, self.rS) + self.pld
-        self.comp[~np.array(self.active, dtype=bool)] = np.inf
-        self.cols = np.flatnonzero(~self.dyn["served"][0, :n])
-        # Task features (rows) over all tasks, row 0 (served: 0 for every pending task) holding 1 for the first
-        # layer's bias; AGV features in float32, clipped when written, a last column of ones.
+        T[m:2 * m] = dpl[np.array(self.locs)][:, :n] / spd[:, None] / S
+        T[:m] = np.maximum(self.tS[:, None] + T[m:2 * m], T[self.r_rel]) + T[2 * m:3 * m]
+        T[:m][~np.array(self.active, dtype=bool)] = np.inf
+        self.T = np.ascontiguousarray(T[:, tid]) if len(tid) < n else T
+        self.inv_spd_S = [1.0 / (v * S) for v in self.spd]
+        # Task features (rows, FEATURE_ORDER) over the slots, row 0 (served: 0 for every pending task) holding 1
+        # for the first layer's bias; AGV features in float32, clipped when written, a last column of ones.
         self.F = np.zeros((f.TASK_DYNAMIC, n))
         self.F[0] = 1.0
+        self.Xf = np.zeros((f.TASK_DYNAMIC, n), dtype=np.float32)
+        self.w0 = np.ascontiguousarray(W.w0t[list(self.FEATURE_ORDER)].T)  # (d, features)
         self.A = np.zeros((m, f.AGV_DYNAMIC + 1), dtype=np.float32)
         self.A[:, -1] = 1.0
         for a in range(m):
             self._agv(a)
         self.A[:, 1] = self.active
         self.flag = 0
-        self.tmp_m = np.zeros(m)
-        # The head, folded (_Weights): the token rows' static parts.
+        # The head, folded (_Weights): the AGVs' and retire's rows (their columns of the token matrix), and the
+        # tasks' columns of theirs, transposed: [hs, 1, t_hid] down, slots across.
         Y, hs1 = W.tokens(h, M, n)
-        self.Y = np.concatenate([Y[0, :m], Y[0, M:]])  # the real AGVs' rows only, then retire, then the tasks
-        self.hs1 = hs1[0]
+        d, sp = W.d, W.split
+        self.Ya = np.ascontiguousarray(np.concatenate([Y[0, :m], Y[0, M:M + 1]])[:, sp:])
+        self.Yt = np.zeros((sp, n), dtype=np.float32)
+        self.Yt[:d + 1, :self.C] = hs1[0][tid].T
         self.q_static = W.q_static(h[0, 0])
+        K = W.width
+        # The glimpse keys per head, over sqrt(head size): (H, K, head size) times the query's (H, head size, 1).
+        self.keys = np.ascontiguousarray((W.key_stack / W.scale_hd).reshape(K, W.H, W.hd).transpose(1, 0, 2))
+        self.ret_ptr = self.Ya[m] @ W.ptr[sp:]  # retire's pointer key
         self.att_buf = np.zeros((W.H, m + 1 + n), dtype=np.float32)
-        self.gy = np.zeros((W.H, W.width), dtype=np.float32)
-        self.ret_ptr = self.Y[m] @ W.ptr  # retire's pointer key
+        self.gy = np.zeros((W.H, K), dtype=np.float32)
+        self.raw_buf = np.zeros(n + 1, dtype=np.float32)
+        self.lt_buf = np.zeros(n + 1, dtype=np.float32)
         self.routes = [[[] for _ in range(M)]]
 
     def _agv(self, a: int) -> None:
         """AGV features 3-9 of AGV ``a`` (``rl.features.dynamic_features``): they change only when it moves."""
         loc, tr, tf, S = self.locs[a], self.travelled[a], self.t_free[a], self.S
         maxd = self.maxd[a]
-        back = float(self.dback[loc, a]) / self.spd[a]
-        x, y = self.loc_xy[loc].tolist()
+        back = self.dback[loc][a] / self.spd[a]
+        x, y = self.loc_xy[loc]
         left = (maxd - tr) / self.Sms if math.isfinite(maxd) else 0.0
         c = f.CLIP
         self.A[a, 3:-1] = [min(max(v, -c), c) for v in (x, y, self.ntask[a] / self.ntask_den, left,
                                                        back * self.rts / S, tr / self.Sms * 0.1,
                                                        (tf + back * self.rts) / S * 0.1)]
 
-    def _logits(self) -> tuple[np.ndarray, float]:  # also keeps the scores before tanh (self.raw, self.raw_ret)
-        """The pending tasks' logits (in ``self.cols`` order) and the retire logit."""
-        W = self.W
+    def _scores(self) -> np.ndarray:
+        """The pointer's scores before tanh ``[retire, slot 0, slot 1, ...]`` (float32; also ``self.raw``)."""
+        W, T, m, C = self.W, self.T, self.m, self.C
         dec = self.decider
         t_now = self.t_free[dec]
         tnS = t_now * self.invS
-        comp, F = self.comp, self.F
-        own = comp[dec].copy()
-        comp[dec] = np.inf
-        other = comp.min(axis=0)
-        comp[dec] = own
-        np.subtract(self.rS, tnS, out=F[1])
-        np.subtract(self.dS, tnS, out=F[2])
-        F[2] *= self.hdf
-        np.subtract(own, tnS, out=F[3])
-        np.subtract(own, self.dS, out=F[4])
-        np.maximum(F[4], 0.0, out=F[4])
-        F[4] *= self.hdf
+        # The decider's completions, then its row out of the others' minimum (it is written again when it acts).
+        own = T[self.r_own, :C]
+        np.copyto(own, T[dec, :C])
+        T[dec, :C] = np.inf
+        other = T[:m, :C].min(axis=0, out=T[self.r_oth, :C])  # inf: no other active AGV
+        X = self.F[:, :C]
+        np.subtract(T[self.r_rel:self.r_oth + 1, :C], tnS, out=X[1:5])  # release, due, own, other - now
+        X[2] *= T[self.r_hd, :C]
+        np.subtract(own, T[self.r_due_inf, :C], out=X[5])  # -inf without a due time
+        np.maximum(X[5], 0.0, out=X[5])
         if self.k == 1.0:
-            np.multiply(F[4], self.aw, out=F[5])
+            np.multiply(X[5], T[self.r_aw, :C], out=X[6])
         else:
-            np.power(F[4], self.k, out=F[5])
-            F[5] *= self.aw
-        F[6] = self.ES[dec]
-        np.subtract(other, tnS, out=F[7])  # inf (no other active AGV) clips to CLIP, as the reference's
-        np.subtract(other, own, out=F[8])
-        cols, d, m = self.cols, W.d, self.m
-        C = len(cols)
-        X = F[:, cols]
-        np.minimum(X, f.CLIP, out=X)
-        np.maximum(X, -f.CLIP, out=X)
-        sp, Y = W.split, self.Y
-        Yv = Y[:m + 1 + C]
-        yt = Yv[m + 1:]
-        np.take(self.hs1, cols, axis=0, out=yt[:, :d + 1], mode="clip")
-        np.maximum(X.T.astype(np.float32) @ W.w0t, 0.0, out=yt[:, d + 1:sp])
-        A, tmp = self.A, self.tmp_m
+            np.power(X[5], self.k, out=X[6])
+            X[6] *= T[self.r_aw, :C]
+        X[7] = T[self.r_es + dec, :C]
+        np.subtract(other, own, out=X[8])  # inf (no other active AGV) clips to CLIP, as the reference's
+        Xf = self.Xf[:, :C]
+        _clip(X, -f.CLIP, f.CLIP, out=Xf)
+        d, sp, Yt, Ya = W.d, W.split, self.Yt[:, :C], self.Ya
+        hid = Yt[d + 1:]
+        np.matmul(self.w0, Xf, out=hid)
+        _clip(hid, 0.0, np.inf, out=hid)  # relu
+        A = self.A
         A[self.flag, 0] = 0.0
         A[dec, 0] = 1.0
-        np.subtract(self.tS, tnS, out=tmp)
-        np.minimum(tmp, f.CLIP, out=tmp)
-        np.maximum(tmp, -f.CLIP, out=tmp)
-        A[:, 2] = tmp
-        np.maximum(A @ W.w0a, 0.0, out=Y[:m, sp + d + 2:sp + 2 * d + 2])
-        c, S, gc = f.CLIP, self.S, W.glob_col
-        Y[self.flag, gc:] = 0.0
-        Y[dec, gc:] = [min(max(v, -c), c) for v in (t_now / S * 0.1, self.n_served / self.n, self.n_active / m,
-                                                    (max(self.t_free) - t_now) / S)]
+        a2 = A[:, 2]
+        np.subtract(self.tS, tnS, out=a2)
+        _clip(a2, -f.CLIP, f.CLIP, out=a2)
+        ahid = Ya[:m, d + 2:2 * d + 2]
+        np.matmul(A, W.w0a, out=ahid)
+        _clip(ahid, 0.0, np.inf, out=ahid)
+        c, S = f.CLIP, self.S
+        g = W.glob_col - sp
+        Ya[self.flag, g:] = 0.0
+        Ya[dec, g:] = (min(max(t_now / S * 0.1, -c), c), self.n_served / self.n, self.n_active / m,
+                       min((self.t_max - t_now) / S, c))
         self.flag = dec
-        q = Y[dec, sp:] @ W.ctx + self.q_static
-        q0 = q[:d]
-        kq = W.key_stack @ (q0[:, None] * W.head_q)  # (K, H): keys times the block-diagonal query
+        q = Ya[dec] @ W.ctx + self.q_static
+        kq = np.matmul(self.keys, q[:d].reshape(W.H, W.hd, 1))[:, :, 0]  # (H, K): the keys times each head's query
         att = self.att_buf[:, :m + 1 + C]  # (H, T): AGVs, retire, tasks; each block with its own columns
-        np.matmul(kq[sp:].T, Yv[:m + 1, sp:].T, out=att[:, :m + 1])
-        np.matmul(kq[:sp].T, yt[:, :sp].T, out=att[:, m + 1:])
-        att -= att.max(axis=1, keepdims=True)
+        np.matmul(kq[:, sp:], Ya.T, out=att[:, :m + 1])
+        np.matmul(kq[:, :sp], Yt, out=att[:, m + 1:])
+        np.subtract(att, att.max(axis=1, keepdims=True), out=att)
         np.exp(att, out=att)
-        att /= att.sum(axis=1, keepdims=True)
+        np.divide(att, att.sum(axis=1, keepdims=True), out=att)
         gy = self.gy
-        np.matmul(att[:, m + 1:], yt[:, :sp], out=gy[:, :sp])
-        np.matmul(att[:, :m + 1], Yv[:m + 1, sp:], out=gy[:, sp:])
+        np.matmul(att[:, m + 1:], Yt.T, out=gy[:, :sp])
+        np.matmul(att[:, :m + 1], Ya, out=gy[:, sp:])
         qs = gy.ravel() @ W.val_out + q[d:]  # the pointer's query over sqrt(d)
-        self.raw = yt[:, :sp] @ (W.ptr[:sp] @ qs)
-        self.raw_ret = np.float32(self.ret_ptr @ qs)
-        return W.clip * np.tanh(self.raw), float(W.clip * np.tanh(self.raw_ret))
+        raw = self.raw = self.raw_buf[:C + 1]
+        raw[0] = self.ret_ptr @ qs
+        np.matmul(W.ptr[:sp] @ qs, Yt, out=raw[1:])
+        return raw
 
-    def _exact_tie(self, lt: np.ndarray, ret: float, best: float) -> bool:
-        """:func:`on_plateau` over the near-best tasks and, when it may retire, retire."""
-        raw = self.raw
-        if self.n_active > 1 and ret >= best - MARGIN:
-            lt, raw = np.append(lt, np.float32(ret)), np.append(raw, self.raw_ret)
-        return on_plateau(lt, raw, best, self.W.clip)
+    def _logits(self) -> np.ndarray:
+        """The logits ``[retire, slot 0, slot 1, ...]`` (float32, the actor's ``clip * tanh``) of :meth:`_scores`."""
+        out = np.tanh(self._scores())
+        out *= self.W.clip
+        return out
+
+    def _exact_tie(self, lt: np.ndarray, best: float) -> bool:
+        """:func:`on_plateau` over the near-best tasks and, when it may retire, retire (``lt``: retire first)."""
+        if self.n_active > 1 and lt[0] >= best - MARGIN:
+            return on_plateau(lt, self.raw, best, self.W.clip)
+        return on_plateau(lt[1:], self.raw[1:], best, self.W.clip)
+
+    def _dyn(self) -> dict[str, np.ndarray]:
+        """The env-format dynamic state (for the actor's own head)."""
+        m, n = self.m, self.n
+        dyn = {k: v.copy() for k, v in self.dyn0.items()}
+        dyn["t_free"][0, :m] = self.t_free
+        dyn["loc"][0, :m] = self.locs
+        dyn["travelled"][0, :m] = self.travelled
+        dyn["ntask"][0, :m] = self.ntask
+        dyn["active"][0, :m] = self.active
+        dyn["served"][0, :n] = self.served
+        dyn["decider"][0] = self.decider
+        return dyn
 
     def _reference(self, mask: np.ndarray) -> np.ndarray:
-        dyn = self.dyn
-        dyn["decider"][0] = self.decider
-        obs = f.dynamic_features(self.env.st, dyn)
+        obs = f.dynamic_features(self.st, self._dyn())
         obs["agv_mask"] = self.obs0["agv_mask"]
-        obs["decider"] = dyn["decider"].copy()
+        obs["decider"] = np.array([self.decider], dtype=np.int64)
         return self.agent.head(self.h, obs, mask)
 
     def _mask(self) -> np.ndarray:
         mask = np.zeros((1, self.N + 1), dtype=bool)
-        mask[0, self.cols] = True
+        mask[0, self.tid] = True
         mask[0, self.N] = self.n_active > 1
         return mask
 
@@ -699,49 +806,68 @@ class _Single(_Loop):
         self.h = self.agent.encoded(self.obs0)
         act = int(self.agent.head(self.h, self.obs0, self.mask0).argmax(axis=-1)[0])
         self._setup(self.h)
-        N = self.N
+        N, stats, deadline = self.N, self.stats, self.deadline
+        clip = float(self.W.clip)
         while True:
-            self.stats["steps"] += 1
+            stats["steps"] += 1
             if self._step1(act):
-                ci = self.instances[int(self.env.slot_instance[0])]
-                routes = tuple(tuple(x) for x in self.routes[0][:ci.num_agvs])
-                ev = evaluate(ci, routes)
-                return [(routes, float(ev.objective), len(ev.violations))], self.stats
-            if self.deadline is not None and time.monotonic() > self.deadline:
-                return [None], self.stats
-            lt, ret = self._logits()
-            i = int(lt.argmax())
-            best = float(lt[i])
-            second = float(np.partition(lt, -2)[-2]) if len(lt) > 1 else -math.inf
-            act = int(self.cols[i])
+                routes = tuple(tuple(x) for x in self.routes[0][:self.ci.num_agvs])
+                ev = evaluate(self.ci, routes)
+                return [(routes, float(ev.objective), len(ev.violations))], stats
+            if deadline is not None and time.monotonic() > deadline:
+                return [None], stats
+            raw = self._scores()
+            rt = raw[1:]
+            i = int(rt.argmax())
+            if not self.verify:
+                # tanh is monotone: when the best score's logit leads every other's by more than the margin (and
+                # more than float32 rounding of the logits), it is the actor's unique argmax.
+                b = float(rt[i])
+                s2 = float(np.partition(rt, -2)[-2]) if len(rt) > 1 else -math.inf
+                r = float(raw[0]) if self.n_active > 1 else -math.inf
+                top, nxt = (b, max(s2, r)) if b >= r else (r, b)
+                if clip * (math.tanh(top) - math.tanh(nxt)) >= MARGIN + TANH_SLACK:
+                    act = self.tid[i] if b >= r else N
+                    continue
+            lt = np.tanh(raw)
+            lt *= self.W.clip
+            tl = lt[1:]
+            i = int(tl.argmax())
+            best = float(tl[i])
+            second = float(np.partition(tl, -2)[-2]) if len(tl) > 1 else -math.inf
+            act = self.tid[i]
             if self.n_active > 1:
+                ret = float(lt[0])
                 if ret > best:
                     best, second, act = ret, best, N
                 elif ret > second:
                     second = ret
+            if best == second and act != N:  # tasks tied exactly: the first by task index (the actor's argmax)
+                act = min(self.tid[s] for s in np.flatnonzero(tl == tl[i]).tolist())
             if self.verify:
                 mask = self._mask()
                 ref = self._reference(mask)[0]
                 mine = np.full(N + 1, NEG, dtype=np.float32)
-                mine[self.cols] = lt
+                mine[self.tid] = tl
                 if mask[0, N]:
-                    mine[N] = ret
-                self.stats["max_abs_logit_diff"] = max(self.stats["max_abs_logit_diff"],
-                                                       float(np.abs(ref[mask[0]] - mine[mask[0]]).max()))
-                self.stats["raw_differing"] += int(int(ref.argmax()) != act)
-            if best - second < MARGIN and not self._exact_tie(lt, ret, best):
-                self.stats["guarded"] += 1
+                    mine[N] = lt[0]
+                stats["max_abs_logit_diff"] = max(stats["max_abs_logit_diff"],
+                                                  float(np.abs(ref[mask[0]] - mine[mask[0]]).max()))
+                stats["raw_differing"] += int(int(ref.argmax()) != act)
+            if best - second < MARGIN and not self._exact_tie(lt, best):
+                stats["guarded"] += 1
                 act = int(self._reference(self._mask())[0].argmax())
 
     def _step1(self, act: int) -> bool:
         """Apply the decider's action (``serve_slots``' recurrence); True when every task is served."""
-        a, M, dyn = self.decider, self.M, self.dyn
+        a, M = self.decider, self.M
+        T = self.T
         if act == self.N:
             self.active[a] = False
-            dyn["active"][0, a] = False
             self.n_active -= 1
-            self.comp[a] = np.inf
+            T[a, :self.C] = np.inf
             self.A[a, 1] = 0.0
+            heapq.heappop(self.heap)
         else:
             j = act
             spd, loc = self.spd[a], self.locs[a]
@@ -751,32 +877,35 @@ class _Single(_Loop):
             start = arrive if arrive > release else release
             comp = start + self.ps[j] + self.loaded[j] / spd + self.ds[j]
             self.t_free[a] = comp
+            if comp > self.t_max:
+                self.t_max = comp
             self.locs[a] = M + j
             self.travelled[a] += empty + self.loaded[j]
             self.ntask[a] += 1
             self.n_served += 1
-            dyn["t_free"][0, a] = comp
-            dyn["loc"][0, a] = M + j
-            dyn["travelled"][0, a] = self.travelled[a]
-            dyn["ntask"][0, a] = self.ntask[a]
-            dyn["served"][0, j] = True
+            self.served[j] = True
             self.routes[0][a].append(j)
-            self.cols = self.cols[self.cols != j]
+            # j's slot takes the last slot's task.
+            p, last = self.pos[j], self.C - 1
+            if p != last:
+                q = self.tid[last]
+                T[:, p] = T[:, last]
+                self.Yt[:self.W.d + 1, p] = self.Yt[:self.W.d + 1, last]
+                self.tid[p] = q
+                self.pos[q] = p
+            self.tid.pop()
+            C = self.C = last
             tS = comp * self.invS
             self.tS[a] = tS
-            e = self.ES[a]
-            np.multiply(self.dp[M + j, :self.n], 1.0 / (spd * self.S), out=e)
-            row = self.comp[a]
+            e = T[self.r_es + a, :C]
+            np.multiply(T[self.r_d + self.m + j, :C], self.inv_spd_S[a], out=e)
+            row = T[a, :C]
             np.add(e, tS, out=row)
-            np.maximum(row, self.rS, out=row)
-            row += self.pld[a]
+            np.maximum(row, T[self.r_rel, :C], out=row)
+            row += T[self.r_pld + a, :C]
             self._agv(a)
+            heapq.heapreplace(self.heap, (comp, self.prio[a], a))
         if self.n_served == self.n:
             return True
-        best = None
-        for b in range(self.m):  # the next decider: the active AGV free first, ties by priority
-            if self.active[b] and (best is None or (self.t_free[b], self.prio[b]) < (self.t_free[best],
-                                                                                    self.prio[best])):
-                best = b
-        self.decider = best
+        self.decider = self.heap[0][2]
         return False
