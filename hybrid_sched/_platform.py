@@ -9,7 +9,6 @@ shadow the standard library's :mod:`platform`.
 
 from __future__ import annotations
 
-import ctypes
 import logging
 import os
 import sys
@@ -59,9 +58,32 @@ def exit_now(code: int) -> None:
     os._exit(code)
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+"""The environment variables from which numpy's bundled OpenBLAS takes its thread count, first one first."""
+
+
+def prefer_one_blas_thread() -> bool:
+    """Before numpy's first import: start OpenBLAS with one thread, unless the user set its thread count.
+
+    For ``hybrid-sched solve``: OpenBLAS starts its thread pool when numpy is imported, which cost
+    0.05-0.08 s of the start-up on the loaded 2-core machine (``import numpy`` 0.145 s against 0.085 s
+    with one thread), and ``--time-limit`` counts it. The solvers do not use BLAS threads: the policy's
+    matrix products run on one thread anyway (:func:`one_blas_thread`), the MIP and CP-SAT solvers have
+    threads of their own. Sets ``OPENBLAS_NUM_THREADS=1`` (for this process) and returns True, or
+    changes nothing and returns False when numpy is imported already or any of
+    :data:`BLAS_THREAD_VARIABLES` is set.
+    """
+    if "numpy" in sys.modules or any(name in os.environ for name in BLAS_THREAD_VARIABLES):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    return True
+
+
 @lru_cache(maxsize=1)
 def _openblas_set_threads_local() -> Callable[[int], int] | None:
     """numpy's ``openblas_set_num_threads_local`` (returns the previous count), or None when not found."""
+    import ctypes
+
     import numpy as np
 
     libdir = os.path.join(os.path.dirname(os.path.dirname(os.path.realpath(np.__file__))), "numpy.libs")

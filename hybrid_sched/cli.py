@@ -19,7 +19,7 @@ import logging  # noqa: E402
 import sys  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 
-from hybrid_sched._platform import exit_now, process_age_s  # noqa: E402
+from hybrid_sched._platform import exit_now, prefer_one_blas_thread, process_age_s  # noqa: E402
 from hybrid_sched.errors import STDIN, HybridSchedError, InputError, error_line  # noqa: E402
 
 log = logging.getLogger("hybrid_sched")
@@ -542,6 +542,8 @@ def console_main() -> int:
     _IN_CONSOLE_SCRIPT = True
     if not _CALLS:
         _T0 = min(_T0, time.monotonic() - process_age_s())
+    if [w for w in sys.argv[1:] if not w.startswith("-")][:1] == ["solve"]:
+        prefer_one_blas_thread()  # before numpy's import (start-up; the user's setting wins)
     return main()
 
 

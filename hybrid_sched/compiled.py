@@ -450,6 +450,14 @@ def _edge_list(inst: Instance) -> list[tuple[str, str, float]]:
 # --- key-node distances --------------------------------------------------------
 
 
+def _distinct(idx: np.ndarray, size: int) -> np.ndarray:
+    """The distinct values of ``idx`` (in ``0 .. size-1``), ascending: ``np.unique`` without its import of
+    ``numpy.ma`` (13 ms of start-up)."""
+    seen = np.zeros(size, dtype=bool)
+    seen[idx] = True
+    return np.flatnonzero(seen)
+
+
 def _is_int(x: Any) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
 
@@ -673,7 +681,7 @@ class KeyDistances:
         if not len(fi):
             return out.reshape(shape)
         if self.symmetric:  # read along whichever side needs fewer new rows
-            ui, uj = np.unique(fi), np.unique(fj)
+            ui, uj = _distinct(fi, self.shape[0]), _distinct(fj, self.shape[0])
             miss_i = sum(1 for k in ui.tolist() if k not in self._rows)
             miss_j = sum(1 for k in uj.tolist() if k not in self._rows)
             if miss_j < miss_i:
