@@ -658,7 +658,7 @@ class _Single(_Loop):
         T[m:2 * m] = dpl[np.array(self.locs)][:, :n] / spd[:, None] / S
         T[:m] = np.maximum(self.tS[:, None] + T[m:2 * m], T[self.r_rel]) + T[2 * m:3 * m]
         T[:m][~np.array(self.active, dtype=bool)] = np.inf
-        self.T = np.ascontiguousarray(T[:, tid]) if len(tid) < n else T
+        self.T = T[:, tid] if len(tid) < n else T
         self.inv_spd_S = [1.0 / (v * S) for v in self.spd]
         # Task features (rows, FEATURE_ORDER) over the slots, row 0 (served: 0 for every pending task) holding 1
         # for the first layer's bias; AGV features in float32, clipped when written, a last column of ones.
@@ -666,29 +666,35 @@ class _Single(_Loop):
         self.F[0] = 1.0
         self.Xf = np.zeros((f.TASK_DYNAMIC, n), dtype=np.float32)
         self.w0 = np.ascontiguousarray(W.w0t[list(self.FEATURE_ORDER)].T)  # (d, features)
-        self.A = np.zeros((m, f.AGV_DYNAMIC + 1), dtype=np.float32)
-        self.A[:, -1] = 1.0
+        # One more row (retire's: all zero, so its MLP part stays 0).
+        self.A = np.zeros((m + 1, f.AGV_DYNAMIC + 1), dtype=np.float32)
+        self.A[:m, -1] = 1.0
         for a in range(m):
             self._agv(a)
-        self.A[:, 1] = self.active
+        self.A[:m, 1] = self.active
+        self.a2 = self.A[:m, 2]
         self.flag = 0
-        # The head, folded (_Weights): the AGVs' and retire's rows (their columns of the token matrix), and the
-        # tasks' columns of theirs, transposed: [hs, 1, t_hid] down, slots across.
+        # The head, folded (_Weights): the tokens' columns of the token matrix, transposed (one row per
+        # coordinate): the AGVs' and retire's (``Ya``), the tasks' ``[hs, 1, t_hid]`` (``Yt``, slots across).
         Y, hs1 = W.tokens(h, M, n)
         d, sp = W.d, W.split
-        self.Ya = np.ascontiguousarray(np.concatenate([Y[0, :m], Y[0, M:M + 1]])[:, sp:])
+        self.Ya = np.ascontiguousarray(np.concatenate([Y[0, :m], Y[0, M:M + 1]])[:, sp:].T)
+        self.a_hid = self.Ya[d + 2:2 * d + 2]
+        self.glob = W.glob_col - sp
         self.Yt = np.zeros((sp, n), dtype=np.float32)
         self.Yt[:d + 1, :self.C] = hs1[0][tid].T
         self.q_static = W.q_static(h[0, 0])
         K = W.width
         # The glimpse keys per head, over sqrt(head size): (H, K, head size) times the query's (H, head size, 1).
         self.keys = np.ascontiguousarray((W.key_stack / W.scale_hd).reshape(K, W.H, W.hd).transpose(1, 0, 2))
-        self.ret_ptr = self.Ya[m] @ W.ptr[sp:]  # retire's pointer key
-        self.att_buf = np.zeros((W.H, m + 1 + n), dtype=np.float32)
+        self.ret_ptr = self.Ya[:, m] @ W.ptr[sp:]  # retire's pointer key
+        self.ptr_t = W.ptr[:sp]  # the tasks' rows of the pointer keys
         self.gy = np.zeros((W.H, K), dtype=np.float32)
-        self.raw_buf = np.zeros(n + 1, dtype=np.float32)
-        self.lt_buf = np.zeros(n + 1, dtype=np.float32)
+        self.gy_t, self.gy_a, self.gy_flat = self.gy[:, :sp], self.gy[:, sp:], self.gy.reshape(-1)
         self.routes = [[[] for _ in range(M)]]
+        self.all_due = bool(has_due.all())
+        self.any_due = bool(has_due.any())
+        self._layout(self.C)
 
     def _agv(self, a: int) -> None:
         """AGV features 3-9 of AGV ``a`` (``rl.features.dynamic_features``): they change only when it moves."""
@@ -702,65 +708,89 @@ class _Single(_Loop):
                                                        back * self.rts / S, tr / self.Sms * 0.1,
                                                        (tf + back * self.rts) / S * 0.1)]
 
+    def _layout(self, width: int) -> None:
+        """The per-slot arrays cut to their first ``width`` slots (contiguous: numpy's calls on them are the
+        fast ones) and their views; slots from ``self.C`` on hold served tasks, out of the glimpse."""
+        W, m, d = self.W, self.m, self.W.d
+        self.width = width
+        T = self.T = np.ascontiguousarray(self.T[:, :width])
+        F = self.F = np.ascontiguousarray(self.F[:, :width])
+        self.Xf = np.zeros((f.TASK_DYNAMIC, width), dtype=np.float32)
+        Yt = self.Yt = np.ascontiguousarray(self.Yt[:, :width])
+        self.YtT, self.t_hid = Yt.T, Yt[d + 1:]
+        self.dead = np.zeros(width, dtype=np.float32)
+        self.dead[self.C:] = -np.inf
+        self.att = np.zeros((W.H, m + 1 + width), dtype=np.float32)
+        self.att_a, self.att_t = self.att[:, :m + 1], self.att[:, m + 1:]
+        self.raw_buf = np.zeros(width + 1, dtype=np.float32)
+        self.raw_t = self.raw_buf[1:]
+        self.v_own, self.v_oth, self.v_comp = T[self.r_own], T[self.r_oth], T[:m]
+        self.v_g4, self.v_hd, self.v_dinf = T[self.r_rel:self.r_oth + 1], T[self.r_hd], T[self.r_due_inf]
+        self.v_aw, self.v_rel = T[self.r_aw], T[self.r_rel]
+        self.x14, self.x2, self.x5, self.x6, self.x7, self.x8 = F[1:5], F[2], F[5], F[6], F[7], F[8]
+
     def _scores(self) -> np.ndarray:
         """The pointer's scores before tanh ``[retire, slot 0, slot 1, ...]`` (float32; also ``self.raw``)."""
-        W, T, m, C = self.W, self.T, self.m, self.C
+        W, T = self.W, self.T
         dec = self.decider
         t_now = self.t_free[dec]
         tnS = t_now * self.invS
         # The decider's completions, then its row out of the others' minimum (it is written again when it acts).
-        own = T[self.r_own, :C]
-        np.copyto(own, T[dec, :C])
-        T[dec, :C] = np.inf
-        other = T[:m, :C].min(axis=0, out=T[self.r_oth, :C])  # inf: no other active AGV
-        X = self.F[:, :C]
-        np.subtract(T[self.r_rel:self.r_oth + 1, :C], tnS, out=X[1:5])  # release, due, own, other - now
-        X[2] *= T[self.r_hd, :C]
-        np.subtract(own, T[self.r_due_inf, :C], out=X[5])  # -inf without a due time
-        np.maximum(X[5], 0.0, out=X[5])
-        if self.k == 1.0:
-            np.multiply(X[5], T[self.r_aw, :C], out=X[6])
-        else:
-            np.power(X[5], self.k, out=X[6])
-            X[6] *= T[self.r_aw, :C]
-        X[7] = T[self.r_es + dec, :C]
-        np.subtract(other, own, out=X[8])  # inf (no other active AGV) clips to CLIP, as the reference's
-        Xf = self.Xf[:, :C]
-        _clip(X, -f.CLIP, f.CLIP, out=Xf)
-        d, sp, Yt, Ya = W.d, W.split, self.Yt[:, :C], self.Ya
-        hid = Yt[d + 1:]
-        np.matmul(self.w0, Xf, out=hid)
-        _clip(hid, 0.0, np.inf, out=hid)  # relu
-        A = self.A
+        own, row = self.v_own, T[dec]
+        np.copyto(own, row)
+        row.fill(np.inf)
+        other = np.minimum.reduce(self.v_comp, 0, None, self.v_oth)  # inf: no other active AGV
+        np.subtract(self.v_g4, tnS, self.x14)  # release, due, own, other - now
+        if not self.all_due:
+            np.multiply(self.x2, self.v_hd, self.x2)
+        if self.any_due:
+            x5 = self.x5
+            np.subtract(own, self.v_dinf, x5)  # -inf without a due time
+            np.maximum(x5, 0.0, out=x5)
+            if self.k == 1.0:
+                np.multiply(x5, self.v_aw, self.x6)
+            else:
+                np.power(x5, self.k, self.x6)
+                np.multiply(self.x6, self.v_aw, self.x6)
+        np.copyto(self.x7, T[self.r_es + dec])
+        np.subtract(other, own, self.x8)  # inf (no other active AGV) clips to CLIP, as the reference's
+        Xf, hid = self.Xf, self.t_hid
+        _clip(self.F, -f.CLIP, f.CLIP, Xf)
+        np.matmul(self.w0, Xf, hid)
+        _clip(hid, 0.0, np.inf, hid)  # relu
+        A, a2, Ya = self.A, self.a2, self.Ya
         A[self.flag, 0] = 0.0
         A[dec, 0] = 1.0
-        a2 = A[:, 2]
-        np.subtract(self.tS, tnS, out=a2)
-        _clip(a2, -f.CLIP, f.CLIP, out=a2)
-        ahid = Ya[:m, d + 2:2 * d + 2]
-        np.matmul(A, W.w0a, out=ahid)
-        _clip(ahid, 0.0, np.inf, out=ahid)
-        c, S = f.CLIP, self.S
-        g = W.glob_col - sp
-        Ya[self.flag, g:] = 0.0
-        Ya[dec, g:] = (min(max(t_now / S * 0.1, -c), c), self.n_served / self.n, self.n_active / m,
+        np.subtract(self.tS, tnS, a2)
+        _clip(a2, -f.CLIP, f.CLIP, a2)
+        ahid = self.a_hid
+        np.matmul(W.w0a.T, A.T, ahid)
+        _clip(ahid, 0.0, np.inf, ahid)
+        c, S, m, g = f.CLIP, self.S, self.m, self.glob
+        Ya[g:, self.flag] = 0.0
+        Ya[g:, dec] = (min(max(t_now / S * 0.1, -c), c), self.n_served / self.n, self.n_active / m,
                        min((self.t_max - t_now) / S, c))
         self.flag = dec
-        q = Ya[dec] @ W.ctx + self.q_static
+        d, sp = W.d, W.split
+        q = Ya[:, dec] @ W.ctx
+        q += self.q_static
         kq = np.matmul(self.keys, q[:d].reshape(W.H, W.hd, 1))[:, :, 0]  # (H, K): the keys times each head's query
-        att = self.att_buf[:, :m + 1 + C]  # (H, T): AGVs, retire, tasks; each block with its own columns
-        np.matmul(kq[:, sp:], Ya.T, out=att[:, :m + 1])
-        np.matmul(kq[:, :sp], Yt, out=att[:, m + 1:])
-        np.subtract(att, att.max(axis=1, keepdims=True), out=att)
-        np.exp(att, out=att)
-        np.divide(att, att.sum(axis=1, keepdims=True), out=att)
-        gy = self.gy
-        np.matmul(att[:, m + 1:], Yt.T, out=gy[:, :sp])
-        np.matmul(att[:, :m + 1], Ya, out=gy[:, sp:])
-        qs = gy.ravel() @ W.val_out + q[d:]  # the pointer's query over sqrt(d)
+        att, att_t = self.att, self.att_t
+        np.matmul(kq[:, sp:], Ya, self.att_a)
+        np.matmul(kq[:, :sp], self.Yt, att_t)
+        C = self.C
+        if C < self.width:
+            np.add(att_t, self.dead, att_t)
+        np.subtract(att, att.max(axis=1, keepdims=True), att)
+        np.exp(att, att)
+        np.divide(att, att.sum(axis=1, keepdims=True), att)
+        np.matmul(att_t, self.YtT, self.gy_t)
+        np.matmul(self.att_a, Ya.T, self.gy_a)
+        qs = self.gy_flat @ W.val_out
+        qs += q[d:]  # the pointer's query over sqrt(d)
         raw = self.raw = self.raw_buf[:C + 1]
         raw[0] = self.ret_ptr @ qs
-        np.matmul(W.ptr[:sp] @ qs, Yt, out=raw[1:])
+        np.matmul(self.ptr_t @ qs, self.Yt, self.raw_t)
         return raw
 
     def _logits(self) -> np.ndarray:
@@ -865,7 +895,7 @@ class _Single(_Loop):
         if act == self.N:
             self.active[a] = False
             self.n_active -= 1
-            T[a, :self.C] = np.inf
+            T[a].fill(np.inf)
             self.A[a, 1] = 0.0
             heapq.heappop(self.heap)
         else:
@@ -894,15 +924,19 @@ class _Single(_Loop):
                 self.tid[p] = q
                 self.pos[q] = p
             self.tid.pop()
-            C = self.C = last
+            self.C = last
+            self.dead[last] = -np.inf
+            if 0 < last < self.width * 3 // 4:
+                self._layout(last)
+                T = self.T
             tS = comp * self.invS
             self.tS[a] = tS
-            e = T[self.r_es + a, :C]
-            np.multiply(T[self.r_d + self.m + j, :C], self.inv_spd_S[a], out=e)
-            row = T[a, :C]
-            np.add(e, tS, out=row)
-            np.maximum(row, T[self.r_rel, :C], out=row)
-            row += T[self.r_pld + a, :C]
+            e = T[self.r_es + a]
+            np.multiply(T[self.r_d + self.m + j], self.inv_spd_S[a], e)
+            row = T[a]
+            np.add(e, tS, row)
+            np.maximum(row, self.v_rel, out=row)
+            np.add(row, T[self.r_pld + a], row)
             self._agv(a)
             heapq.heapreplace(self.heap, (comp, self.prio[a], a))
         if self.n_served == self.n:
