@@ -7,24 +7,19 @@ incumbent by a plan the evaluator scores better, valid before invalid):
 1. **Rule.** The shortest-distance-first schedule is the first incumbent, and
    what is returned if anything later fails (the exception is logged and
    recorded in ``stats["errors"]``; the best incumbent so far is kept).
-2. **Proposals** (switch ``policy``, off in ``hybrid``, on in ``hybrid-policy``; not on instances that CP-SAT solves
-   whole, :meth:`solvers.portfolio.SearchPortfolio.whole`: there the
-   hint comes from local search and the time goes to the proof). The IPPO policy, in numpy
-   (:func:`rl.np_policy.load_policy`, no torch import) when that module is
-   there, else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds
-   left: importing torch costs 2-6 s), decodes one greedy and ``samples``
-   sampled rollouts in one batch (:func:`rl.decode.decode`), within
-   :data:`POLICY_SHARE` of the time left; it is skipped when loading it
-   (:data:`POLICY_LOAD_S`) plus the estimated greedy rollout
-   (:data:`GREEDY_S_BASE` + :data:`GREEDY_S_PER_TASK2` ``n^2``) would not
-   fit (the estimate is scaled by how much slower than :data:`POLICY_LOAD_S`
-   the loading was, and checked again after it), and ``K`` shrinks to what
-   the time after the greedy rollout affords
-   (:func:`samples_per_greedy`). The per-task AGV preferences
-   ``P[j, a]`` are the frequencies with which task ``j`` went to AGV ``a``
-   across the finished rollouts (the policy's action probabilities are
-   conditional on a partial plan, so these are the marginals of its
-   samples). Every rollout is a candidate.
+2. **Proposals** (switch ``policy``; in ``hybrid`` only at time limits of at most
+   :data:`POLICY_MAX_S_PER_TASK` seconds per task, in ``hybrid-policy`` at every limit, off in
+   ``hybrid-nopolicy``; not on instances that CP-SAT solves whole,
+   :meth:`solvers.portfolio.SearchPortfolio.whole`: there the hint comes from local search and the time goes to the
+   proof). The IPPO policy, in numpy (:func:`rl.np_policy.load_policy`, no torch import) when that module is there,
+   else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds left: importing torch costs 2-6 s), decodes
+   its greedy rollout (:func:`rl.decode.decode`, through :mod:`rl.fast_decode`) when loading it
+   (:data:`POLICY_LOAD_S`) plus the estimated rollout (:data:`GREEDY_S_BASE` + :data:`GREEDY_S_PER_TASK2` ``n^2``)
+   fit in :data:`POLICY_MAX_SHARE` of the time left (the estimate is scaled by how much slower than
+   :data:`POLICY_LOAD_S` the loading was). Then, within :data:`POLICY_SHARE` of the time (none when search
+   follows; the whole budget in the policy-only variants), one POMO batch (multi-start x augmentations) and
+   ``samples`` sampled rollouts. The per-task AGV preferences ``P[j, a]`` are the frequencies with which task ``j``
+   went to AGV ``a`` across the finished rollouts. Every rollout is a candidate start of the search.
 3. **QP repair** (switch ``qp``, off in ``hybrid``: in the ablation it never
    improved on the best rollout, ``docs/results.md``; on in ``hybrid-qp``;
    :mod:`rl.repair_qp`, OSQP). ``P`` projected
@@ -69,10 +64,9 @@ the *full* instance infeasible. ``stats["stop_reason"]`` is ``optimal``,
 :func:`hybrid_sched.evaluator.plan_key` (violations, then the evaluator's
 objective: what the benchmark measures).
 
-Variants (registry names): ``hybrid`` (routing stage, local search, CP-SAT;
-no policy: on the held-out t50 suite at 10 s its starts cost, 1 / 5 / 6 against
-``hybrid`` without them, p = 0.047, ``docs/results.md``), ``hybrid-policy`` (with
-the policy's proposals), ``hybrid-norouting``, ``hybrid-qp`` (policy and QP),
+Variants (registry names): ``hybrid`` (the policy's greedy start at short limits per task, routing stage,
+local search, CP-SAT), ``hybrid-policy`` (the policy's start at every limit), ``hybrid-nopolicy`` (none),
+``hybrid-norouting``, ``hybrid-qp`` (policy and QP),
 ``hybrid-nomip`` (policy + local search),
 ``hybrid-rl`` (policy only: best of greedy + K samples), ``hybrid-rl-qp``,
 ``hybrid-rl-mip`` (policy + CP-SAT, no local search) and ``hybrid-nols``
@@ -106,19 +100,44 @@ logger = logging.getLogger(__name__)
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "default"
 MIN_TORCH_BUDGET_S = 6.0
 """Without the numpy policy, the torch policy is loaded only with at least this many seconds left."""
-POLICY_SHARE = 0.15
-"""Largest share of the time left that the policy stage (loading and rollouts) may take (0.35 until the
-ablation in benchmarks/hybrid-ablation: under load the loading and a 200-task greedy rollout took 5 of 10 s,
-and local search from the rule plan gained more with that time)."""
-POLICY_LOAD_S = 0.3
-"""Estimated seconds to import the numpy policy and read the checkpoint in a fresh process (measured
-0.23-0.28 s in bench cells)."""
-GREEDY_S_BASE, GREEDY_S_PER_TASK2 = 0.05, 3e-5
-"""Estimated seconds of one greedy rollout of the numpy policy: ``base + c n^2`` (measured on the
-loaded 2-core machine: 0.04 s at 12 tasks, 0.12 s at 50, 1.0 s at 200, over 15 s at 1000)."""
+POLICY_SHARE = 0.0
+"""Share of the time left by which the policy stage's batches (multi-start, samples) end when search follows:
+none, the greedy rollout alone is the start. On tuning t50 and t200 at 1 s and 10 s (benchmarks/policy-fast) the
+greedy rollout alone beat a POMO batch on 15 % of the time (the rl solver's 20 starts x up to 8 augmentations, then
+samples) at both limits: the batch's best rollout was rarely a better start, and local search lost its time. The
+policy-only variants (``hybrid-rl``...) use the whole budget for batches. (0.35, then 0.15 of the time with the
+environment loop's rollouts: benchmarks/hybrid-ablation.)"""
+POLICY_MAX_S_PER_TASK = 0.1
+"""``hybrid`` takes the policy's greedy rollout as a start only when the time limit per task is at most this many
+seconds: there local search from the rule plan has not converged, and the greedy rollout is the better start
+(tuning t200 at 1 s, 0.005 s per task: 6 wins / 2 losses against no policy, geometric mean 0.573; tuning t50 at 1 s,
+0.02 s: 6 / 2, 0.923; t200 at 10 s, 0.05 s: 5 / 3, 0.996), not where it has (t50 at 10 s, 0.2 s per task: 3 / 1 / 4,
+1.019; benchmarks/policy-fast). ``hybrid-policy`` takes it at every limit."""
+POLICY_MAX_SHARE = 0.35
+"""Loading the policy and its greedy rollout may take up to this share of the time left (past
+:data:`POLICY_SHARE`): on 200 tasks at a 1 s limit they take about a quarter of what is left, and the greedy
+rollout is the start that local search from the rule plan does not reach in that time (held-out t200, ``rl`` at
+1 s beat ``hybrid`` on 3 of 8, benchmarks/heldout-final)."""
+POLICY_LOAD_S = 0.15
+"""Estimated seconds to import the numpy policy and read the checkpoint when ``hybrid_sched`` and local search
+are already imported (measured 0.10-0.13 s on the quiet machine, 2026-12-17: ``rl.np_policy`` 0.10 s, of which
+gymnasium 0.06 s, the weights 0.03 s)."""
+GREEDY_S_BASE, GREEDY_S_PER_TASK2 = 0.01, 1.5e-6
+"""Estimated seconds of one greedy rollout of the numpy policy through :mod:`rl.fast_decode`: ``base + c n^2``
+(measured quiet: 0.014-0.019 s at 50 tasks, 0.048-0.096 s at 200, 0.87 s wall at 1000 x 50,
+benchmarks/rl-inference; the environment loop, which a model with feasibility masks still takes, is about 3x
+slower: the greedy rollout may take :data:`GREEDY_SLACK` times the estimate)."""
 GREEDY_SLACK = 3.0
 """The greedy rollout may take up to this many times its (load-scaled) estimate, past the stage's share."""
+MULTI_ROW_COST = 0.5
+"""Estimated cost of one multi-start row as a share of the greedy rollout's (measured with the fast decoder,
+quiet: 0.40-0.45 at 200 tasks x 20 AGVs, 0.1-0.3 at 50 tasks: a batch cut by its deadline yields nothing, so
+the larger)."""
+MULTI_STARTS, MULTI_AUGMENTS = 20, 8
+"""Most multi-start first decisions and augmentations of the stage's batch (the ``rl`` solver's defaults);
+augmentations shrink first, then starts, to what :data:`POLICY_SHARE` affords."""
 QP_SHARE = 0.1
+"""Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
 LS_FIRST_SHARE = 0.4
 """Routing after local search (instances of at most ``ls_first_max_tasks`` tasks): share of the time left that local
 search takes before the routing stage. Tuning t50 at 10 s, two runs (benchmarks/hybrid-lsfirst): 0.4 with
@@ -143,7 +162,6 @@ ROUTING_MAX_SHARE = 0.8
 time, :func:`solvers.routing.insertion_seconds`), up to this share; it is skipped when even that is too little
 (from the rule plan, guided local search gained little over local search on 200 tasks: tuning t200 at 10 s,
 1.8x worse on one file with half the time)."""
-"""Share of the time left that OSQP may take (its ``time_limit``; setup comes on top)."""
 QP_MAX_VARS = 20000
 """The QP is not built above this many allocation variables ``n x m`` (setup alone takes seconds)."""
 
@@ -200,7 +218,8 @@ class HybridSolver:
     """
 
     name = "hybrid"
-    use_policy = False  # test t50 at 10 s: hybrid with it lost to hybrid without on 6 of 12, won 1 (p = 0.047)
+    use_policy = True  # the greedy rollout as a start, at short limits per task (POLICY_MAX_S_PER_TASK)
+    policy_max_s_per_task = POLICY_MAX_S_PER_TASK
     use_qp = False  # no gain in the ablation (docs/results.md); the variant hybrid-qp has it
     use_routing = True  # tuning t50/t200 at 10 s: better than without on 9 of 12 (benchmarks/hybrid-routing)
     ls_first_max_tasks = 100  # up to this many tasks: local search, routing from its plan, local search again
@@ -267,15 +286,23 @@ class HybridSolver:
         self._policy = ("torch", agent, args.env_config(), meta)
 
     def _proposals(self, ci, budget: Budget, seed: int, best: Incumbent, stats: dict, t0: float):
-        """Rollouts of the policy offered to ``best``; returns ``(pref, order key, meta)`` or Nones."""
+        """Rollouts of the policy offered to ``best``; returns ``(pref, order key, meta)`` or Nones.
+
+        Loading and the greedy rollout within :data:`POLICY_MAX_SHARE` of the time left; then, within
+        :data:`POLICY_SHARE`, one POMO batch (multi-start x augmentations, :func:`rl.decode.decode`) and, with
+        time to spare, ``samples`` sampled rollouts.
+        """
         n = ci.num_tasks
         estimate = GREEDY_S_BASE + GREEDY_S_PER_TASK2 * n * n
-        share = 1.0 if not (self.use_qp or self.use_ls or self.use_mip) else POLICY_SHARE  # policy only: all
+        policy_only = not (self.use_qp or self.use_ls or self.use_mip)
+        share, max_share = (1.0, 1.0) if policy_only else (POLICY_SHARE, POLICY_MAX_SHARE)
         loaded = self._policy is not None
         load_s = 0.0 if loaded else POLICY_LOAD_S
-        # the stage as a whole (loading included) ends within its share of the time left
-        stage_end = time.monotonic() + share * max(0.0, budget.remaining() - RESERVE_S)
-        if time.monotonic() + estimate + load_s > stage_end:
+        stage_start = time.monotonic()
+        left = max(0.0, budget.remaining() - RESERVE_S)
+        greedy_stage_end = stage_start + max_share * left  # loading and the greedy rollout
+        stage_end = stage_start + share * left  # the batches after it
+        if stage_start + estimate + load_s > greedy_stage_end:
             stats["rl"] = {
                 "skipped": "loading the policy and its greedy rollout would not fit in its share of the time",
                 "greedy_estimate_s": round(estimate, 4),
@@ -298,19 +325,28 @@ class HybridSolver:
         stats["rl"] = rl = {"policy": kind, "model_ready_s": round(time.perf_counter() - t0, 4),
                             "greedy_estimate_s": round(estimate, 4)}
         start = time.monotonic()
-        deadline = min(start + max(0.0, budget.remaining() - RESERVE_S), stage_end)
-        if start + estimate > deadline:
+        end = start + max(0.0, budget.remaining() - RESERVE_S)
+        if start + estimate > min(end, greedy_stage_end):
             rl["skipped"] = "the greedy rollout would not fit in the stage's share of the time after loading"
             return None, None, meta
         # the greedy rollout may run past the stage's end, up to GREEDY_SLACK times its estimate (a rollout
         # cut at its deadline is lost: at load 10-15 most greedy rollouts of 50 tasks were, after 1.5 s)
-        greedy_end = min(start + max(0.0, budget.remaining() - RESERVE_S),
-                         max(deadline, start + GREEDY_SLACK * estimate))
+        greedy_end = min(end, max(greedy_stage_end, start + GREEDY_SLACK * estimate))
         runs = decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=greedy_end)
-        greedy_s = time.monotonic() - start
+        greedy_s = max(time.monotonic() - start, 1e-3)
+        # one multi-start batch sized to the time left of the stage (a batch cut by its deadline yields nothing:
+        # it may run to the greedy part's end)
+        deadline = min(end, max(stage_end, greedy_stage_end))
+        rows = int((stage_end - time.monotonic()) / (MULTI_ROW_COST * greedy_s))
+        starts = min(MULTI_STARTS, n, rows)
+        augments = max(1, min(MULTI_AUGMENTS, rows // max(1, starts)))
+        rl.update(starts=max(0, starts) if starts > 1 else 0, augments=augments if starts > 1 else 0)
+        if runs[0].routes is not None and starts > 1:
+            runs += decode(agent, [ci], cfg, greedy=True, samples=0, seed=seed, deadline=deadline, starts=starts,
+                           augments=augments)
         # The K samples run as one batch (rollouts unfinished at the deadline are lost), so K shrinks
         # to what the time left affords.
-        k = min(self.samples, int(samples_per_greedy(n) * (deadline - time.monotonic()) / max(greedy_s, 1e-3)))
+        k = min(self.samples, int(samples_per_greedy(n) * (stage_end - time.monotonic()) / greedy_s))
         rl["samples"] = max(0, k)
         if k >= 2:
             # One instance copy per sample, so each Decoded holds one sampled rollout (one batch).
@@ -326,7 +362,7 @@ class HybridSolver:
             for a, r in enumerate(d.routes):
                 freq[list(r), a] += 1.0
             best.offer(ci, d.routes, "rl")
-        top = min(done, key=lambda d: d.objective)
+        top = min(done, key=lambda d: (d.violations, d.objective))
         rl["best_objective"] = top.objective
         key = np.asarray(evaluate(ci, top.routes).completion, dtype=float)
         greedy = next((d.routes for d in runs[:1] if d.routes is not None), None)
@@ -442,6 +478,9 @@ class HybridSolver:
             # CP-SAT proves these: its hint comes from local search, and the policy's load and
             # rollouts would take from the time that makes the proof
             stats["rl"] = {"skipped": f"at most {FULL_MAX_TASKS} tasks: CP-SAT solves the whole instance"}
+        elif self.use_policy and n and budget.time_limit_s > self.policy_max_s_per_task * n:
+            stats["rl"] = {"skipped": f"more than {self.policy_max_s_per_task:g} s per task: local search from the "
+                                      "rule plan has the time to converge"}
         elif self.use_policy and n:
             pref, order, meta = self._proposals(ci, budget, seed, best, stats, t0)
             mark("policy")
@@ -501,6 +540,7 @@ class HybridQpSolver(HybridSolver):
 
     name = "hybrid-qp"
     use_policy = True
+    policy_max_s_per_task = float("inf")
     use_qp = True
 
 
@@ -512,10 +552,19 @@ class HybridNoRoutingSolver(HybridSolver):
 
 
 class HybridPolicySolver(HybridSolver):
-    """Variant: ``hybrid`` with the policy's proposals among its starts (out of the default: the ablation cost)."""
+    """Variant: ``hybrid`` with the policy's greedy rollout among its starts at every limit (``hybrid`` takes it only
+    at :data:`POLICY_MAX_S_PER_TASK` seconds per task or less)."""
 
     name = "hybrid-policy"
     use_policy = True
+    policy_max_s_per_task = float("inf")
+
+
+class HybridNoPolicySolver(HybridSolver):
+    """Ablation: ``hybrid`` without the policy's start (local search from the rule plan, the routing stage)."""
+
+    name = "hybrid-nopolicy"
+    use_policy = False
 
 
 class HybridRlSolver(HybridSolver):
@@ -523,6 +572,7 @@ class HybridRlSolver(HybridSolver):
 
     name = "hybrid-rl"
     use_policy = True
+    policy_max_s_per_task = float("inf")
     use_ls = use_mip = False
 
 
@@ -531,6 +581,7 @@ class HybridRlQpSolver(HybridSolver):
 
     name = "hybrid-rl-qp"
     use_policy = True
+    policy_max_s_per_task = float("inf")
     use_qp = True
     use_ls = use_mip = False
 
@@ -540,6 +591,7 @@ class HybridRlMipSolver(HybridSolver):
 
     name = "hybrid-rl-mip"
     use_policy = True
+    policy_max_s_per_task = float("inf")
     use_ls = False
 
 
@@ -548,6 +600,7 @@ class HybridNoLsSolver(HybridSolver):
 
     name = "hybrid-nols"
     use_policy = True
+    policy_max_s_per_task = float("inf")
     use_qp = True
     use_ls = False
 
@@ -557,4 +610,5 @@ class HybridNoMipSolver(HybridSolver):
 
     name = "hybrid-nomip"
     use_policy = True
+    policy_max_s_per_task = float("inf")
     use_mip = False

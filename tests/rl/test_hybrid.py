@@ -159,7 +159,7 @@ def test_small_within_two_seconds_and_not_worse_than_rule():
 
 def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
     """With the model loaded, the rollouts and the QP candidate are made and recorded."""
-    solver = HybridSolver(samples=4, policy=True, qp=True, mip=False)  # CP-SAT: <= 14 tasks go to it
+    solver = get_solver("hybrid-qp", samples=4, mip=False)  # the policy at every limit; CP-SAT: <= 14 tasks go to it
     solver.load()
     ci = pool[2]
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)
@@ -173,7 +173,8 @@ def test_proposals_and_qp_run_once_the_model_is_loaded(pool):
 def test_bad_checkpoint_falls_back(pool, tmp_path):
     """A checkpoint that cannot load is recorded in stats; the schedule is still valid and no worse than the rule."""
     ci = pool[0]
-    solver = HybridSolver(checkpoint=tmp_path / "missing", policy=True, mip=False)  # <= 14 tasks with CP-SAT: no policy
+    # the policy at every limit; <= 14 tasks with CP-SAT: no policy
+    solver = get_solver("hybrid-policy", checkpoint=tmp_path / "missing", mip=False)
     with pytest.raises(CheckpointError, match="does not exist"):
         solver.load()
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)  # the policy stage's share fits its loading
@@ -194,11 +195,12 @@ def test_constructor_checks_arguments():
 
 
 # ------------------------------------------------------------ the pipeline
-VARIANTS = {"hybrid": (False, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
+VARIANTS = {"hybrid": (True, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
+            "hybrid-nopolicy": (False, False, True, True, True),
             "hybrid-policy": (True, False, True, True, True), "hybrid-rl": (True, False, False, False, True),
             "hybrid-rl-qp": (True, True, False, False, True), "hybrid-rl-mip": (True, False, False, True, True),
             "hybrid-nols": (True, True, False, True, True), "hybrid-nomip": (True, False, True, False, True),
-            "hybrid-norouting": (False, False, True, True, False)}
+            "hybrid-norouting": (True, False, True, True, False)}
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))
@@ -206,6 +208,31 @@ def test_variants_are_registered_with_their_switches(name):
     solver = get_solver(name)
     assert solver.name == name
     assert (solver.use_policy, solver.use_qp, solver.use_ls, solver.use_mip, solver.use_routing) == VARIANTS[name]
+
+
+def test_policy_start_only_at_short_limits_per_task():
+    """hybrid takes the policy's greedy rollout as a start at most POLICY_MAX_S_PER_TASK seconds per task (and
+    then no batch: POLICY_SHARE), hybrid-policy at any limit, hybrid-nopolicy never; every plan stays valid."""
+    from hybrid_sched.compiled import compile_instance
+    from hybrid_sched.generate import GeneratorConfig, generate_instance
+    from hybrid_sched.instance import parse_instance
+    from rl.hybrid import POLICY_MAX_S_PER_TASK
+
+    ci = compile_instance(parse_instance(generate_instance(GeneratorConfig(num_tasks=20, num_agvs=3, seed=5))))
+    short = POLICY_MAX_S_PER_TASK * ci.num_tasks  # the longest limit with the policy: 2 s here
+    for name, limit, runs in (("hybrid", short, True), ("hybrid", short + 0.5, False),
+                              ("hybrid-policy", short + 0.5, True), ("hybrid-nopolicy", short, False)):
+        sol = get_solver(name).solve(ci, Budget(time_limit_s=limit), seed=0)
+        _checked(ci, sol)
+        rl = sol.stats.get("rl", {})
+        if not runs:
+            assert "finished" not in rl
+            if name == "hybrid":
+                assert "per task" in rl["skipped"]
+            continue
+        assert rl["finished"] >= 1 and rl["greedy_objective"] is not None, (name, rl)
+        assert rl["samples"] == 0 and rl["starts"] == 0  # the greedy rollout alone
+        assert sol.objective <= min(rl["best_objective"], sol.stats["rule_objective"]) + 1e-9
 
 
 def test_routing_stage_runs_when_its_insertion_fits_and_is_skipped_otherwise():
