@@ -172,6 +172,13 @@ class _Weights:
         self.w0t[0] = w["task_dyn.0.bias"]
         self.w0a = np.vstack([w["agv_dyn.0.weight"], w["agv_dyn.0.bias"][None]])
 
+    def single(self) -> _SingleWeights:
+        """The single-row loop's fold of these weights (made once)."""
+        got = self.__dict__.get("_single")
+        if got is None:
+            got = self._single = _SingleWeights(self)
+        return got
+
     def q_static(self, h_glob: np.ndarray) -> np.ndarray:
         """The static part of ``[q0, q0 / sqrt(d) + glimpse output bias]`` from the encoded global token(s)."""
         w = self.w
@@ -205,6 +212,34 @@ def rollouts(agent, instances: Sequence[CompiledInstance], cfg: EnvConfig, inst_
     loop = _Single if one else _Loop
     with one_blas_thread():
         return loop(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify).run()
+
+
+DEAD = np.float32(-1e30)
+"""A served slot's glimpse score in the single-row loop (finite: its weight times its values stays 0)."""
+
+
+class _SingleWeights:
+    """:class:`_Weights` folded once more for :class:`_Single`: the glimpse keys times each head's query folded
+    into the context map (``G``: from the decider's token column to ``[pointer query part, keys times query]``),
+    and one more task column, a served slot's mask (key 1 in every head, no value, no pointer)."""
+
+    def __init__(self, W: _Weights) -> None:
+        d, H, hd, sp, K = W.d, W.H, W.hd, W.split, W.width
+        self.split = sp
+        ctx = W.ctx.astype(float)  # (AGV columns, 2d): [q0, q0 / sqrt(d) + ...]
+        self.keys = (W.key_stack.astype(float) / float(W.scale_hd)).reshape(K, H, hd)
+        Ka = ctx.shape[0]
+        gk = np.einsum("ahj,khj->ahk", ctx[:, :d].reshape(Ka, H, hd), self.keys)  # (Ka, H, K)
+        self.G = np.concatenate([ctx[:, d:], self.with_dead(gk, 0.0).reshape(Ka, -1)], axis=1).astype(np.float32)
+        val = W.val_out.astype(float).reshape(H, K, d)
+        self.val_out = self.with_dead(val.transpose(0, 2, 1), 0.0).transpose(0, 2, 1).reshape(H * (K + 1), d)
+        self.val_out = self.val_out.astype(np.float32)
+        self.ptr_t = np.vstack([W.ptr[:sp], np.zeros((1, d), dtype=np.float32)])  # the tasks' pointer rows
+
+    def with_dead(self, a: np.ndarray, value: float) -> np.ndarray:
+        """``a`` (..., K) with the mask column inserted after the tasks' columns."""
+        sp = self.split
+        return np.concatenate([a[..., :sp], np.full(a.shape[:-1] + (1,), value), a[..., sp:]], axis=-1)
 
 
 _WEIGHTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -681,16 +716,22 @@ class _Single(_Loop):
         self.Ya = np.ascontiguousarray(np.concatenate([Y[0, :m], Y[0, M:M + 1]])[:, sp:].T)
         self.a_hid = self.Ya[d + 2:2 * d + 2]
         self.glob = W.glob_col - sp
-        self.Yt = np.zeros((sp, n), dtype=np.float32)
+        # The tasks' columns, one more row: 0 for a pending slot, DEAD for a served one (its glimpse key).
+        self.Yt = np.zeros((sp + 1, n), dtype=np.float32)
         self.Yt[:d + 1, :self.C] = hs1[0][tid].T
-        self.q_static = W.q_static(h[0, 0])
-        K = W.width
-        # The glimpse keys per head, over sqrt(head size): (H, K, head size) times the query's (H, head size, 1).
-        self.keys = np.ascontiguousarray((W.key_stack / W.scale_hd).reshape(K, W.H, W.hd).transpose(1, 0, 2))
+        self.Yt[sp, self.C:] = DEAD
+        SW = self.SW = W.single()
+        q_static = W.q_static(h[0, 0])
+        # [the pointer's query part, the glimpse keys times each head's query] = (decider's column) @ SW.G + this.
+        kq_static = np.einsum("hj,khj->hk", q_static[:d].astype(float).reshape(W.H, W.hd), SW.keys)
+        self.qk_static = np.concatenate([q_static[d:], SW.with_dead(kq_static, 1.0).ravel()]).astype(np.float32)
+        self.qk = np.zeros(len(self.qk_static), dtype=np.float32)
+        self.qp = self.qk[:d]
+        kq = self.qk[d:].reshape(W.H, W.width + 1)
+        self.kq_t, self.kq_a = kq[:, :sp + 1], kq[:, sp + 1:]
         self.ret_ptr = self.Ya[:, m] @ W.ptr[sp:]  # retire's pointer key
-        self.ptr_t = W.ptr[:sp]  # the tasks' rows of the pointer keys
-        self.gy = np.zeros((W.H, K), dtype=np.float32)
-        self.gy_t, self.gy_a, self.gy_flat = self.gy[:, :sp], self.gy[:, sp:], self.gy.reshape(-1)
+        self.gy = np.zeros((W.H, W.width + 1), dtype=np.float32)
+        self.gy_t, self.gy_a, self.gy_flat = self.gy[:, :sp + 1], self.gy[:, sp + 1:], self.gy.reshape(-1)
         self.routes = [[[] for _ in range(M)]]
         self.all_due = bool(has_due.all())
         self.any_due = bool(has_due.any())
@@ -717,9 +758,7 @@ class _Single(_Loop):
         F = self.F = np.ascontiguousarray(self.F[:, :width])
         self.Xf = np.zeros((f.TASK_DYNAMIC, width), dtype=np.float32)
         Yt = self.Yt = np.ascontiguousarray(self.Yt[:, :width])
-        self.YtT, self.t_hid = Yt.T, Yt[d + 1:]
-        self.dead = np.zeros(width, dtype=np.float32)
-        self.dead[self.C:] = -np.inf
+        self.YtT, self.t_hid = Yt.T, Yt[d + 1:W.split]
         self.att = np.zeros((W.H, m + 1 + width), dtype=np.float32)
         self.att_a, self.att_t = self.att[:, :m + 1], self.att[:, m + 1:]
         self.raw_buf = np.zeros(width + 1, dtype=np.float32)
@@ -767,30 +806,27 @@ class _Single(_Loop):
         np.matmul(W.w0a.T, A.T, ahid)
         _clip(ahid, 0.0, np.inf, ahid)
         c, S, m, g = f.CLIP, self.S, self.m, self.glob
-        Ya[g:, self.flag] = 0.0
+        # The global features in the decider's column only (no key, value or pointer reads them: the other
+        # columns may keep old ones).
         Ya[g:, dec] = (min(max(t_now / S * 0.1, -c), c), self.n_served / self.n, self.n_active / m,
                        min((self.t_max - t_now) / S, c))
         self.flag = dec
-        d, sp = W.d, W.split
-        q = Ya[:, dec] @ W.ctx
-        q += self.q_static
-        kq = np.matmul(self.keys, q[:d].reshape(W.H, W.hd, 1))[:, :, 0]  # (H, K): the keys times each head's query
+        SW, qk = self.SW, self.qk
+        np.matmul(Ya[:, dec], SW.G, qk)
+        np.add(qk, self.qk_static, qk)
         att, att_t = self.att, self.att_t
-        np.matmul(kq[:, sp:], Ya, self.att_a)
-        np.matmul(kq[:, :sp], self.Yt, att_t)
-        C = self.C
-        if C < self.width:
-            np.add(att_t, self.dead, att_t)
+        np.matmul(self.kq_a, Ya, self.att_a)
+        np.matmul(self.kq_t, self.Yt, att_t)  # a served slot's score: DEAD
         np.subtract(att, att.max(axis=1, keepdims=True), att)
         np.exp(att, att)
         np.divide(att, att.sum(axis=1, keepdims=True), att)
         np.matmul(att_t, self.YtT, self.gy_t)
         np.matmul(self.att_a, Ya.T, self.gy_a)
-        qs = self.gy_flat @ W.val_out
-        qs += q[d:]  # the pointer's query over sqrt(d)
-        raw = self.raw = self.raw_buf[:C + 1]
+        qs = self.gy_flat @ SW.val_out
+        np.add(qs, self.qp, qs)  # the pointer's query over sqrt(d)
+        raw = self.raw = self.raw_buf[:self.C + 1]
         raw[0] = self.ret_ptr @ qs
-        np.matmul(self.ptr_t @ qs, self.Yt, self.raw_t)
+        np.matmul(SW.ptr_t @ qs, self.Yt, self.raw_t)
         return raw
 
     def _logits(self) -> np.ndarray:
@@ -925,7 +961,7 @@ class _Single(_Loop):
                 self.pos[q] = p
             self.tid.pop()
             self.C = last
-            self.dead[last] = -np.inf
+            self.Yt[self.W.split, last] = DEAD
             if 0 < last < self.width * 3 // 4:
                 self._layout(last)
                 T = self.T
