@@ -230,10 +230,10 @@ class _SingleWeights:
         self.keys = (W.key_stack.astype(float) / float(W.scale_hd)).reshape(K, H, hd)
         Ka = ctx.shape[0]
         gk = np.einsum("ahj,khj->ahk", ctx[:, :d].reshape(Ka, H, hd), self.keys)  # (Ka, H, K)
-        self.G = np.concatenate([ctx[:, d:], self.with_dead(gk, 0.0).reshape(Ka, -1)], axis=1).astype(np.float32)
+        self.G = self.with_dead(gk, 0.0).reshape(Ka, -1)
+        self.ctx_q = ctx[:, d:]  # the query's context part (over sqrt(d))
         val = W.val_out.astype(float).reshape(H, K, d)
         self.val_out = self.with_dead(val.transpose(0, 2, 1), 0.0).transpose(0, 2, 1).reshape(H * (K + 1), d)
-        self.val_out = self.val_out.astype(np.float32)
         self.ptr_t = np.vstack([W.ptr[:sp], np.zeros((1, d), dtype=np.float32)])  # the tasks' pointer rows
 
     def with_dead(self, a: np.ndarray, value: float) -> np.ndarray:
@@ -242,6 +242,7 @@ class _SingleWeights:
         return np.concatenate([a[..., :sp], np.full(a.shape[:-1] + (1,), value), a[..., sp:]], axis=-1)
 
 
+_max_reduce, _add_reduce = np.maximum.reduce, np.add.reduce
 _WEIGHTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _STARTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -702,12 +703,12 @@ class _Single(_Loop):
         self.Xf = np.zeros((f.TASK_DYNAMIC, n), dtype=np.float32)
         self.w0 = np.ascontiguousarray(W.w0t[list(self.FEATURE_ORDER)].T)  # (d, features)
         # One more row (retire's: all zero, so its MLP part stays 0).
-        self.A = np.zeros((m + 1, f.AGV_DYNAMIC + 1), dtype=np.float32)
-        self.A[:m, -1] = 1.0
+        self.A = np.zeros((f.AGV_DYNAMIC + 1, m + 1), dtype=np.float32)  # transposed: one column per AGV
+        self.A[-1, :m] = 1.0
         for a in range(m):
             self._agv(a)
-        self.A[:m, 1] = self.active
-        self.a2 = self.A[:m, 2]
+        self.A[1, :m] = self.active
+        self.a2 = self.A[2, :m]
         self.flag = 0
         # The head, folded (_Weights): the tokens' columns of the token matrix, transposed (one row per
         # coordinate): the AGVs' and retire's (``Ya``), the tasks' ``[hs, 1, t_hid]`` (``Yt``, slots across).
@@ -721,15 +722,23 @@ class _Single(_Loop):
         self.Yt[:d + 1, :self.C] = hs1[0][tid].T
         self.Yt[sp, self.C:] = DEAD
         SW = self.SW = W.single()
-        q_static = W.q_static(h[0, 0])
-        # [the pointer's query part, the glimpse keys times each head's query] = (decider's column) @ SW.G + this.
-        kq_static = np.einsum("hj,khj->hk", q_static[:d].astype(float).reshape(W.H, W.hd), SW.keys)
-        self.qk_static = np.concatenate([q_static[d:], SW.with_dead(kq_static, 1.0).ravel()]).astype(np.float32)
+        q_static = W.q_static(h[0, 0]).astype(float)
+        # The pointer keys: the tasks' rows (one more: the mask row, none) and retire's.
+        ret_ptr = self.Ya[:, m].astype(float) @ W.ptr[sp:].astype(float)
+        keys = np.vstack([SW.ptr_t.astype(float), ret_ptr[None]])  # (sp + 2, d)
+        # [the glimpse keys times each head's query, the pointer keys times the query's context part]
+        # = (the decider's column) @ G + qk_static; the pointer keys times the query's glimpse part: P @ gy.
+        kq_static = np.einsum("hj,khj->hk", q_static[:d].reshape(W.H, W.hd), SW.keys)
+        self.qk_static = np.concatenate([SW.with_dead(kq_static, 1.0).ravel(), keys @ q_static[d:]]).astype(np.float32)
+        self.G = np.concatenate([SW.G, SW.ctx_q @ keys.T], axis=1).astype(np.float32)
+        self.P = (keys @ SW.val_out.T).astype(np.float32)  # (sp + 2, H (K + 1))
         self.qk = np.zeros(len(self.qk_static), dtype=np.float32)
-        self.qp = self.qk[:d]
-        kq = self.qk[d:].reshape(W.H, W.width + 1)
-        self.kq_t, self.kq_a = kq[:, :sp + 1], kq[:, sp + 1:]
-        self.ret_ptr = self.Ya[:, m] @ W.ptr[sp:]  # retire's pointer key
+        nk = W.H * (W.width + 1)
+        kq = self.qk[:nk].reshape(W.H, W.width + 1)
+        self.kq_t, self.kq_a, self.kp_q = kq[:, :sp + 1], kq[:, sp + 1:], self.qk[nk:]
+        self.kp = np.zeros(sp + 2, dtype=np.float32)
+        self.kp_t = self.kp[:sp + 1]
+        self.h_buf = np.zeros((W.H, 1), dtype=np.float32)
         self.gy = np.zeros((W.H, W.width + 1), dtype=np.float32)
         self.gy_t, self.gy_a, self.gy_flat = self.gy[:, :sp + 1], self.gy[:, sp + 1:], self.gy.reshape(-1)
         self.routes = [[[] for _ in range(M)]]
@@ -745,7 +754,7 @@ class _Single(_Loop):
         x, y = self.loc_xy[loc]
         left = (maxd - tr) / self.Sms if math.isfinite(maxd) else 0.0
         c = f.CLIP
-        self.A[a, 3:-1] = [min(max(v, -c), c) for v in (x, y, self.ntask[a] / self.ntask_den, left,
+        self.A[3:-1, a] = [min(max(v, -c), c) for v in (x, y, self.ntask[a] / self.ntask_den, left,
                                                        back * self.rts / S, tr / self.Sms * 0.1,
                                                        (tf + back * self.rts) / S * 0.1)]
 
@@ -798,12 +807,12 @@ class _Single(_Loop):
         np.matmul(self.w0, Xf, hid)
         _clip(hid, 0.0, np.inf, hid)  # relu
         A, a2, Ya = self.A, self.a2, self.Ya
-        A[self.flag, 0] = 0.0
-        A[dec, 0] = 1.0
+        A[0, self.flag] = 0.0
+        A[0, dec] = 1.0
         np.subtract(self.tS, tnS, a2)
         _clip(a2, -f.CLIP, f.CLIP, a2)
         ahid = self.a_hid
-        np.matmul(W.w0a.T, A.T, ahid)
+        np.matmul(W.w0a.T, A, ahid)
         _clip(ahid, 0.0, np.inf, ahid)
         c, S, m, g = f.CLIP, self.S, self.m, self.glob
         # The global features in the decider's column only (no key, value or pointer reads them: the other
@@ -811,22 +820,28 @@ class _Single(_Loop):
         Ya[g:, dec] = (min(max(t_now / S * 0.1, -c), c), self.n_served / self.n, self.n_active / m,
                        min((self.t_max - t_now) / S, c))
         self.flag = dec
-        SW, qk = self.SW, self.qk
-        np.matmul(Ya[:, dec], SW.G, qk)
+        qk = self.qk
+        np.matmul(Ya[:, dec], self.G, qk)
         np.add(qk, self.qk_static, qk)
         att, att_t = self.att, self.att_t
         np.matmul(self.kq_a, Ya, self.att_a)
         np.matmul(self.kq_t, self.Yt, att_t)  # a served slot's score: DEAD
-        np.subtract(att, att.max(axis=1, keepdims=True), att)
+        hb = self.h_buf
+        _max_reduce(att, 1, None, hb, True)
+        np.subtract(att, hb, att)
         np.exp(att, att)
-        np.divide(att, att.sum(axis=1, keepdims=True), att)
+        _add_reduce(att, 1, None, hb, True)
+        np.divide(att, hb, att)
         np.matmul(att_t, self.YtT, self.gy_t)
         np.matmul(self.att_a, Ya.T, self.gy_a)
-        qs = self.gy_flat @ SW.val_out
-        np.add(qs, self.qp, qs)  # the pointer's query over sqrt(d)
+        # The pointer keys' products with the query (the tasks' rows, then retire's), its glimpse part and its
+        # context part (in qk) apart.
+        kp = self.kp
+        np.matmul(self.P, self.gy_flat, kp)
+        np.add(kp, self.kp_q, kp)
         raw = self.raw = self.raw_buf[:self.C + 1]
-        raw[0] = self.ret_ptr @ qs
-        np.matmul(SW.ptr_t @ qs, self.Yt, self.raw_t)
+        raw[0] = kp[-1]
+        np.matmul(self.kp_t, self.Yt, self.raw_t)
         return raw
 
     def _logits(self) -> np.ndarray:
@@ -889,7 +904,9 @@ class _Single(_Loop):
                 # tanh is monotone: when the best score's logit leads every other's by more than the margin (and
                 # more than float32 rounding of the logits), it is the actor's unique argmax.
                 b = float(rt[i])
-                s2 = float(np.partition(rt, -2)[-2]) if len(rt) > 1 else -math.inf
+                rt[i] = -np.inf
+                s2 = float(_max_reduce(rt))
+                rt[i] = b
                 r = float(raw[0]) if self.n_active > 1 else -math.inf
                 top, nxt = (b, max(s2, r)) if b >= r else (r, b)
                 if clip * (math.tanh(top) - math.tanh(nxt)) >= MARGIN + TANH_SLACK:
@@ -932,7 +949,7 @@ class _Single(_Loop):
             self.active[a] = False
             self.n_active -= 1
             T[a].fill(np.inf)
-            self.A[a, 1] = 0.0
+            self.A[1, a] = 0.0
             heapq.heappop(self.heap)
         else:
             j = act
