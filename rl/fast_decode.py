@@ -672,15 +672,13 @@ class _Single(_Loop):
         # copy: completion if AGV a takes the task next (units of S; inf for an inactive AGV), a's empty leg
         # (units of S), a's services and loaded leg (units of S); release, due (0 without one), the decider's
         # completion and the best other AGV's (both written per decision); has due, due (inf without one),
-        # alpha * weight; then the distances from each location (the AGVs' starts, the deliveries) to the
-        # pickups.
+        # alpha * weight. The distances from each delivery to the pickups: slots down (a row moves).
         self.r_es, self.r_pld, self.r_rel = m, 2 * m, 3 * m
         self.r_due, self.r_own, self.r_oth = 3 * m + 1, 3 * m + 2, 3 * m + 3
-        self.r_hd, self.r_due_inf, self.r_aw, self.r_d = 3 * m + 4, 3 * m + 5, 3 * m + 6, 3 * m + 7
-        T = np.zeros((4 * m + 7 + n, n))
+        self.r_hd, self.r_due_inf, self.r_aw = 3 * m + 4, 3 * m + 5, 3 * m + 6
+        T = np.zeros((3 * m + 7, n))
         dpl = st["dp"][0]
-        T[self.r_d:self.r_d + m] = dpl[:m, :n]
-        T[self.r_d + m:] = dpl[M:M + n, :n]
+        self.DT = np.ascontiguousarray(dpl[M:M + n, :n][:, tid].T)  # (slots, deliveries)
         due = st["due"][0, :n]
         has_due = np.isfinite(due) & (st["dl_on"][0] > 0)
         T[self.r_rel] = st["release"][0, :n] / S
@@ -751,12 +749,16 @@ class _Single(_Loop):
         loc, tr, tf, S = self.locs[a], self.travelled[a], self.t_free[a], self.S
         maxd = self.maxd[a]
         back = self.dback[loc][a] / self.spd[a]
-        x, y = self.loc_xy[loc]
-        left = (maxd - tr) / self.Sms if math.isfinite(maxd) else 0.0
+        x, y = self.loc_xy[loc]  # in [0, 1]
         c = f.CLIP
-        self.A[3:-1, a] = [min(max(v, -c), c) for v in (x, y, self.ntask[a] / self.ntask_den, left,
-                                                       back * self.rts / S, tr / self.Sms * 0.1,
-                                                       (tf + back * self.rts) / S * 0.1)]
+        left = (maxd - tr) / self.Sms if math.isfinite(maxd) else 0.0
+        left = -c if left < -c else (c if left > c else left)
+        k = self.ntask[a] / self.ntask_den  # the others >= 0 but the last (a negative availability)
+        b = back * self.rts / S
+        t = tr / self.Sms * 0.1
+        fin = (tf + back * self.rts) / S * 0.1
+        fin = -c if fin < -c else (c if fin > c else fin)
+        self.A[3:-1, a] = (x, y, k if k < c else c, left, b if b < c else c, t if t < c else c, fin)
 
     def _layout(self, width: int) -> None:
         """The per-slot arrays cut to their first ``width`` slots (contiguous: numpy's calls on them are the
@@ -817,8 +819,10 @@ class _Single(_Loop):
         c, S, m, g = f.CLIP, self.S, self.m, self.glob
         # The global features in the decider's column only (no key, value or pointer reads them: the other
         # columns may keep old ones).
-        Ya[g:, dec] = (min(max(t_now / S * 0.1, -c), c), self.n_served / self.n, self.n_active / m,
-                       min((self.t_max - t_now) / S, c))
+        t = t_now / S * 0.1
+        u = (self.t_max - t_now) / S  # >= 0
+        Ya[g:, dec] = (-c if t < -c else (c if t > c else t), self.n_served / self.n, self.n_active / m,
+                       u if u < c else c)
         self.flag = dec
         qk = self.qk
         np.matmul(Ya[:, dec], self.G, qk)
@@ -954,7 +958,7 @@ class _Single(_Loop):
         else:
             j = act
             spd, loc = self.spd[a], self.locs[a]
-            empty = float(self.dp[loc, j])
+            empty = self.dp.item(loc, j)
             arrive = self.t_free[a] + empty / spd
             release = self.release[j]
             start = arrive if arrive > release else release
@@ -973,6 +977,7 @@ class _Single(_Loop):
             if p != last:
                 q = self.tid[last]
                 T[:, p] = T[:, last]
+                self.DT[p] = self.DT[last]
                 self.Yt[:self.W.d + 1, p] = self.Yt[:self.W.d + 1, last]
                 self.tid[p] = q
                 self.pos[q] = p
@@ -985,7 +990,7 @@ class _Single(_Loop):
             tS = comp * self.invS
             self.tS[a] = tS
             e = T[self.r_es + a]
-            np.multiply(T[self.r_d + self.m + j], self.inv_spd_S[a], e)
+            np.multiply(self.DT[:self.width, j], self.inv_spd_S[a], e)
             row = T[a]
             np.add(e, tS, row)
             np.maximum(row, self.v_rel, out=row)
