@@ -889,10 +889,10 @@ class _Single(_Loop):
         if self.deadline is not None and time.monotonic() > self.deadline:
             return [None], self.stats
         self.h = self.agent.encoded(self.obs0)
-        act = int(self.agent.head(self.h, self.obs0, self.mask0).argmax(axis=-1)[0])
         self._setup(self.h)
-        N, stats, deadline = self.N, self.stats, self.deadline
-        clip = float(self.W.clip)
+        self.clipf = float(self.W.clip)
+        stats, deadline = self.stats, self.deadline
+        act = self._decide()
         while True:
             stats["steps"] += 1
             if self._step1(act):
@@ -901,49 +901,58 @@ class _Single(_Loop):
                 return [(routes, float(ev.objective), len(ev.violations))], stats
             if deadline is not None and time.monotonic() > deadline:
                 return [None], stats
-            raw = self._scores()
-            rt = raw[1:]
-            i = int(rt.argmax())
-            if not self.verify:
-                # tanh is monotone: when the best score's logit leads every other's by more than the margin (and
-                # more than float32 rounding of the logits), it is the actor's unique argmax.
-                b = float(rt[i])
-                rt[i] = -np.inf
-                s2 = float(_max_reduce(rt))
-                rt[i] = b
-                r = float(raw[0]) if self.n_active > 1 else -math.inf
-                top, nxt = (b, max(s2, r)) if b >= r else (r, b)
-                if clip * (math.tanh(top) - math.tanh(nxt)) >= MARGIN + TANH_SLACK:
-                    act = self.tid[i] if b >= r else N
-                    continue
-            lt = np.tanh(raw)
-            lt *= self.W.clip
-            tl = lt[1:]
-            i = int(tl.argmax())
-            best = float(tl[i])
-            second = float(np.partition(tl, -2)[-2]) if len(tl) > 1 else -math.inf
-            act = self.tid[i]
-            if self.n_active > 1:
-                ret = float(lt[0])
-                if ret > best:
-                    best, second, act = ret, best, N
-                elif ret > second:
-                    second = ret
-            if best == second and act != N:  # tasks tied exactly: the first by task index (the actor's argmax)
-                act = min(self.tid[s] for s in np.flatnonzero(tl == tl[i]).tolist())
-            if self.verify:
-                mask = self._mask()
-                ref = self._reference(mask)[0]
-                mine = np.full(N + 1, NEG, dtype=np.float32)
-                mine[self.tid] = tl
-                if mask[0, N]:
-                    mine[N] = lt[0]
-                stats["max_abs_logit_diff"] = max(stats["max_abs_logit_diff"],
-                                                  float(np.abs(ref[mask[0]] - mine[mask[0]]).max()))
-                stats["raw_differing"] += int(int(ref.argmax()) != act)
-            if best - second < MARGIN and not self._exact_tie(lt, best):
-                stats["guarded"] += 1
-                act = int(self._reference(self._mask())[0].argmax())
+            act = self._decide()
+
+    def _decide(self) -> int:
+        """The decider's action: the actor's argmax (first by task index among exact ties; retire last)."""
+        raw = self._scores()
+        rt = raw[1:]
+        i = int(rt.argmax())
+        if not self.verify:
+            # tanh is monotone: when the best score's logit leads every other's by more than the margin (and
+            # more than float32 rounding of the logits), it is the actor's unique argmax.
+            b = float(rt[i])
+            rt[i] = -np.inf
+            s2 = float(_max_reduce(rt))
+            rt[i] = b
+            r = float(raw[0]) if self.n_active > 1 else -math.inf
+            top, nxt = (b, max(s2, r)) if b >= r else (r, b)
+            if self.clipf * (math.tanh(top) - math.tanh(nxt)) >= MARGIN + TANH_SLACK:
+                return self.tid[i] if b >= r else self.N
+        return self._decide_exact(raw)
+
+    def _decide_exact(self, raw: np.ndarray) -> int:
+        """:meth:`_decide` from the float32 logits, the guard sending near-ties to the actor's own head."""
+        N, stats = self.N, self.stats
+        lt = np.tanh(raw)
+        lt *= self.W.clip
+        tl = lt[1:]
+        i = int(tl.argmax())
+        best = float(tl[i])
+        second = float(np.partition(tl, -2)[-2]) if len(tl) > 1 else -math.inf
+        act = self.tid[i]
+        if self.n_active > 1:
+            ret = float(lt[0])
+            if ret > best:
+                best, second, act = ret, best, N
+            elif ret > second:
+                second = ret
+        if best == second and act != N:  # tasks tied exactly: the first by task index (the actor's argmax)
+            act = min(self.tid[s] for s in np.flatnonzero(tl == tl[i]).tolist())
+        if self.verify:
+            mask = self._mask()
+            ref = self._reference(mask)[0]
+            mine = np.full(N + 1, NEG, dtype=np.float32)
+            mine[self.tid] = tl
+            if mask[0, N]:
+                mine[N] = lt[0]
+            stats["max_abs_logit_diff"] = max(stats["max_abs_logit_diff"],
+                                              float(np.abs(ref[mask[0]] - mine[mask[0]]).max()))
+            stats["raw_differing"] += int(int(ref.argmax()) != act)
+        if best - second < MARGIN and not self._exact_tie(lt, best):
+            stats["guarded"] += 1
+            act = int(self._reference(self._mask())[0].argmax())
+        return act
 
     def _step1(self, act: int) -> bool:
         """Apply the decider's action (``serve_slots``' recurrence); True when every task is served."""

@@ -91,7 +91,7 @@ def test_near_ties_go_to_the_actors_head(shipped, pool, monkeypatch):
     monkeypatch.setattr(fast_decode, "MARGIN", 1e3)
     inst_idx, greedy, start, augment = _rows(Rollouts.plan(True, 0), 1)
     res, stats = fast_decode.rollouts(agent, [ci], _padded(cfg, [ci]), inst_idx, greedy, start, augment, 0, None)
-    assert stats["guarded"] == stats["steps"] - 1  # every decision after the first (always the actor's)
+    assert stats["guarded"] == stats["steps"]  # every decision, the first included
     assert res[0][0] == decode(agent, [ci], cfg, fast=False)[0].routes
 
 
