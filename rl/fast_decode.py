@@ -171,6 +171,7 @@ class _Weights:
         self.w0t = w["task_dyn.0.weight"].copy()
         self.w0t[0] = w["task_dyn.0.bias"]
         self.w0a = np.vstack([w["agv_dyn.0.weight"], w["agv_dyn.0.bias"][None]])
+        self.w0tT = np.ascontiguousarray(self.w0t.T)  # (d, features)
 
     def single(self) -> _SingleWeights:
         """The single-row loop's fold of these weights (made once)."""
@@ -317,6 +318,7 @@ class _Loop:
         s["due0"] = np.where(has_due, due, 0.0)
         s["aw"] = st["alpha"][:, None] * st["weight"]
         s["kexp"] = st["k"][:, None]
+        self.k_one = bool(np.all(st["k"] == 1.0))  # x ** 1 is x
         s["Sms"] = S * st["mean_speed"]
         s["rts"] = st["rts"]
         s["ntask_den"] = np.maximum(1.0, st["n"] / st["m"])
@@ -338,9 +340,12 @@ class _Loop:
         self.s = s
         self._agv_moved(rows[:, None].repeat(M, 1).ravel(), np.tile(np.arange(M), B))
         # Encoded tokens and their static projections.
-        s["Y"], s["hs1"] = W.tokens(h, M, N)
+        Y, s["hs1"] = W.tokens(h, M, N)
+        sp = W.split
+        s["Ya"] = np.ascontiguousarray(Y[:, :M + 1, sp:])  # the AGVs' and retire's token rows (their columns)
+        s["Yt"] = np.zeros((B, sp, N), dtype=np.float32)  # the tasks' [hs, 1, t_hid], transposed: task columns across
         s["q_static"] = W.q_static(h[:, 0])
-        s["ret_ptr"] = s["Y"][:, M] @ W.ptr  # retire's pointer key
+        s["ret_ptr"] = s["Ya"][:, M] @ W.ptr[sp:]  # retire's pointer key
         self.tcols: np.ndarray | None = None
         s["greedy"] = self.is_greedy.copy()
         self.routes: list[list[list[int]]] = [[[] for _ in range(M)] for _ in range(B)]
@@ -395,11 +400,12 @@ class _Loop:
         T[3] = (own - tn) / Sc
         q = np.where(has_due, np.maximum(0.0, own - s["due0"][:, cols]), 0.0) / Sc
         T[4] = q
-        T[5] = s["aw"][:, cols] * q ** s["kexp"]
+        T[5] = s["aw"][:, cols] * (q if self.k_one else q ** s["kexp"])
         T[6] = s["E"][ar[:, None], d[:, None], cols] / Sc
         T[7] = np.where(fin, (other - tn) / Sc, f.CLIP)
         T[8] = np.where(fin, (other - own) / Sc, f.CLIP)
-        task = np.clip(T.transpose(1, 2, 0), -f.CLIP, f.CLIP).astype(np.float32)
+        task = np.empty((L, f.TASK_DYNAMIC, len(cols)), dtype=np.float32)  # (L, features, C)
+        _clip(T.transpose(1, 0, 2), -f.CLIP, f.CLIP, out=task)
         A = s["A"]
         A[..., 0] = 0.0
         A[ar, d, 0] = 1.0
@@ -422,20 +428,20 @@ class _Loop:
         dec = s["decider"]
         glob, agv, task = self._features(cols)
         C = len(cols)
-        Y = s["Y"]  # the task rows' static parts are those of ``cols`` (_decide)
-        Yv = Y[:, :M + 1 + C]
-        yt = Yv[:, M + 1:]
-        np.maximum((task.reshape(L * C, -1) @ W.w0t).reshape(L, C, d), 0.0, out=yt[:, :, d + 1:sp])
-        w = W.w
+        Yt = s["Yt"][:, :, :C]  # the task columns' static parts are those of ``cols`` (_decide)
+        hid = Yt[:, d + 1:sp]
+        np.matmul(W.w0tT, task, out=hid)
+        _clip(hid, 0.0, np.inf, out=hid)  # relu
+        w, Ya, g = W.w, s["Ya"], W.glob_col - sp
         a_pre = agv.reshape(L * M, -1) @ w["agv_dyn.0.weight"] + w["agv_dyn.0.bias"]
-        np.maximum(a_pre.reshape(L, M, d), 0.0, out=Y[:, :M, sp + d + 2:W.glob_col])
-        Y[:, :M, W.glob_col:] = 0.0
-        Y[ar, dec, W.glob_col:] = glob
-        q = Y[ar, dec, sp:] @ W.ctx + s["q_static"]  # (L, 2d)
+        np.maximum(a_pre.reshape(L, M, d), 0.0, out=Ya[:, :M, d + 2:g])
+        Ya[:, :M, g:] = 0.0
+        Ya[ar, dec, g:] = glob
+        q = Ya[ar, dec] @ W.ctx + s["q_static"]  # (L, 2d)
         kq = (W.key_stack @ (q[:, :d, None] * W.head_q)).transpose(0, 2, 1)  # (L, H, K)
         att = np.empty((L, W.H, M + 1 + C), dtype=np.float32)  # AGVs, retire, tasks; each block its columns
-        np.matmul(kq[:, :, sp:], Y[:, :M + 1, sp:].transpose(0, 2, 1), out=att[:, :, :M + 1])
-        np.matmul(kq[:, :, :sp], yt[:, :, :sp].transpose(0, 2, 1), out=att[:, :, M + 1:])
+        np.matmul(kq[:, :, sp:], Ya.transpose(0, 2, 1), out=att[:, :, :M + 1])
+        np.matmul(kq[:, :, :sp], Yt, out=att[:, :, M + 1:])
         seen = np.concatenate([s["agv_real"], np.ones((L, 1), dtype=bool), pending], axis=1)
         if not seen.all():
             np.copyto(att, np.float32(-np.inf), where=~seen[:, None, :])
@@ -443,12 +449,12 @@ class _Loop:
         np.exp(att, out=att)
         att /= att.sum(axis=2, keepdims=True)
         gy = np.empty((L, W.H, W.width), dtype=np.float32)
-        np.matmul(att[:, :, M + 1:], yt[:, :, :sp], out=gy[:, :, :sp])
-        np.matmul(att[:, :, :M + 1], Y[:, :M + 1, sp:], out=gy[:, :, sp:])
+        np.matmul(att[:, :, M + 1:], Yt.transpose(0, 2, 1), out=gy[:, :, :sp])
+        np.matmul(att[:, :, :M + 1], Ya, out=gy[:, :, sp:])
         qs = gy.reshape(L, -1) @ W.val_out + q[:, d:]  # (L, d): the pointer's query over sqrt(d)
         kp = qs @ W.ptr[:sp].T  # (L, 2d + 1)
         raw = np.zeros((L, self.N + 1), dtype=np.float32)  # the scores before tanh (for on_plateau)
-        raw[:, cols] = (yt[:, :, :sp] @ kp[:, :, None])[:, :, 0]
+        raw[:, cols] = np.matmul(kp[:, None, :], Yt)[:, 0]
         raw[:, self.N] = (s["ret_ptr"] * qs).sum(axis=1)
         self.raw = raw
         mask = np.zeros((L, self.N + 1), dtype=bool)
@@ -517,8 +523,8 @@ class _Loop:
             # The task columns kept in the token rows: a superset of the pending ones (served ones masked),
             # renewed when a fifth of them is served, so their static parts are copied seldom.
             cols = self.tcols = need
-            d, M = self.W.d, self.M
-            s["Y"][:, M + 1:M + 1 + len(cols), :d + 1] = s["hs1"][:, cols]
+            d = self.W.d
+            s["Yt"][:, :d + 1, :len(cols)] = s["hs1"][:, cols].transpose(0, 2, 1)
         pending = pending_all[:, cols]
         can_retire = s["n_active"] > 1
         logits = self._head(cols, pending, can_retire)
