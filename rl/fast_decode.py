@@ -243,7 +243,7 @@ class _SingleWeights:
         return np.concatenate([a[..., :sp], np.full(a.shape[:-1] + (1,), value), a[..., sp:]], axis=-1)
 
 
-_max_reduce, _add_reduce = np.maximum.reduce, np.add.reduce
+_max_reduce, _min_reduce, _add_reduce = np.maximum.reduce, np.minimum.reduce, np.add.reduce
 _WEIGHTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _STARTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -388,13 +388,14 @@ class _Loop:
         own = s["comp"][ar, d]  # (L, N)
         ca = s["comp_act"]
         ca[ar, d] = np.inf
-        other = ca.min(axis=1)[:, cols]
+        other = _min_reduce(ca, 1)[:, cols]
         ca[ar, d] = own
         own = own[:, cols]
         fin = np.isfinite(other)
         has_due = s["has_due"][:, cols]
-        T = np.zeros((f.TASK_DYNAMIC, L, len(cols)))
+        T = np.empty((f.TASK_DYNAMIC, L, len(cols)))
         T[0] = 1.0  # served: 0 for a pending task; here 1, the first layer's bias (_Weights.w0t)
+        T[9] = 0.0
         T[1] = (s["release"][:, cols] - tn) / Sc
         T[2] = np.where(has_due, (s["due0"][:, cols] - tn) / Sc, 0.0)
         T[3] = (own - tn) / Sc
@@ -411,12 +412,17 @@ class _Loop:
         A[ar, d, 0] = 1.0
         A[..., 1] = s["active"]
         A[..., 2] = (s["t_free"] - tn) / Sc
-        agv = np.clip(A, -f.CLIP, f.CLIP).astype(np.float32)
-        finish = np.where(s["agv_real"], s["t_free"], -np.inf).max(axis=1)
+        agv = np.empty(A.shape, dtype=np.float32)
+        _clip(A, -f.CLIP, f.CLIP, out=agv)
+        finish = _max_reduce(np.where(s["agv_real"], s["t_free"], -np.inf), 1)
         Sv = s["Sv"]
-        glob = np.stack([t_now / Sv * 0.1, s["n_served"] / s["n"], s["n_active"] / s["m"], (finish - t_now) / Sv],
-                        axis=1)
-        glob = np.clip(glob, -f.CLIP, f.CLIP).astype(np.float32)
+        g = np.empty((L, f.GLOBAL_DYNAMIC))
+        g[:, 0] = t_now / Sv * 0.1
+        g[:, 1] = s["n_served"] / s["n"]
+        g[:, 2] = s["n_active"] / s["m"]
+        g[:, 3] = (finish - t_now) / Sv
+        glob = np.empty((L, f.GLOBAL_DYNAMIC), dtype=np.float32)
+        _clip(g, -f.CLIP, f.CLIP, out=glob)
         return glob, agv, task
 
     def _head(self, cols: np.ndarray, pending: np.ndarray, can_retire: np.ndarray) -> np.ndarray:
