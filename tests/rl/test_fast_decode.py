@@ -11,7 +11,7 @@ import pytest
 from rl import decode as decode_mod
 from rl import fast_decode
 from rl.decode import Rollouts, decode
-from rl.env import EnvConfig
+from rl.env import EnvConfig, pack, packed
 from rl.np_policy import load_policy
 from rl.sampling import SamplerSpec, sample_pool
 from rl.solver import DEFAULT_CHECKPOINT
@@ -137,3 +137,23 @@ def test_on_plateau_only_where_no_score_is_near_a_step():
     close = np.array([1.0, 1.0 + 1e-6], dtype=np.float32)
     lt = clip * np.tanh(close)
     assert not fast_decode.on_plateau(lt, close, float(lt.max()), clip)
+
+
+def test_repeated_decodes_share_only_what_they_never_write(shipped, pool):
+    """Greedy, multi-start, sampled, then greedy again on the same instance objects (the per-instance arrays
+    kept between calls): each call is the env loop's; the kept pack is pack's, read-only."""
+    agent, cfg = shipped
+    for ci in pool[:4]:
+        ref = decode(agent, [ci], cfg, fast=False)[0]
+        assert decode(agent, [ci], cfg)[0] == ref, ci.instance.name
+        kw = {"starts": 3, "augments": 2, "samples": 2, "seed": 1}
+        assert decode(agent, [ci], cfg, **kw) == decode(agent, [ci], cfg, fast=False, **kw)
+        assert decode(agent, [ci], cfg)[0] == ref, ci.instance.name
+    pcfg = _padded(cfg, pool[:1])
+    kept, fresh = packed(pool[0], pcfg, rule=False), pack(pool[0], pcfg, rule=False)
+    assert kept is packed(pool[0], pcfg, rule=False)
+    assert kept.keys() == fresh.keys()
+    for k, v in fresh.items():
+        np.testing.assert_array_equal(kept[k], v)
+        if isinstance(kept[k], np.ndarray):
+            assert not kept[k].flags.writeable, k
