@@ -61,13 +61,13 @@ PLAIN_GRID_MAX_WORK = 300_000
 """Grids above :data:`PLAIN_BFS_MAX_WORK` whose cells times key nodes are at most this (the grids of 50-task
 instances: 30 x 60 to 40 x 60 cells, about 110 key nodes) are searched without scipy too: every key row at
 once by a bit-parallel breadth-first search in numpy (bit ``k`` of a cell's word: key ``k`` has reached it;
-4-6 ms for all rows of a 2,400-cell grid on the quiet machine, as fast as scipy's searches), and node paths
-by plain breadth-first searches that stop at their target (0.2-0.5 ms each; a solution file of 50 tasks
+4-6 ms for all rows of a 2,400-cell grid at load 2.7, as fast as scipy's searches once imported), and node paths
+by plain breadth-first searches that stop at their target (0.2 ms each at load 3; a solution file of 50 tasks
 takes about 100), against 0.2 s (quiet) to 1.3 s (loaded) for importing ``scipy.sparse.csgraph``."""
 PLAIN_GRAPH_MAX_WORK = 60_000
 """Graph maps whose (nodes + edges) times key nodes are at most this are searched in plain Python too
-(breadth-first, or Dijkstra with a binary heap), without scipy: the graphs of the small suites (20-30 nodes,
-40-60 edges, at most 28 key nodes) take 0.3-2 ms for every row, against the 0.2 s of the import. The
+(breadth-first, or Dijkstra with a binary heap), without scipy: every row of a small-suite graph (20-30 nodes,
+40-60 edges, 11-16 key nodes) took 0.6 ms at load 3.4, against 0.2-0.3 s for the import. The
 distances are scipy's (each is the least of ``dist[u] + length`` over the arcs into the node, summed in
 the same order); a search for a node path whose shortest paths tie somewhere is left to scipy, whose
 Fibonacci heap decides which predecessor a tie keeps."""

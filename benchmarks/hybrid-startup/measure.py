@@ -20,16 +20,22 @@ import sys
 import tempfile
 import time
 
+CONSOLE_SCRIPT = os.path.join(os.path.dirname(sys.executable), "hybrid-sched")
+"""The installed ``hybrid-sched`` command beside this interpreter (``--entry script``)."""
 
-def run_once(tree: str, instance: str, solver: str, limit: float) -> dict:
+
+def run_once(tree: str, instance: str, solver: str, limit: float, entry: str = "module") -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.path.abspath(tree) + os.pathsep + env.get("PYTHONPATH", "")
+    # module: python -m hybrid_sched.cli (cwd: -m puts it first on sys.path); script: the console script,
+    # whose imports come from PYTHONPATH (the tree) before the installed package
+    head = [sys.executable, "-m", "hybrid_sched.cli"] if entry == "module" else [sys.executable, CONSOLE_SCRIPT]
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "sol.json")
         start = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "hybrid_sched.cli", "solve", instance, "--solver", solver,
-                               "--time-limit", str(limit), "--output", out], env=env, capture_output=True,
-                              text=True, check=False, cwd=tree)  # cwd: -m puts it first on sys.path
+        proc = subprocess.run(head + ["solve", instance, "--solver", solver, "--time-limit", str(limit),
+                                      "--output", out], env=env, capture_output=True, text=True, check=False,
+                              cwd=tree)
         wall = time.perf_counter() - start
         doc = json.load(open(out)) if os.path.exists(out) else {}
     stats = doc.get("stats") or {}
@@ -45,18 +51,22 @@ def main() -> None:
     ap.add_argument("--solver", default="hybrid")
     ap.add_argument("--time-limit", type=float, default=0.5)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--entry", choices=("module", "script"), default="module",
+                    help="python -m hybrid_sched.cli (default) or the hybrid-sched console script")
     args = ap.parse_args()
     print("load average:", open("/proc/loadavg").read().split()[:3], flush=True)
     for instance in args.instances:
         runs: dict[str, list[dict]] = {tree: [] for tree in args.tree}
         for _ in range(args.repeat):  # the trees take turns run by run (a load change hits both)
             for tree in args.tree:
-                runs[tree].append(run_once(tree, os.path.abspath(instance), args.solver, args.time_limit))
+                runs[tree].append(run_once(tree, os.path.abspath(instance), args.solver, args.time_limit,
+                                           args.entry))
                 print(json.dumps({"tree": tree, "instance": os.path.basename(instance), **runs[tree][-1]}),
                       flush=True)
         for tree, rows in runs.items():
             fi = [r["first_incumbent_s"] for r in rows if r["first_incumbent_s"] is not None]
-            print(f"MEDIAN tree={tree} {os.path.basename(instance)} solver={args.solver} T={args.time_limit}: "
+            print(f"MEDIAN tree={tree} {os.path.basename(instance)} solver={args.solver} T={args.time_limit} "
+                  f"entry={args.entry}: "
                   f"wall {statistics.median(r['wall_s'] for r in rows):.3f} s"
                   + (f", first incumbent {statistics.median(fi):.3f} s ({min(fi):.3f}-{max(fi):.3f})" if fi else "")
                   + f", {sum(r['rc'] == 0 for r in rows)} of {len(rows)} with a schedule", flush=True)
