@@ -3,7 +3,8 @@ inside it, the dict of every map node's coordinates), the encoder, and the decis
 
     python benchmarks/rl-inference/breakdown.py INSTANCE.json [--repeats 7]
 
-One JSON line per instance: medians over the repeats of process CPU seconds per part.
+One JSON line per instance: medians over the repeats of process CPU seconds per part. The rollout runs with one
+BLAS thread, as ``rl.fast_decode.rollouts`` runs it (OpenBLAS threads cost more than they give at these sizes).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 
 import numpy as np
 
+from hybrid_sched._platform import one_blas_thread
 from hybrid_sched.instance import load_instance
 from rl import fast_decode
 from rl.env import DispatchVectorEnv, pack
@@ -47,7 +49,8 @@ def main() -> None:
             t3 = time.process_time()
             loop = fast_decode._Single(agent, [ci], c, idx, one, start, None, 0, None, False)
             t4 = time.process_time()
-            loop.run()
+            with one_blas_thread():
+                loop.run()
             t5 = time.process_time()
             parts["node_xy_dict"].append(t1 - t0)
             parts["pack"].append(t2 - t1)
