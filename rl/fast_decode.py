@@ -14,11 +14,18 @@ draw included), then runs its own loop that keeps the per-step state incremental
   token's glimpse key / value and pointer key; the task tokens' glimpse key / value and pointer key in one
   product; the per-head glimpse scores as one product with a block-diagonal query.
 
-Every feature is computed with the floating-point operations of :func:`rl.features.dynamic_features` (so the
-float32 features are equal); only the head's sums run in another order, which moves logits by float32 rounding
-(about 1e-6). A decision whose two best (for sampled rows: Gumbel-perturbed) logits lie closer than
-:data:`MARGIN` is recomputed by the actor's own head on the features of :func:`rl.features.dynamic_features`,
-so a rounding difference never changes an action: for one row the actions are those of the env loop.
+One greedy row (what ``hybrid`` and ``rl`` pay per greedy decode) runs in :class:`_Single`: the env's reset
+state and the folded head are kept per instance object and actor between calls (no environment per call), its
+first decision goes through the same fast head and guard as the others, and every per-task array is kept over the
+pending tasks in slots, contiguous, so each decision is ~40 numpy calls on small arrays (their count, not their
+arithmetic, is the cost at these sizes).
+
+Every feature is computed from the quantities of :func:`rl.features.dynamic_features` in float64 (the float32
+features are equal up to a last-bit rounding); the head's sums run in another order and its linear maps are
+folded, which moves logits by float32 rounding (up to ~4e-5 over the tuning suites). A decision whose two best
+(for sampled rows: Gumbel-perturbed) logits lie closer than :data:`MARGIN` is recomputed by the actor's own head
+on the features of :func:`rl.features.dynamic_features`, so a rounding difference never changes an action: for
+one row the actions are those of the env loop.
 (Within a batch the env loop's own logits depend on the batch's other rows by the same rounding, through the
 columns they keep.) Sampling draws the env loop's uniforms (``default_rng(seed)``, one ``(rows, tasks + 1)``
 draw per step).
