@@ -22,7 +22,7 @@ arithmetic, is the cost at these sizes).
 
 Every feature is computed from the quantities of :func:`rl.features.dynamic_features` in float64 (the float32
 features are equal up to a last-bit rounding); the head's sums run in another order and its linear maps are
-folded, which moves logits by float32 rounding (up to ~4e-5 over the tuning suites). A decision whose two best
+folded, which moves logits by float32 rounding (up to 3.4e-5 on 55 tuning instances). A decision whose two best
 (for sampled rows: Gumbel-perturbed) logits lie closer than :data:`MARGIN` is recomputed by the actor's own head
 on the features of :func:`rl.features.dynamic_features`, so a rounding difference never changes an action: for
 one row the actions are those of the env loop.
