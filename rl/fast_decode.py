@@ -14,6 +14,8 @@ draw included), then runs its own loop that keeps the per-step state incremental
   token's glimpse key / value and pointer key; the task tokens' glimpse key / value and pointer key in one
   product; the per-head glimpse scores as one product with a block-diagonal query.
 
+Rows of one instance object (greedy, sampled, multi-start on augmentations: what ``rl`` and ``hybrid`` batch)
+run in :class:`_Multi`, the same layout with a row axis; rows of several instances in :class:`_Loop`.
 One greedy row (what ``hybrid`` and ``rl`` pay per greedy decode) runs in :class:`_Single`: the env's reset
 state and the folded head are kept per instance object and actor between calls (no environment per call), its
 first decision goes through the same fast head and guard as the others, and every per-task array is kept over the
@@ -47,6 +49,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from hybrid_sched._platform import one_blas_thread
+from hybrid_sched.batch_eval import leg_completion
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.evaluator import evaluate
 from rl import features as f
@@ -217,7 +220,8 @@ def rollouts(agent, instances: Sequence[CompiledInstance], cfg: EnvConfig, inst_
     (decisions whose fast choice, before the guard, differs from the actor's).
     """
     one = len(inst_idx) == 1 and bool(np.all(is_greedy))
-    loop = _Single if one else _Loop
+    same = all(instances[int(i)] is instances[int(inst_idx[0])] for i in inst_idx)
+    loop = _Single if one else (_Multi if same else _Loop)
     with one_blas_thread():
         return loop(agent, instances, cfg, inst_idx, is_greedy, start, augment, seed, deadline, verify).run()
 
@@ -1029,3 +1033,393 @@ class _Single(_Loop):
             return True
         self.decider = self.heap[0][2]
         return False
+
+
+class _Multi(_Loop):
+    """Rows of one instance object (greedy, sampled, forced starts, augmentations): :class:`_Single`'s layout
+    with a leading row axis. The first decision is the env loop's (the actor's head, forced starts, the first
+    draw); then per row the pending tasks in slots (a served task's slot takes the row's last pending one; the
+    arrays are cut when every row has a quarter of its slots served; served slots get a glimpse key of
+    :data:`DEAD` and are out of the argmax). Exact ties of greedy rows are broken by task index, as the actor's
+    argmax breaks them; near-ties (closer than :data:`MARGIN`) go to the actor's own head."""
+
+    def _setup(self, h: np.ndarray) -> None:
+        st, dyn, W, M = self.env.st, self.env.dyn, self.W, self.M
+        B = self.B
+        m, n = int(st["m"][0]), int(st["n"][0])
+        self.m, self.n = m, n
+        d, sp = W.d, W.split
+        S = float(st["scale"][0])
+        self.S, self.invS = S, 1.0 / S
+        self.spd = st["speed"][0, :m].copy()
+        self.inv_spd_S = 1.0 / (self.spd * S)
+        self.dp = st["dp"][0]  # (M + N, N): from every location to every pickup
+        self.D = np.ascontiguousarray(st["dp"][0, M:M + n, :n])  # from each delivery to each pickup
+        self.dback = st["dback"][0, :, :m]
+        self.loc_xy = st["loc_xy"][:, :, :]  # per row (augmentations)
+        self.release, self.ps, self.ds = st["release"][0, :n], st["ps"][0, :n], st["ds"][0, :n]
+        self.loaded = st["loaded"][0, :n]
+        self.maxd = st["maxd"][0, :m]
+        self.has_range = np.isfinite(self.maxd)
+        self.maxd_0 = np.where(self.has_range, self.maxd, 0.0)
+        self.Sms = S * float(st["mean_speed"][0])
+        self.rts = float(st["rts"][0])
+        self.ntask_den = max(1.0, n / m)
+        self.k = float(st["k"][0])
+        self.ids = np.arange(B)
+        self.prio = st["prio"][:, :m].copy()
+        self.t_free = dyn["t_free"][:, :m].copy()
+        self.t_max = self.t_free.max(axis=1)
+        self.loc = dyn["loc"][:, :m].copy()
+        self.travelled = dyn["travelled"][:, :m].copy()
+        self.ntask = dyn["ntask"][:, :m].copy()
+        self.active = (dyn["active"][:, :m] & (np.arange(m)[None, :] < m)).copy()
+        self.served = dyn["served"][:, :n].copy()
+        self.n_served = self.served.sum(axis=1)
+        self.n_active = self.active.sum(axis=1)
+        self.decider = dyn["decider"].copy()
+        self.greedy = self.is_greedy.copy()
+        self.routes = [[[] for _ in range(M)] for _ in range(B)]
+        # Slots (the env's reset: every task pending): slot s of every row holds task s at first.
+        self.C = np.full(B, n)
+        self.tid = np.tile(np.arange(n), (B, 1))
+        self.pos = self.tid.copy()
+        self.r_es, self.r_pld, self.r_rel = m, 2 * m, 3 * m
+        self.r_due, self.r_own, self.r_oth = 3 * m + 1, 3 * m + 2, 3 * m + 3
+        self.r_hd, self.r_due_inf, self.r_aw = 3 * m + 4, 3 * m + 5, 3 * m + 6
+        T = np.zeros((B, 3 * m + 7, n))
+        due = st["due"][0, :n]
+        has_due = np.isfinite(due) & (st["dl_on"][0] > 0)
+        T[:, self.r_rel] = self.release / S
+        T[:, self.r_due] = np.where(has_due, due, 0.0) / S
+        T[:, self.r_hd] = has_due
+        T[:, self.r_due_inf] = np.where(has_due, due / S, np.inf)
+        T[:, self.r_aw] = st["alpha"][0] * st["weight"][0, :n]
+        T[:, 2 * m:3 * m] = ((self.ps[None, :] + self.loaded[None, :] / self.spd[:, None] + self.ds[None, :]) / S)
+        self.tS = self.t_free / S
+        T[:, m:2 * m] = self.dp[self.loc][:, :, :n] / self.spd[None, :, None] / S
+        T[:, :m] = np.maximum(self.tS[:, :, None] + T[:, m:2 * m], T[:, self.r_rel:self.r_rel + 1]) + T[:, 2 * m:3 * m]
+        T[:, :m][~self.active] = np.inf
+        self.T = T
+        self.all_due, self.any_due = bool(has_due.all()), bool(has_due.any())
+        self.F = np.zeros((B, f.TASK_DYNAMIC, n))
+        self.F[:, 0] = 1.0
+        self.w0 = np.ascontiguousarray(W.w0t[list(_Single.FEATURE_ORDER)].T)  # (d, features)
+        # AGV features transposed (one column per AGV, one more for retire: all zero).
+        self.A = np.zeros((B, f.AGV_DYNAMIC + 1, m + 1), dtype=np.float32)
+        self.A[:, -1, :m] = 1.0
+        self.A[:, 1, :m] = self.active
+        self._agvs(np.repeat(np.arange(B), m), np.tile(np.arange(m), B))
+        self.flag = self.decider.copy()
+        Y, hs1 = W.tokens(h, M, n)
+        self.Ya = np.ascontiguousarray(np.concatenate([Y[:, :m], Y[:, M:M + 1]], axis=1)[:, :, sp:].transpose(0, 2, 1))
+        self.glob = W.glob_col - sp
+        self.Yt = np.zeros((B, sp + 1, n), dtype=np.float32)
+        self.Yt[:, :d + 1] = hs1.transpose(0, 2, 1)
+        SW = self.SW = W.single()
+        q_static = W.q_static(h[:, 0]).astype(float)  # (B, 2d)
+        kq_static = np.einsum("bhj,khj->bhk", q_static[:, :d].reshape(B, W.H, W.hd), SW.keys)
+        self.kq_static = SW.with_dead(kq_static, 1.0).reshape(B, -1).astype(np.float32)
+        self.qp_static = q_static[:, d:].astype(np.float32)
+        self.Gk = SW.G.astype(np.float32)
+        self.ctx_q = SW.ctx_q.astype(np.float32)
+        self.val_out = SW.val_out.astype(np.float32)
+        self.ptr_t = SW.ptr_t  # (sp + 1, d)
+        self.ret_ptr = np.einsum("bk,kd->bd", self.Ya[:, :, m], W.ptr[sp:])  # retire's pointer key per row
+        self.bias = np.zeros((B, n), dtype=np.float32)  # -inf on a served slot
+        self.width = n
+
+    def _agvs(self, r: np.ndarray, a: np.ndarray) -> None:
+        """AGV features 3-9 of AGVs ``a`` of rows ``r`` (:meth:`_Single._agv`, vectorized)."""
+        S, c, Sms, rts = self.S, f.CLIP, self.Sms, self.rts
+        loc, tr, tf = self.loc[r, a], self.travelled[r, a], self.t_free[r, a]
+        back = self.dback[loc, a] / self.spd[a]
+        v = np.empty((7, len(r)))
+        v[0:2] = self.loc_xy[self.ids[r], loc].T
+        v[2] = self.ntask[r, a] / self.ntask_den
+        v[3] = np.where(self.has_range[a], (self.maxd_0[a] - tr) / Sms, 0.0)
+        v[4] = back * rts / S
+        v[5] = tr / Sms * 0.1
+        v[6] = (tf + back * rts) / S * 0.1
+        _clip(v, -c, c, out=v)
+        self.A[r, 3:10, a] = v.T
+
+    def _layout(self, width: int) -> None:
+        self.width = width
+        self.T = np.ascontiguousarray(self.T[:, :, :width])
+        self.F = np.ascontiguousarray(self.F[:, :, :width])
+        self.Yt = np.ascontiguousarray(self.Yt[:, :, :width])
+        self.bias = np.ascontiguousarray(self.bias[:, :width])
+
+    def _keep(self, keep: np.ndarray) -> None:
+        for k in ("T", "F", "Yt", "bias", "A", "Ya", "kq_static", "qp_static", "ret_ptr", "t_free", "t_max", "loc",
+                  "travelled", "ntask", "active", "served", "n_served", "n_active", "decider", "flag", "greedy",
+                  "prio", "C", "tid", "pos", "tS", "ids"):
+            setattr(self, k, getattr(self, k)[keep])
+        self.h_rows = self.h_rows[keep]
+
+    def _logits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per live row the logits over the slots (served slots: -inf) and retire's (float32), the scores before
+        tanh in ``self.raw`` / ``self.raw_ret``."""
+        W, T, m = self.W, self.T, self.m
+        L = len(self.ids)
+        ar = np.arange(L)
+        dec = self.decider
+        t_now = self.t_free[ar, dec]
+        tnS = (t_now * self.invS)[:, None, None]
+        own = T[:, self.r_own]
+        own[...] = T[ar, dec]
+        T[ar, dec] = np.inf
+        other = _min_reduce(T[:, :m], 1, None, T[:, self.r_oth])
+        X = self.F
+        np.subtract(T[:, self.r_rel:self.r_oth + 1], tnS, X[:, 1:5])
+        if not self.all_due:
+            np.multiply(X[:, 2], T[:, self.r_hd], X[:, 2])
+        if self.any_due:
+            x5 = X[:, 5]
+            np.subtract(own, T[:, self.r_due_inf], x5)
+            np.maximum(x5, 0.0, out=x5)
+            if self.k == 1.0:
+                np.multiply(x5, T[:, self.r_aw], X[:, 6])
+            else:
+                np.power(x5, self.k, X[:, 6])
+                np.multiply(X[:, 6], T[:, self.r_aw], X[:, 6])
+        X[:, 7] = T[ar, self.r_es + dec]
+        np.subtract(other, own, X[:, 8])
+        Xf = np.empty(X.shape, dtype=np.float32)
+        _clip(X, -f.CLIP, f.CLIP, out=Xf)
+        d, sp, Yt, Ya = W.d, W.split, self.Yt, self.Ya
+        hid = Yt[:, d + 1:sp]
+        np.matmul(self.w0, Xf, out=hid)
+        _clip(hid, 0.0, np.inf, out=hid)
+        A = self.A
+        A[ar, 0, self.flag] = 0.0
+        A[ar, 0, dec] = 1.0
+        a2 = A[:, 2, :m]
+        np.subtract(self.tS, tnS[:, :, 0], out=a2)
+        _clip(a2, -f.CLIP, f.CLIP, out=a2)
+        ahid = Ya[:, d + 2:2 * d + 2]
+        np.matmul(W.w0a.T, A, out=ahid)
+        _clip(ahid, 0.0, np.inf, out=ahid)
+        c, S = f.CLIP, self.S
+        g = np.empty((L, f.GLOBAL_DYNAMIC))
+        g[:, 0] = t_now / S * 0.1
+        g[:, 1] = self.n_served / self.n
+        g[:, 2] = self.n_active / m
+        g[:, 3] = (self.t_max - t_now) / S
+        _clip(g, -c, c, out=g)
+        Ya[ar, self.glob:, dec] = g
+        self.flag = dec.copy()
+        y = Ya[ar, :, dec]  # (L, Ka): the decider's column
+        kq = y @ self.Gk
+        kq += self.kq_static
+        kq = kq.reshape(L, W.H, W.width + 1)
+        qp = y @ self.ctx_q
+        qp += self.qp_static
+        att = np.empty((L, W.H, m + 1 + self.width), dtype=np.float32)
+        np.matmul(kq[:, :, sp + 1:], Ya, out=att[:, :, :m + 1])
+        np.matmul(kq[:, :, :sp + 1], Yt, out=att[:, :, m + 1:])
+        hb = _max_reduce(att, 2, None, None, True)
+        np.subtract(att, hb, att)
+        np.exp(att, att)
+        np.divide(att, _add_reduce(att, 2, None, None, True), att)
+        gy = np.empty((L, W.H, W.width + 1), dtype=np.float32)
+        np.matmul(att[:, :, m + 1:], Yt.transpose(0, 2, 1), out=gy[:, :, :sp + 1])
+        np.matmul(att[:, :, :m + 1], Ya.transpose(0, 2, 1), out=gy[:, :, sp + 1:])
+        qs = gy.reshape(L, -1) @ self.val_out
+        qs += qp
+        kp = qs @ self.ptr_t.T  # (L, sp + 1)
+        raw = self.raw = np.matmul(kp[:, None, :], Yt)[:, 0]
+        raw += self.bias
+        self.raw_ret = (qs * self.ret_ptr).sum(axis=1)
+        lt = np.tanh(raw)
+        lt *= W.clip
+        return lt, W.clip * np.tanh(self.raw_ret)
+
+    def _dyn_rows(self, sel: np.ndarray) -> dict[str, np.ndarray]:
+        """The env-format dynamic state of live rows ``sel``."""
+        M, N, m, n = self.M, self.N, self.m, self.n
+        k = len(sel)
+        dyn = {"t_free": np.zeros((k, M)), "loc": np.tile(np.arange(M), (k, 1)), "travelled": np.zeros((k, M)),
+               "ntask": np.zeros((k, M)), "active": np.zeros((k, M), dtype=bool),
+               "served": np.zeros((k, N), dtype=bool)}
+        ids = self.ids[sel]
+        dyn["t_free"][:] = self.env.st["avail"][ids]
+        for key in ("t_free", "loc", "travelled", "ntask", "active"):
+            dyn[key][:, :m] = getattr(self, key)[sel]
+        dyn["served"][:, :n] = self.served[sel]
+        dyn["decider"] = self.decider[sel].astype(np.int64)
+        return dyn
+
+    def _orig_mask(self, sel: np.ndarray) -> np.ndarray:
+        mask = np.zeros((len(sel), self.N + 1), dtype=bool)
+        mask[:, :self.n] = ~self.served[sel]
+        mask[:, self.N] = self.n_active[sel] > 1
+        return mask
+
+    def _reference_rows(self, sel: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        ids = self.ids[sel]
+        st = {k: v[ids] for k, v in self.env.st.items()}
+        obs = f.dynamic_features(st, self._dyn_rows(sel))
+        obs["agv_mask"] = (np.arange(self.M)[None, :] < self.m).repeat(len(sel), 0).astype(np.int8)
+        obs["decider"] = self.decider[sel].astype(np.int64)
+        return self.agent.head(self.h_rows[sel], obs, mask)
+
+    def run(self) -> tuple[list[tuple | None], dict]:
+        agent, B = self.agent, self.B
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            return [None] * B, self.stats
+        # The first decision exactly as rl.decode's env loop takes it (forced starts need the whole order).
+        self.h = agent.encoded(self.obs0)
+        logits = agent.head(self.h, self.obs0, self.mask0)
+        act = logits.argmax(axis=-1)
+        u = self._draw()
+        if u is not None:
+            act = np.where(self.is_greedy, act, gumbel(logits, self.mask0, u).argmax(axis=-1))
+        if (self.start >= 0).any():
+            act = np.where(self.start >= 0, forced(logits, self.mask0, self.start), act)
+        self._setup(self.h)
+        self.h_rows = self.h
+        results: list[tuple | None] = [None] * B
+        ci = self.instances[int(self.env.slot_instance[0])]
+        while True:
+            self.stats["steps"] += 1
+            finished = self._step_rows(act)
+            if len(finished):
+                for r in finished.tolist():
+                    g = int(self.ids[r])
+                    routes = tuple(tuple(x) for x in self.routes[g][:ci.num_agvs])
+                    ev = evaluate(ci, routes)
+                    results[g] = (routes, float(ev.objective), len(ev.violations))
+                keep = np.setdiff1d(np.arange(len(self.ids)), finished)
+                if len(keep) == 0:
+                    break
+                self._keep(keep)
+            if self.deadline is not None and time.monotonic() > self.deadline:
+                break
+            act = self._decide_rows()
+        return results, self.stats
+
+    def _decide_rows(self) -> np.ndarray:
+        """Per live row the action in the env's numbering (task index, or N: retire)."""
+        N, W = self.N, self.W
+        L = len(self.ids)
+        ar = np.arange(L)
+        lt, lt_ret = self._logits()
+        can_retire = self.n_active > 1
+        u = self._draw()
+        live = np.empty((L, self.width + 1), dtype=bool)  # the pending slots, then retire
+        live[:, :-1] = np.arange(self.width)[None, :] < self.C[:, None]
+        live[:, -1] = can_retire
+        val = np.empty((L, self.width + 1), dtype=np.float32)
+        val[:, :-1] = lt
+        val[:, -1] = lt_ret
+        val = np.where(live, val, NEG)
+        if u is not None:
+            u = u[self.ids]
+            us = np.empty((L, self.width + 1), dtype=np.float32)
+            us[:, :-1] = u[ar[:, None], self.tid[:, :self.width]]
+            us[:, -1] = u[:, N]
+            val = np.where(self.greedy[:, None], val, gumbel(val, live, us))
+        slot = val.argmax(axis=-1)
+        top = np.partition(val, -2, axis=1)[:, -2:]
+        gap = top[:, 1] - top[:, 0]
+        act = np.where(slot == self.width, N, self.tid[ar, np.minimum(slot, self.width - 1)])
+        close = np.flatnonzero(gap < MARGIN)
+        if self.verify:
+            sel = ar
+            mask = self._orig_mask(sel)
+            ref = self._reference_rows(sel, mask)
+            mine = np.full((L, N + 1), NEG, dtype=np.float32)
+            for r in range(L):
+                live_slots = self.tid[r, :self.C[r]]
+                mine[r, live_slots] = lt[r, :self.C[r]]
+                if can_retire[r]:
+                    mine[r, N] = lt_ret[r]
+            self.stats["max_abs_logit_diff"] = max(self.stats["max_abs_logit_diff"],
+                                                   float(np.abs(ref[mask] - mine[mask]).max()))
+            rval = ref if u is None else np.where(self.greedy[:, None], ref, gumbel(ref, mask, u))
+            self.stats["raw_differing"] += int((rval.argmax(axis=-1) != act)[gap >= MARGIN].sum())
+        if len(close):
+            guard = []
+            for r in close.tolist():
+                if self.greedy[r]:  # near-best actions tied on a tanh plateau need no guard
+                    C = int(self.C[r])
+                    if can_retire[r]:
+                        lr, rw = np.append(lt[r, :C], lt_ret[r]), np.append(self.raw[r, :C], self.raw_ret[r])
+                    else:
+                        lr, rw = lt[r, :C], self.raw[r, :C]
+                    if on_plateau(lr, rw, float(lr.max()), W.clip):
+                        if slot[r] != self.width:  # tasks tied exactly: the first by task index
+                            ties = np.flatnonzero(val[r, :C] == val[r, slot[r]])
+                            act[r] = int(self.tid[r, ties].min())
+                        continue
+                guard.append(r)
+            if guard:
+                sel = np.array(guard)
+                self.stats["guarded"] += len(sel)
+                mask = self._orig_mask(sel)
+                ref = self._reference_rows(sel, mask)
+                if u is not None:
+                    ref = np.where(self.greedy[sel, None], ref, gumbel(ref, mask, u[sel]))
+                act[sel] = ref.argmax(axis=-1)
+        return act
+
+    def _step_rows(self, act: np.ndarray) -> np.ndarray:
+        """Apply every live row's action (``serve_slots``' recurrence); the rows (live indices) now finished."""
+        M, N, T = self.M, self.N, self.T
+        L = len(self.ids)
+        ar = np.arange(L)
+        a = self.decider
+        take = act != N
+        rr = ar[~take]
+        if len(rr):
+            ra = a[rr]
+            self.active[rr, ra] = False
+            self.n_active[rr] -= 1
+            T[rr, ra] = np.inf
+            self.A[rr, 1, ra] = 0.0
+        tr = ar[take]
+        if len(tr):
+            ta, tj = a[tr], act[tr]
+            spd = self.spd[ta]
+            empty = self.dp[self.loc[tr, ta], tj]
+            comp = leg_completion(self.t_free[tr, ta], empty, spd, self.release[tj], self.ps[tj], self.loaded[tj],
+                                  self.ds[tj])
+            self.t_free[tr, ta] = comp
+            self.t_max[tr] = np.maximum(self.t_max[tr], comp)
+            self.loc[tr, ta] = M + tj
+            self.travelled[tr, ta] += empty + self.loaded[tj]
+            self.ntask[tr, ta] += 1
+            self.served[tr, tj] = True
+            self.n_served[tr] += 1
+            for r, ag, jj in zip(self.ids[tr].tolist(), ta.tolist(), tj.tolist()):
+                self.routes[r][ag].append(jj)
+            # j's slot takes the row's last slot's task.
+            p, last = self.pos[tr, tj], self.C[tr] - 1
+            T[tr, :, p] = T[tr, :, last]
+            d1 = self.W.d + 1
+            self.Yt[tr[:, None], np.arange(d1)[None, :], p[:, None]] = self.Yt[tr[:, None], np.arange(d1)[None, :],
+                                                                              last[:, None]]
+            q = self.tid[tr, last]
+            self.tid[tr, p] = q
+            self.pos[tr, q] = p
+            self.C[tr] = last
+            self.Yt[tr, self.W.split, last] = DEAD
+            self.bias[tr, last] = -np.inf
+            cmax = int(self.C.max())
+            if 0 < cmax < self.width * 3 // 4:
+                self._layout(cmax)
+                T = self.T
+            tS = comp * self.invS
+            self.tS[tr, ta] = tS
+            wd = self.width
+            e = self.D[tj[:, None], self.tid[tr, :wd]] * self.inv_spd_S[ta][:, None]
+            T[tr, self.r_es + ta] = e
+            T[tr, ta] = np.maximum(e + tS[:, None], T[tr, self.r_rel]) + T[tr, self.r_pld + ta]
+            self._agvs(tr, ta)
+        done = np.flatnonzero(self.n_served == self.n)
+        t = np.where(self.active, self.t_free, np.inf)
+        tie = t == t.min(axis=1, keepdims=True)
+        self.decider = np.argmin(np.where(tie, self.prio, np.inf), axis=1)
+        return done

@@ -53,11 +53,18 @@ def test_greedy_routes_equal_the_env_loop(shipped, pool):
         assert fast == ref, ci.instance.name
 
 
-def test_every_row_of_a_batch_equals_the_env_loop(shipped, pool):
+@pytest.mark.parametrize("which", ["three instances", "one instance"])
+def test_every_row_of_a_batch_equals_the_env_loop(shipped, pool, which, monkeypatch):
     """Greedy, seeded sampled rows and forced starts on augmentations (position symmetries and AGV tie orders),
-    three instances in one batch: row by row the env loop's plan."""
+    three instances in one batch (the batch loop) or rows of one instance (the rows loop): row by row the env
+    loop's plan."""
     agent, cfg = shipped
-    instances = pool[:3]
+    instances = pool[:3] if which == "three instances" else [pool[5]]
+    used = []
+    for name in ("_Loop", "_Multi"):
+        cls = getattr(fast_decode, name)
+        monkeypatch.setattr(fast_decode, name, type(name, (cls,), {"run": lambda self, c=cls: used.append(c) or
+                                                                   c.run(self)}))
     plan = Rollouts.plan(True, 6, starts=3, augments=10)
     inst_idx, greedy, start, augment = _rows(plan, len(instances))
     pcfg = _padded(cfg, instances)
@@ -68,6 +75,8 @@ def test_every_row_of_a_batch_equals_the_env_loop(shipped, pool):
     # The same through decode: the best of each instance and its greedy objective.
     assert (decode(agent, instances, cfg, samples=6, starts=3, augments=10, seed=5)
             == decode(agent, instances, cfg, samples=6, starts=3, augments=10, seed=5, fast=False))
+    want = fast_decode._Loop.__mro__[1] if which == "three instances" else fast_decode._Multi.__mro__[1]
+    assert used and all(c is want for c in used)
 
 
 @pytest.mark.parametrize("batch", [False, True])
