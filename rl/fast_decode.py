@@ -1118,11 +1118,9 @@ class _Multi(_Loop):
         self.Yt[:, :d + 1] = hs1.transpose(0, 2, 1)
         SW = self.SW = W.single()
         q_static = W.q_static(h[:, 0]).astype(float)  # (B, 2d)
-        kq_static = np.einsum("bhj,khj->bhk", q_static[:, :d].reshape(B, W.H, W.hd), SW.keys)
-        self.kq_static = SW.with_dead(kq_static, 1.0).reshape(B, -1).astype(np.float32)
-        self.qp_static = q_static[:, d:].astype(np.float32)
-        self.Gk = SW.G.astype(np.float32)
-        self.ctx_q = SW.ctx_q.astype(np.float32)
+        self.q_static = q_static.astype(np.float32)
+        self.ctx = W.ctx  # (Ka, 2d): [q0, the pointer query's context part]
+        self.keysT = np.ascontiguousarray(SW.with_dead(SW.keys.transpose(1, 2, 0), 0.0)).astype(np.float32)
         self.val_out = SW.val_out.astype(np.float32)
         self.ptr_t = SW.ptr_t  # (sp + 1, d)
         self.ret_ptr = np.einsum("bk,kd->bd", self.Ya[:, :, m], W.ptr[sp:])  # retire's pointer key per row
@@ -1152,7 +1150,7 @@ class _Multi(_Loop):
         self.bias = np.ascontiguousarray(self.bias[:, :width])
 
     def _keep(self, keep: np.ndarray) -> None:
-        for k in ("T", "F", "Yt", "bias", "A", "Ya", "kq_static", "qp_static", "ret_ptr", "t_free", "t_max", "loc",
+        for k in ("T", "F", "Yt", "bias", "A", "Ya", "q_static", "ret_ptr", "t_free", "t_max", "loc",
                   "travelled", "ntask", "active", "served", "n_served", "n_active", "decider", "flag", "greedy",
                   "prio", "C", "tid", "pos", "tS", "ids"):
             setattr(self, k, getattr(self, k)[keep])
@@ -1211,11 +1209,12 @@ class _Multi(_Loop):
         Ya[ar, self.glob:, dec] = g
         self.flag = dec.copy()
         y = Ya[ar, :, dec]  # (L, Ka): the decider's column
-        kq = y @ self.Gk
-        kq += self.kq_static
-        kq = kq.reshape(L, W.H, W.width + 1)
-        qp = y @ self.ctx_q
-        qp += self.qp_static
+        q = y @ self.ctx
+        q += self.q_static
+        # The keys times each head's query: (H, L, head size) @ (H, head size, K + 1), the mask column's key 1.
+        kq = np.matmul(q[:, :d].reshape(L, W.H, W.hd).transpose(1, 0, 2), self.keysT).transpose(1, 0, 2)
+        kq[:, :, sp] = 1.0
+        qp = q[:, d:]
         att = np.empty((L, W.H, m + 1 + self.width), dtype=np.float32)
         np.matmul(kq[:, :, sp + 1:], Ya, out=att[:, :, :m + 1])
         np.matmul(kq[:, :, :sp + 1], Yt, out=att[:, :, m + 1:])
