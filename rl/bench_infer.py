@@ -29,7 +29,10 @@ paths in turn (row ``numpy_env``, and ``same_routes_env``: both built the same p
 ``--check-fast`` decodes every instance greedily with both and reports whether the routes are
 equal, the decisions the fast loop's guard sent to the actor's head, and (its ``verify`` mode)
 the largest difference of the fast logits from the actor's over valid actions and the decisions
-whose fast choice before the guard differs from the actor's.
+whose fast choice before the guard differs from the actor's. With ``--check-rows K`` it also
+decodes one batch per instance (the greedy row, ``K`` seeded sampled rows, ``K`` forced starts on
+each of 9 augmentations: the rows loop of one instance) both ways and counts the rows whose plans
+differ.
 """
 
 from __future__ import annotations
@@ -76,6 +79,29 @@ def _time_greedy(agent, ci, cfg, repeats: int, samples: int = 0, starts: int = 0
              "cpu_s": [round(t, 4) for t in cpu[p]], "median_s": round(statistics.median(wall[p]), 4),
              "median_cpu_s": round(statistics.median(cpu[p]), 4), "objective": res[p].objective,
              "routes": res[p].routes} for p in paths]
+
+
+def _check_rows(instances, agent, env_cfg, k: int) -> dict:
+    import numpy as np
+
+    from rl import decode as decode_mod
+    from rl import fast_decode
+    from rl.decode import Rollouts
+
+    plan = Rollouts.plan(True, k, starts=k, augments=9)
+    out = []
+    for ci in instances:
+        cfg = dataclasses.replace(env_cfg, reward_scale=1.0, dynamic_penalty=False,
+                                  max_agvs=max(env_cfg.max_agvs, ci.num_agvs),
+                                  max_tasks=max(env_cfg.max_tasks, ci.num_tasks))
+        starts = np.minimum(plan.start, ci.num_tasks - 1)
+        idx = np.zeros(len(plan), dtype=np.int64)
+        fast, stats = fast_decode.rollouts(agent, [ci], cfg, idx, plan.greedy, starts, plan.augment, 7, None)
+        ref = decode_mod._env_rollouts(agent, [ci], cfg, idx, plan.greedy, starts, plan.augment, 7, None)
+        out.append({"instance": ci.instance.name, "rows": len(plan), "guarded": stats["guarded"],
+                    "differing_rows": sum(a != b for a, b in zip(fast, ref))})
+    return {"instances": len(out), "rows": sum(r["rows"] for r in out),
+            "differing_rows": sum(r["differing_rows"] for r in out), "per_instance": out}
 
 
 def _check_fast(instances, agent, env_cfg) -> dict:
@@ -160,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="also time the environment loop (decode fast=False) in the same invocation")
     p.add_argument("--check-fast", action="store_true",
                    help="compare the fast loop's greedy plans and logits with the environment loop's instead")
+    p.add_argument("--check-rows", type=int, default=0,
+                   help="with --check-fast: also a batch of the greedy row, K sampled rows and K starts x 9 "
+                        "augmentations per instance, row by row against the environment loop")
     args = p.parse_args(argv)
 
     from rl.np_policy import load_policy
@@ -177,6 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.check_fast:
         for stem, np_agent, cfg, _ in models:
             print(json.dumps({"model": str(stem), **_check_fast(instances, np_agent, cfg)}))
+            if args.check_rows:
+                print(json.dumps({"model": str(stem), "check_rows": args.check_rows,
+                                  **_check_rows(instances, np_agent, cfg, args.check_rows)}))
         return 0
     if not args.no_torch or args.check_actions:
         loads["torch_import_fresh_s"] = round(_torch_import_s(), 4)
