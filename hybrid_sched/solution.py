@@ -15,8 +15,6 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from pydantic import ValidationError
-
 from hybrid_sched import schema
 from hybrid_sched.compiled import CompiledInstance
 from hybrid_sched.errors import InputError, InvalidSolutionError, SolverBugError
@@ -360,7 +358,7 @@ def check_solution(ci: CompiledInstance, data: Any, source: str | None = None) -
         raise InvalidSolutionError(f"(top level): expected a JSON object, got {type(data).__name__}", source)
     try:
         m = schema.SolutionModel.model_validate(data)
-    except ValidationError as exc:
+    except schema.ValidationError as exc:  # pydantic is imported only when one is raised
         raise InvalidSolutionError(schema.first_error_message(exc, data), source) from None
     if not 0 <= m.seed <= MAX_SEED:
         raise InvalidSolutionError(f"seed: must be from 0 to {MAX_SEED} (2**53 - 1), got {m.seed}", source)
