@@ -7,19 +7,18 @@ incumbent by a plan the evaluator scores better, valid before invalid):
 1. **Rule.** The shortest-distance-first schedule is the first incumbent, and
    what is returned if anything later fails (the exception is logged and
    recorded in ``stats["errors"]``; the best incumbent so far is kept).
-2. **Proposals** (switch ``policy``; in ``hybrid`` only at time limits of at most
-   :data:`POLICY_MAX_S_PER_TASK` seconds per task, in ``hybrid-policy`` at every limit, off in
-   ``hybrid-nopolicy``; not on instances that CP-SAT solves whole,
-   :meth:`solvers.portfolio.SearchPortfolio.whole`: there the hint comes from local search and the time goes to the
-   proof). The IPPO policy, in numpy (:func:`rl.np_policy.load_policy`, no torch import) when that module is there,
-   else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds left: importing torch costs 2-6 s), decodes
-   its greedy rollout (:func:`rl.decode.decode`, through :mod:`rl.fast_decode`) when loading it
-   (:data:`POLICY_LOAD_S`) plus the estimated rollout (:data:`GREEDY_S_BASE` + :data:`GREEDY_S_PER_TASK2` ``n^2``)
-   fit in :data:`POLICY_MAX_SHARE` of the time left (the estimate is scaled by how much slower than
-   :data:`POLICY_LOAD_S` the loading was). Then, within :data:`POLICY_SHARE` of the time (none when search
-   follows; the whole budget in the policy-only variants), one POMO batch (multi-start x augmentations) and
-   ``samples`` sampled rollouts. The per-task AGV preferences ``P[j, a]`` are the frequencies with which task ``j``
-   went to AGV ``a`` across the finished rollouts. Every rollout is a candidate start of the search.
+2. **Proposals** (switch ``policy``: off in ``hybrid``, whose held-out ablation did not show a significant gain; in
+   ``hybrid-policy`` at time limits of at most :data:`POLICY_MAX_S_PER_TASK` seconds per task; not on instances that
+   CP-SAT solves whole, :meth:`solvers.portfolio.SearchPortfolio.whole`: there the hint comes from local search and
+   the time goes to the proof). The IPPO policy, in numpy (:func:`rl.np_policy.load_policy`, no torch import) when
+   that module is there, else the torch agent (only with :data:`MIN_TORCH_BUDGET_S` seconds left: importing torch
+   costs 2-6 s), decodes its greedy rollout (:func:`rl.decode.decode`, through :mod:`rl.fast_decode`) when loading
+   it (:data:`POLICY_LOAD_S`) plus the estimated rollout (:data:`GREEDY_S_BASE` + :data:`GREEDY_S_PER_TASK2`
+   ``n^2``) fit in :data:`POLICY_MAX_SHARE` of the time left (the estimate is scaled by how much slower than
+   :data:`POLICY_LOAD_S` the loading was). Then, within :data:`POLICY_SHARE` of the time (none when search follows;
+   the whole budget in the policy-only variants), one POMO batch (multi-start x augmentations) and ``samples``
+   sampled rollouts. The per-task AGV preferences ``P[j, a]`` are the frequencies with which task ``j`` went to AGV
+   ``a`` across the finished rollouts. Every rollout is a candidate start of the search.
 3. **QP repair** (switch ``qp``, off in ``hybrid``: in the ablation it never
    improved on the best rollout, ``docs/results.md``; on in ``hybrid-qp``;
    :mod:`rl.repair_qp`, OSQP). ``P`` projected
@@ -64,8 +63,8 @@ the *full* instance infeasible. ``stats["stop_reason"]`` is ``optimal``,
 :func:`hybrid_sched.evaluator.plan_key` (violations, then the evaluator's
 objective: what the benchmark measures).
 
-Variants (registry names): ``hybrid`` (the policy's greedy start at short limits per task, routing stage,
-local search, CP-SAT), ``hybrid-policy`` (the policy's start at every limit), ``hybrid-nopolicy`` (none),
+Variants (registry names): ``hybrid`` (routing stage, local search, CP-SAT; no policy), ``hybrid-policy`` (the
+policy's greedy start at short limits per task), ``hybrid-nopolicy`` (``hybrid``'s name in the ablation runs),
 ``hybrid-norouting``, ``hybrid-qp`` (policy and QP),
 ``hybrid-nomip`` (policy + local search),
 ``hybrid-rl`` (policy only: best of greedy + K samples), ``hybrid-rl-qp``,
@@ -108,11 +107,12 @@ samples) at both limits: the batch's best rollout was rarely a better start, and
 policy-only variants (``hybrid-rl``...) use the whole budget for batches. (0.35, then 0.15 of the time with the
 environment loop's rollouts: benchmarks/hybrid-ablation.)"""
 POLICY_MAX_S_PER_TASK = 0.1
-"""``hybrid`` takes the policy's greedy rollout as a start only when the time limit per task is at most this many
+"""``hybrid-policy`` takes the policy's greedy rollout as a start only when the time limit per task is at most this many
 seconds: there local search from the rule plan has not converged, and the greedy rollout is the better start
 (tuning t200 at 1 s, 0.005 s per task: 6 wins / 2 losses against no policy, geometric mean 0.573; tuning t50 at 1 s,
 0.02 s: 6 / 2, 0.923; t200 at 10 s, 0.05 s: 5 / 3, 0.996), not where it has (t50 at 10 s, 0.2 s per task: 3 / 1 / 4,
-1.019; benchmarks/policy-fast). ``hybrid-policy`` takes it at every limit."""
+1.019; benchmarks/policy-fast). On the held-out suites the gain was not significant (benchmarks/heldout-final2),
+so ``hybrid`` takes none."""
 POLICY_MAX_SHARE = 0.35
 """Loading the policy and its greedy rollout may take up to this share of the time left (past
 :data:`POLICY_SHARE`): on 200 tasks at a 1 s limit they take about a quarter of what is left, and the greedy
@@ -218,7 +218,9 @@ class HybridSolver:
     """
 
     name = "hybrid"
-    use_policy = True  # the greedy rollout as a start, at short limits per task (POLICY_MAX_S_PER_TASK)
+    # the policy's greedy start (hybrid-policy): on the held-out suites removing it did not cost significantly
+    # (benchmarks/heldout-final2: p = 0.44-1), so by issue 10's rule it is not in the default
+    use_policy = False
     policy_max_s_per_task = POLICY_MAX_S_PER_TASK
     use_qp = False  # no gain in the ablation (docs/results.md); the variant hybrid-qp has it
     use_routing = True  # tuning t50/t200 at 10 s: better than without on 9 of 12 (benchmarks/hybrid-routing)
@@ -552,16 +554,16 @@ class HybridNoRoutingSolver(HybridSolver):
 
 
 class HybridPolicySolver(HybridSolver):
-    """Variant: ``hybrid`` with the policy's greedy rollout among its starts at every limit (``hybrid`` takes it only
-    at :data:`POLICY_MAX_S_PER_TASK` seconds per task or less)."""
+    """Variant: ``hybrid`` with the policy's greedy rollout among its starts at time limits of at most
+    :data:`POLICY_MAX_S_PER_TASK` seconds per task (measured as ``hybrid`` in benchmarks/heldout-final2)."""
 
     name = "hybrid-policy"
     use_policy = True
-    policy_max_s_per_task = float("inf")
 
 
 class HybridNoPolicySolver(HybridSolver):
-    """Ablation: ``hybrid`` without the policy's start (local search from the rule plan, the routing stage)."""
+    """``hybrid`` under the name of the ablation runs of benchmarks/heldout-final2 (where ``hybrid`` was today's
+    ``hybrid-policy``): no policy."""
 
     name = "hybrid-nopolicy"
     use_policy = False

@@ -174,7 +174,7 @@ def test_bad_checkpoint_falls_back(pool, tmp_path):
     """A checkpoint that cannot load is recorded in stats; the schedule is still valid and no worse than the rule."""
     ci = pool[0]
     # the policy at every limit; <= 14 tasks with CP-SAT: no policy
-    solver = get_solver("hybrid-policy", checkpoint=tmp_path / "missing", mip=False)
+    solver = get_solver("hybrid-nomip", checkpoint=tmp_path / "missing")
     with pytest.raises(CheckpointError, match="does not exist"):
         solver.load()
     sol = solver.solve(ci, Budget(time_limit_s=3.0), seed=0)  # the policy stage's share fits its loading
@@ -195,12 +195,12 @@ def test_constructor_checks_arguments():
 
 
 # ------------------------------------------------------------ the pipeline
-VARIANTS = {"hybrid": (True, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
+VARIANTS = {"hybrid": (False, False, True, True, True), "hybrid-qp": (True, True, True, True, True),
             "hybrid-nopolicy": (False, False, True, True, True),
             "hybrid-policy": (True, False, True, True, True), "hybrid-rl": (True, False, False, False, True),
             "hybrid-rl-qp": (True, True, False, False, True), "hybrid-rl-mip": (True, False, False, True, True),
             "hybrid-nols": (True, True, False, True, True), "hybrid-nomip": (True, False, True, False, True),
-            "hybrid-norouting": (True, False, True, True, False)}
+            "hybrid-norouting": (False, False, True, True, False)}
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))
@@ -211,8 +211,9 @@ def test_variants_are_registered_with_their_switches(name):
 
 
 def test_policy_start_only_at_short_limits_per_task():
-    """hybrid takes the policy's greedy rollout as a start at most POLICY_MAX_S_PER_TASK seconds per task (and
-    then no batch: POLICY_SHARE), hybrid-policy at any limit, hybrid-nopolicy never; every plan stays valid."""
+    """hybrid-policy takes the policy's greedy rollout as a start at most POLICY_MAX_S_PER_TASK seconds per task
+    (and then no batch: POLICY_SHARE), hybrid-nomip at any limit, hybrid and hybrid-nopolicy never; every plan
+    stays valid."""
     from hybrid_sched.compiled import compile_instance
     from hybrid_sched.generate import GeneratorConfig, generate_instance
     from hybrid_sched.instance import parse_instance
@@ -220,14 +221,15 @@ def test_policy_start_only_at_short_limits_per_task():
 
     ci = compile_instance(parse_instance(generate_instance(GeneratorConfig(num_tasks=20, num_agvs=3, seed=5))))
     short = POLICY_MAX_S_PER_TASK * ci.num_tasks  # the longest limit with the policy: 2 s here
-    for name, limit, runs in (("hybrid", short, True), ("hybrid", short + 0.5, False),
-                              ("hybrid-policy", short + 0.5, True), ("hybrid-nopolicy", short, False)):
+    for name, limit, runs in (("hybrid-policy", short, True), ("hybrid-policy", short + 0.5, False),
+                              ("hybrid-nomip", short + 0.5, True), ("hybrid", short, False),
+                              ("hybrid-nopolicy", short, False)):
         sol = get_solver(name).solve(ci, Budget(time_limit_s=limit), seed=0)
         _checked(ci, sol)
         rl = sol.stats.get("rl", {})
         if not runs:
             assert "finished" not in rl
-            if name == "hybrid":
+            if name == "hybrid-policy":
                 assert "per task" in rl["skipped"]
             continue
         assert rl["finished"] >= 1 and rl["greedy_objective"] is not None, (name, rl)

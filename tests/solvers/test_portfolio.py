@@ -91,7 +91,7 @@ def test_qp_is_out_of_the_default_and_in_hybrid_qp():
     from solvers import get_solver
 
     assert not get_solver("hybrid").use_qp and get_solver("hybrid-qp").use_qp
-    assert get_solver("hybrid").policy_max_s_per_task < get_solver("hybrid-policy").policy_max_s_per_task
+    assert not get_solver("hybrid").use_policy and get_solver("hybrid-policy").use_policy
     assert not get_solver("hybrid-nopolicy").use_policy
 
 
