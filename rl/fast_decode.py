@@ -497,11 +497,10 @@ class _Loop:
         u = self.rng.random((self.B, self.N + 1), dtype=np.float32)
         return np.maximum(u, np.float32(1e-20))
 
-    def run(self) -> tuple[list[tuple | None], dict]:
-        agent, B = self.agent, self.B
-        if self.deadline is not None and time.monotonic() > self.deadline:
-            return [None] * B, self.stats
-        # The first decision exactly as rl.decode's env loop takes it (forced starts need the whole order).
+    def _first_decision(self) -> np.ndarray:
+        """The first decision of every row exactly as rl.decode's env loop takes it (forced starts need the whole
+        order); encodes the rows (``self.h``) and sets up the loop's state."""
+        agent = self.agent
         self.h = agent.encoded(self.obs0)
         logits = agent.head(self.h, self.obs0, self.mask0)
         act = logits.argmax(axis=-1)
@@ -511,6 +510,13 @@ class _Loop:
         if (self.start >= 0).any():
             act = np.where(self.start >= 0, forced(logits, self.mask0, self.start), act)
         self._setup(self.h)
+        return act
+
+    def run(self) -> tuple[list[tuple | None], dict]:
+        B = self.B
+        if self.deadline is not None and time.monotonic() > self.deadline:
+            return [None] * B, self.stats
+        act = self._first_decision()
         results: list[tuple | None] = [None] * B
         while True:
             self.stats["steps"] += 1
@@ -1265,19 +1271,10 @@ class _Multi(_Loop):
         return self.agent.head(self.h_rows[sel], obs, mask)
 
     def run(self) -> tuple[list[tuple | None], dict]:
-        agent, B = self.agent, self.B
+        B = self.B
         if self.deadline is not None and time.monotonic() > self.deadline:
             return [None] * B, self.stats
-        # The first decision exactly as rl.decode's env loop takes it (forced starts need the whole order).
-        self.h = agent.encoded(self.obs0)
-        logits = agent.head(self.h, self.obs0, self.mask0)
-        act = logits.argmax(axis=-1)
-        u = self._draw()
-        if u is not None:
-            act = np.where(self.is_greedy, act, gumbel(logits, self.mask0, u).argmax(axis=-1))
-        if (self.start >= 0).any():
-            act = np.where(self.start >= 0, forced(logits, self.mask0, self.start), act)
-        self._setup(self.h)
+        act = self._first_decision()
         self.h_rows = self.h
         results: list[tuple | None] = [None] * B
         ci = self.instances[int(self.env.slot_instance[0])]
