@@ -17,8 +17,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 
 
-def small(run: str) -> None:
-    path = HERE / run / "results.jsonl"
+def small(run: str, here: Path = HERE) -> None:
+    path = here / run / "results.jsonl"
     if not path.is_file():
         print(f"{run}: not run")
         return
@@ -37,8 +37,8 @@ def small(run: str) -> None:
               f"claimed optimal: {sum(r['status'] == 'optimal' for r in cells)}")
 
 
-def comparisons(run: str) -> None:
-    path = HERE / run / "compare-hybrid.md"
+def comparisons(run: str, here: Path = HERE, name: str = "compare-hybrid.md") -> None:
+    path = here / run / name
     if not path.is_file():
         print(f"{run}: no comparison")
         return

@@ -8,17 +8,7 @@
 set -euo pipefail
 OUT=${OUT:-benchmarks/heldout-final2}
 parts=("$@"); [ ${#parts[@]} -eq 0 ] && parts=(t50 t200 long200 long1000 ablation small busy)
-log() { echo "$(date -u +%FT%TZ) $* | tree $(git rev-parse --short HEAD 2>/dev/null || echo ?) | $(uptime)" >> "$OUT/load.log"; }
-bench() { # name, then bench arguments
-  local name=$1; shift
-  log "start $name"
-  hybrid-sched bench "$@" --out "$OUT/$name" --no-plots --no-progress || true
-  log "end $name"
-}
-cmp() { # run dir, then --reference arguments
-  local dir=$1; shift
-  python -m hybrid_sched.bench.compare "$dir" --candidate hybrid "$@" --out "$dir/compare-hybrid.md" || true
-}
+. "$(dirname "$0")/../heldout-lib.sh"  # log, bench, cmp
 T50=instances/test/t50/reference.csv; T200=instances/test/t200/reference.csv; T1000=instances/test/t1000/reference.csv
 SMALL=instances/test/small/optima.csv
 for p in "${parts[@]}"; do case $p in
