@@ -68,6 +68,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import functools
 import math
 import sys
 from dataclasses import dataclass
@@ -271,6 +272,9 @@ class SuiteSpec:
     """AGVs per instance, or an inclusive range."""
     first_seed: int
     """Seed of the first instance; the sampler's rng and the generator both use the instance's seed."""
+    ranged: bool = False
+    """Only configurations with range limits: the seeds from ``first_seed`` on whose sampled configuration has a
+    ``max_distance`` (about 1 in 4), ``count`` of them."""
 
     @property
     def purpose(self) -> str:
@@ -278,14 +282,34 @@ class SuiteSpec:
         return self.name.split("/")[0]
 
     def seeds(self) -> range:
-        """The seeds of the suite's instances, in order."""
+        """The seeds the suite draws from, in order (a ``ranged`` suite: every seed scanned, kept or not)."""
+        if self.ranged:
+            return range(self.first_seed, _ranged_seeds(self)[-1] + 1)
         return range(self.first_seed, self.first_seed + self.count)
+
+    def instance_seed(self, index: int) -> int:
+        """The seed of instance ``index``."""
+        return _ranged_seeds(self)[index] if self.ranged else self.first_seed + index
+
+
+@functools.cache
+def _ranged_seeds(spec: SuiteSpec) -> tuple[int, ...]:
+    """The first ``spec.count`` seeds from ``spec.first_seed`` on whose sampled configuration has range limits."""
+    kept: list[int] = []
+    seed = spec.first_seed
+    while len(kept) < spec.count:
+        cfg = sample_config(np.random.default_rng(seed), spec.num_tasks, spec.num_agvs, seed=seed)
+        if cfg.max_distance is not None:
+            kept.append(seed)
+        seed += 1
+    return tuple(kept)
 
 
 SUITES = {s.name: s for s in (
     SuiteSpec("tuning/small", 16, (8, 12), (2, 4), 500_000),
     SuiteSpec("tuning/t50", 8, 50, (5, 10), 510_000),
     SuiteSpec("tuning/t200", 8, 200, 20, 520_000),
+    SuiteSpec("tuning/small-range", 24, (8, 12), (2, 4), 530_000, ranged=True),
     SuiteSpec("test/small", 40, (8, 12), (2, 4), 7_000_000),
     SuiteSpec("test/t50", 12, 50, (5, 10), 7_010_000),
     SuiteSpec("test/t200", 8, 200, 20, 7_020_000),
@@ -296,7 +320,7 @@ SUITES = {s.name: s for s in (
 
 def suite_config(spec: SuiteSpec, index: int) -> GeneratorConfig:
     """The configuration of instance ``index`` of ``spec`` (rng and generator seeded with its seed)."""
-    seed = spec.first_seed + index
+    seed = spec.instance_seed(index)
     rng = np.random.default_rng(seed)
     cfg = sample_config(rng, spec.num_tasks, spec.num_agvs, seed=seed)
     short = {"warehouse": "wh", "graph": "graph", "euclidean": "euclid"}[cfg.map]

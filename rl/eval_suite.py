@@ -2,10 +2,13 @@
 
 ``python -m rl.eval_suite SUITE_DIR [--model DIR_OR_STEM ...] [--time-limit 2] [--out FILE.csv]``
 runs, on every instance of ``SUITE_DIR`` that has a proven optimum in its ``optima.csv``:
-``RlSolver`` (default samples, starts and augmentations) with a ``--time-limit`` budget, the
-plain greedy rollout of the same model, the greedy multi-start batch alone (no samples; as
-``RlSolver`` runs it) and the ``rule`` solver. Every objective comes from the evaluator; a
-plan that breaks a hard constraint counts as worse than any valid one (``plan_key``). Per
+``RlSolver`` (default samples, starts and augmentations) with a ``--time-limit`` budget, the same
+without its range masks (``rl_nomask``: ``range_masks=False``), the plain greedy rollout of the
+same model, the better of it and the greedy rollout with the feasibility masks on range-limited
+instances (``greedy_masked``: the rl solver's two greedy rollouts), the greedy multi-start batch
+alone (no samples; as ``RlSolver`` runs it) and the ``rule`` solver. Every objective comes from
+the evaluator; a plan that breaks a hard constraint counts as worse than any valid one
+(``plan_key``). Per
 model it prints one JSON line of summary figures: mean gap to the optimum (``(F - F*) / F*``)
 of each method, the share of instances where ``rl`` is worse than the rule, the worst gap, and
 the process's load average. ``--out`` writes the per-instance rows as CSV. Several ``--model``
@@ -16,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -33,21 +38,35 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, s
 
     stem = model or DEFAULT_CHECKPOINT
     agent, cfg = load_policy(stem)
-    solver = RlSolver(checkpoint=stem) if samples is None else RlSolver(checkpoint=stem, samples=samples)
+    extra = {} if samples is None else {"samples": samples}
+    solver = RlSolver(checkpoint=stem, **extra)
+    unmasked = RlSolver(checkpoint=stem, range_masks=False, **extra)
+    masked_cfg = dataclasses.replace(cfg, feasibility_masks=True, range_mask=True)
     for ci in instances:
         opt = optima[ci.instance.name]
         rule = evaluate(ci, dispatch_shortest_first(ci))
         t0 = time.perf_counter()
         sol = solver.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
         wall = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        sol_unmasked = unmasked.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
+        wall_unmasked = time.perf_counter() - t0
         greedy = decode(agent, [ci], cfg, greedy=True)[0]
+        ranged = any(math.isfinite(float(d)) for d in ci.max_distance)
+        greedy_masked = decode(agent, [ci], masked_cfg, greedy=True)[0] if ranged else greedy
+        if (greedy.violations, greedy.objective) < (greedy_masked.violations, greedy_masked.objective):
+            greedy_masked = greedy  # the rl solver's greedy on range-limited instances: the better of the two
         multi = decode(agent, [ci], cfg, greedy=True, starts=min(solver.starts, ci.num_tasks),
                        augments=solver.augments)[0]
         ev = sol.evaluation
         yield {"model": str(stem), "instance": ci.instance.name, "optimum": opt,
                "rl": ev.objective, "rl_violations": len(ev.violations), "rl_status": sol.status,
                "rl_wall_s": round(wall, 3), "rl_samples_run": sol.stats.get("samples_run"),
+               "rl_nomask": sol_unmasked.evaluation.objective,
+               "rl_nomask_violations": len(sol_unmasked.evaluation.violations),
+               "rl_nomask_wall_s": round(wall_unmasked, 3), "range_limited": ranged,
                "greedy": greedy.objective, "greedy_violations": greedy.violations,
+               "greedy_masked": greedy_masked.objective, "greedy_masked_violations": greedy_masked.violations,
                "multi_start": multi.objective, "multi_start_violations": multi.violations,
                "rule": rule.objective, "rule_violations": len(rule.violations),
                "rl_worse_than_rule": plan_key(ev) > plan_key(rule)}
@@ -57,7 +76,9 @@ def summarize(rows: list[dict]) -> dict:
     """Mean gaps to the optimum, share worse than the rule, worst gaps (plans with violations excluded from
     gaps and counted apart)."""
     out: dict = {"instances": len(rows)}
-    for key in ("rl", "greedy", "multi_start", "rule"):
+    for key in ("rl", "rl_nomask", "greedy", "greedy_masked", "multi_start", "rule"):
+        if rows and f"{key}_violations" not in rows[0]:
+            continue  # rows of an earlier version (rl.eval_suite's CSV files of benchmarks/)
         ok = [r for r in rows if not r[f"{key}_violations"]]
         gaps = [(r[key] - r["optimum"]) / r["optimum"] for r in ok if r["optimum"] > 0]
         out[f"{key}/mean_gap"] = round(sum(gaps) / len(gaps), 5) if gaps else None

@@ -227,6 +227,7 @@ class HybridSolver:
     ls_first_max_tasks = 100  # up to this many tasks: local search, routing from its plan, local search again
     use_ls = True
     use_mip = True
+    whole_together = True  # small instances: one local search with CP-SAT beside it or in a pause (hybrid-serial: not)
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = 32, neighbourhood: int = 2,
                  free_tasks: int = 8, strategies: tuple[str, ...] = STRATEGIES, *, policy: bool | None = None,
@@ -254,7 +255,7 @@ class HybridSolver:
         """The policy-free search stages with this solver's switches and LNS settings."""
         return SearchPortfolio(ls=self.use_ls, mip=self.use_mip, neighbourhood=self.neighbourhood,
                                free_tasks=self.free_tasks, strategies=self.strategies,
-                               lns_min_limit_s=LNS_MIN_LIMIT_S)
+                               lns_min_limit_s=LNS_MIN_LIMIT_S, together=self.whole_together)
 
     # ------------------------------------------------------------ the policy
     def load(self, allow_torch: bool = True) -> None:
@@ -551,6 +552,13 @@ class HybridNoRoutingSolver(HybridSolver):
 
     name = "hybrid-norouting"
     use_routing = False
+
+
+class HybridSerialSolver(HybridSolver):
+    """Ablation: on instances CP-SAT solves whole, a local search, then CP-SAT, then a new local search."""
+
+    name = "hybrid-serial"
+    whole_together = False
 
 
 class HybridPolicySolver(HybridSolver):

@@ -23,6 +23,8 @@ finds no broken hard constraint, else ``unknown``; never ``optimal``.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import threading
 import time
 from pathlib import Path
@@ -84,17 +86,24 @@ class RlSolver:
         stem, instead of ``checkpoint`` (``solve --model DIR``).
     temperature
         Softmax temperature of the sampled rollouts (1: the policy's own distribution; above 1 flatter).
+    range_masks
+        On an instance with range limits (``max_distance``), every other sampled batch (and a second greedy
+        rollout) is decoded with the environment's feasibility masks (:func:`rl.env.feasibility_masks`: no
+        task that takes the decider past its range while another is allowed, no action that breaks a hard
+        deadline for sure); the evaluator keeps the best of both. False: the model's own configuration only.
     """
 
     name = "rl"
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = DEFAULT_SAMPLES, starts: int = 20,
-                 augments: int = 8, model_dir: str | Path | None = None, temperature: float = 1.0) -> None:
+                 augments: int = 8, model_dir: str | Path | None = None, temperature: float = 1.0,
+                 range_masks: bool = True) -> None:
         if samples < 0 or starts < 0 or augments < 1:
             raise ValueError(f"samples, starts: must be >= 0 and augments >= 1, got {samples}, {starts}, {augments}")
         if not temperature > 0:
             raise ValueError(f"temperature: must be > 0, got {temperature}")
         self.temperature = float(temperature)
+        self.range_masks = bool(range_masks)
         if model_dir is not None:
             from rl.checkpoint import resolve_model
 
@@ -163,11 +172,27 @@ class RlSolver:
                 best = many
         else:
             multi = 0
+        # Range limits are soft, and the policy often runs past them: half the sampled batches (and one more
+        # greedy rollout) keep to them through the feasibility masks, which run in the environment loop
+        masked = None
+        if self.range_masks and not cfg.feasibility_masks and any(math.isfinite(float(d)) for d in ci.max_distance):
+            masked = dataclasses.replace(cfg, feasibility_masks=True, range_mask=True)
+        configs = [cfg] if masked is None else [cfg, masked]
+        costs = [per_rollout] * len(configs)  # measured seconds per rollout, per configuration
+        if masked is not None and best.routes is not None and time.monotonic() < deadline:
+            t_masked = time.monotonic()
+            other = decode(agent, [ci], masked, greedy=True, samples=0, seed=seed, deadline=deadline)[0]
+            costs[1] = max(time.monotonic() - t_masked, 1e-6)
+            finished += other.finished
+            if other.routes is not None and (other.violations, other.objective) < (best.violations, best.objective):
+                best = other
         # A batch cut by the deadline yields nothing, so each batch holds only as many rollouts
         # as SAMPLE_MARGIN times their measured cost fits in the time left (first estimate: the
         # greedy rollout; a batch of k costs up to k of them, the attention is not amortised).
-        run, batch = 0, 0
+        run, batch, masked_run = 0, 0, 0
         while best.routes is not None and run < self.samples:
+            which = batch % len(configs)
+            per_rollout = costs[which]
             k = min(self.samples - run, SAMPLE_BATCH,
                     int((deadline - time.monotonic()) / (SAMPLE_MARGIN * per_rollout)))
             if budget.deterministic:  # one batch: the result must not depend on the clock
@@ -178,9 +203,11 @@ class RlSolver:
                 break
             t_batch = time.monotonic()
             sampler = agent if self.temperature == 1.0 else _Tempered(agent, self.temperature)
-            sampled = decode(sampler, [ci], cfg, greedy=False, samples=k, seed=seed + batch, deadline=deadline)[0]
-            per_rollout = max((time.monotonic() - t_batch) / k, 1e-6)
+            sampled = decode(sampler, [ci], configs[which], greedy=False, samples=k, seed=seed + batch,
+                             deadline=deadline)[0]
+            costs[which] = max((time.monotonic() - t_batch) / k, 1e-6)
             run, batch = run + k, batch + 1
+            masked_run += k if which else 0
             finished += sampled.finished
             if sampled.routes is not None and (sampled.violations, sampled.objective) < (best.violations,
                                                                                          best.objective):
@@ -188,9 +215,20 @@ class RlSolver:
         stats = {"checkpoint": str(self.checkpoint), "greedy_objective": greedy_obj, "samples": self.samples,
                  "temperature": self.temperature,
                  "samples_run": run, "sample_batches": batch, "multi_start_rollouts": multi,
+                 "range_masked_samples": masked_run if masked is not None else None,
                  "starts": starts, "augments": augments, "rollouts_finished": finished,
                  "stop_reason": "complete" if run == self.samples or budget.deterministic and run else "time_limit"}
         if best.routes is None:
             return self._fallback(ci, rule_routes, t0, seed, stats, "no rollout finished within the time limit")
         return build_solution(ci, self.name, best.routes, NO_PROOF, runtime_s=time.perf_counter() - t0, seed=seed,
                               stats=stats)
+
+
+class RlNoMaskSolver(RlSolver):
+    """Ablation: ``rl`` decoding with the model's own configuration only (no range-masked rollouts)."""
+
+    name = "rl-nomask"
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("range_masks", False)
+        super().__init__(*args, **kwargs)

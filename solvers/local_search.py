@@ -72,7 +72,7 @@ import logging
 import math
 import time
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -160,6 +160,11 @@ class LocalSearch:
         tasks, 256 up to 100, 128 up to 300, else 64).
     perturb
         One of :data:`PERTURBATIONS`: how a perturbation and its size are chosen.
+    stop
+        Optional callable checked before every batch: when it returns True the search ends (and returns its
+        best), as at the deadline. Another thread's proof ends a search this way.
+    on_best
+        Optional callable given each new best plan (routes of the AGVs), so that another thread can read it.
     """
 
     def __init__(self, ci: CompiledInstance, routes: Sequence[Sequence[int]], deadline: float,
@@ -170,8 +175,10 @@ class LocalSearch:
                  shift_share: tuple[float, float] = (0.15, 0.15),
                  adaptive_batch: bool = True, time_weight: float = 0.0,
                  move_mix: Sequence[float] = (0.5, 0.2, 0.15, 0.12, 0.03), batch_size: int | None = None,
-                 perturb: str = "random") -> None:
+                 perturb: str = "random", stop: Callable[[], bool] | None = None,
+                 on_best: Callable[[Routes], None] | None = None) -> None:
         self.ci = ci
+        self.stop, self.on_best = stop, on_best
         self.n, self.m = ci.num_tasks, ci.num_agvs
         self.deadline = deadline
         self.rng = rng
@@ -290,6 +297,8 @@ class LocalSearch:
     def _capacity(self, wanted: int) -> int:
         """How many plans the next batch may hold (0: stop)."""
         if self.max_iters is not None and self.iters >= self.max_iters:
+            return 0
+        if self.stop is not None and self.stop():
             return 0
         left = self._time_left()
         if left <= 0:
@@ -652,6 +661,8 @@ class LocalSearch:
             self.best = [list(r) for r in self.cur]
             self.best_key = self.cur_key
             self.stats["improvements"] += 1
+            if self.on_best is not None:
+                self.on_best(self._result(self.best))
 
     def _perturb(self) -> bool:
         """Ruin and recreate (related tasks or strings around a seed task), or a few random relocations."""

@@ -190,6 +190,10 @@ class SearchPortfolio:
     lns_min_limit_s
         Under this time limit no LNS turns (with local search on, above :data:`FULL_MAX_TASKS` tasks;
         the ``hybrid`` solver passes :data:`LNS_MIN_LIMIT_S`).
+    together
+        On an instance CP-SAT solves whole (not deterministic): one local search through the whole budget with
+        CP-SAT's solve beside it or in a pause of it (:meth:`_whole_together`); False: a local-search slice,
+        CP-SAT, then a new local search from the incumbent.
     selector, log
         The LNS move selector (a name of :data:`solvers.guidance.SELECTORS` or a callable ``(ci) -> Selector``;
         default the round robin) and the per-move log, both passed to :func:`solvers.lns.search`.
@@ -197,7 +201,7 @@ class SearchPortfolio:
 
     def __init__(self, ls: bool = True, mip: bool = True, neighbourhood: int = 2, free_tasks: int = 8,
                  strategies: tuple[str, ...] = STRATEGIES, lns_min_limit_s: float = 0.0,
-                 selector="round-robin", log=None) -> None:
+                 selector="round-robin", log=None, together: bool = True) -> None:
         if neighbourhood < 1:
             raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
         if not 1 <= free_tasks <= MAX_FREE_TASKS:
@@ -209,6 +213,7 @@ class SearchPortfolio:
         self.lns_min_limit_s = float(lns_min_limit_s)
         self.neighbourhood, self.free_tasks, self.strategies = int(neighbourhood), int(free_tasks), strategies
         self.selector, self.log = selector, log
+        self.together = bool(together)
         self._importer: threading.Thread | None = None
         self._elite: Routes | None = None
 
@@ -259,6 +264,8 @@ class SearchPortfolio:
         if self.use_ls and improve is None:
             stats["errors"].append("local search: solvers.local_search is not available")
         if self.whole(ci):
+            if self.together and improve is not None and self.use_mip and not budget.deterministic:
+                return self._whole_together(ci, improve, starts, budget, seed, best, stats, mark, rng)
             if improve is not None:
                 self._portfolio(ci, improve, starts, budget, rng, best, stats, PORTFOLIO_WHOLE_MAX_S)
                 mark("ls")
@@ -306,6 +313,81 @@ class SearchPortfolio:
             if not self.use_mip and budget.deterministic and budget.remaining() > RESERVE_S:
                 stats["stop_reason"] = "iterations"  # every slice ended on its batch cap, not the clock
         return ("", None)
+
+    def _whole_together(self, ci, improve, starts, budget: Budget, seed: int, best: Incumbent, stats: dict,
+                        mark, rng) -> tuple[str, float | None]:
+        """One local search from start to end of the budget, and CP-SAT's one whole-instance solve during it.
+
+        The local search is the ``ls`` solver's (from the first start, the caller's rule plan, with the same
+        random stream), run in a thread to the end of the budget. With two workers or more (or 0: all cores)
+        CP-SAT solves beside it with one worker fewer, from when OR-Tools is in to the end of the budget
+        (its solve releases the GIL; the search loses only the model's build). With one worker the search
+        pauses, between two of its batches, while CP-SAT takes :data:`FULL_SHARE` of the time left after
+        :data:`PORTFOLIO_SHARE` of the budget (or the import), then goes on where it stopped. CP-SAT is hinted
+        with the search's best so far; a proof (``optimal``, ``infeasible``) ends the search.
+        """
+        own = as_plan(starts[0]) if starts else best.routes
+        for other in starts[1:]:
+            best.offer(ci, other, "start")
+        beside = budget.workers != 1
+        latest = [own]  # local search's best so far: CP-SAT's hint
+        proved, may_run, parked = threading.Event(), threading.Event(), threading.Event()
+        may_run.set()
+        result: dict = {}
+
+        def gate() -> bool:  # asked by the search before each batch: park while CP-SAT has the core
+            if not may_run.is_set():
+                parked.set()
+                may_run.wait()
+                parked.clear()
+            return proved.is_set()
+
+        def search() -> None:
+            try:
+                result["out"] = improve(ci, own, start + max(0.0, budget.remaining() - RESERVE_S), rng,
+                                        stop=gate, on_best=lambda r: latest.__setitem__(0, r))
+            except Exception as exc:  # the incumbent stands; say what failed
+                logger.exception("portfolio: local search failed on %s", ci.instance.name)
+                result["error"] = f"local search: {type(exc).__name__}: {exc}"
+
+        start = time.monotonic()
+        thread = threading.Thread(target=search, name="portfolio-ls")
+        thread.start()
+        sol = None
+        try:
+            if not beside:  # the search's first share (and the import's time) before CP-SAT's turn
+                thread.join(timeout=max(0.0, PORTFOLIO_SHARE * (budget.remaining() - RESERVE_S)))
+            if self.ortools_ready(budget, stats):  # also when the search ended early (it stalled): the proof
+                time_s = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
+                if not beside and thread.is_alive():  # as the serial path's solve: the search goes on after it
+                    time_s = max(min(time_s, 3 * MIN_SUBSOLVE_S), FULL_SHARE * time_s)
+                    may_run.clear()
+                    while not parked.wait(0.002) and thread.is_alive():
+                        pass
+                if time_s >= MIN_SUBSOLVE_S:
+                    workers = budget.workers - 1 if budget.workers >= 2 and thread.is_alive() else budget.workers
+                    sub = Budget(time_limit_s=time_s, deadline=time.monotonic() + time_s, workers=workers,
+                                 deterministic=False)
+                    sol = cpsat_solve(ci, sub, time_s, seed, latest[0])
+                    if sol.status in ("optimal", "infeasible"):
+                        proved.set()
+                else:
+                    stats["mip"] = "not started: no time left after importing OR-Tools"
+        finally:
+            may_run.set()
+            thread.join()
+        rec = stats.setdefault("ls", {"slices": 0, "accepted": 0, "seconds": 0.0})
+        rec["slices"] += 1
+        rec["seconds"] = round(rec["seconds"] + time.monotonic() - start, 4)
+        if "error" in result:
+            stats["errors"].append(result["error"])
+        elif best.offer(ci, result["out"], "ls"):
+            rec["accepted"] += 1
+        mark("ls")
+        stats["whole"] = "beside" if beside else "paused"
+        if sol is None:
+            return ("", None)
+        return self._full_outcome(ci, sol, best, stats, mark)
 
     def _portfolio(self, ci, improve, starts, budget: Budget, rng, best: Incumbent, stats: dict,
                    max_s: float | None = None, seed: int | None = None):
@@ -416,6 +498,10 @@ class SearchPortfolio:
         if time_s < MIN_SUBSOLVE_S:
             return ("", None)
         sol = cpsat_solve(ci, budget, time_s, seed, best.routes)
+        return self._full_outcome(ci, sol, best, stats, mark)
+
+    def _full_outcome(self, ci, sol, best: Incumbent, stats: dict, mark) -> tuple[str, float | None]:
+        """Offer a whole-instance CP-SAT solution to ``best``; its proof if any (and the stop reason)."""
         stats["full"] = {"status": sol.status, "objective": sol.objective, "bound": sol.bound,
                          "schedule_from": sol.stats.get("schedule_from")}
         if sol.routes is not None:

@@ -228,7 +228,8 @@ def test_validate_config_raises_input_error_naming_the_option():
 
 # --- the shipped suites ----------------------------------------------------------
 
-HELD_OUT = ("tuning/small", "tuning/t50", "tuning/t200", "test/small", "test/t50", "test/t200", "test/t1000")
+HELD_OUT = ("tuning/small", "tuning/small-range", "tuning/t50", "tuning/t200", "test/small", "test/t50", "test/t200",
+            "test/t1000")
 SUITES = ("demo", "tiny", "small", "paper", "medium", "large") + HELD_OUT
 
 

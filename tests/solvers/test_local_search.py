@@ -110,6 +110,28 @@ def test_a_past_deadline_returns_the_input_without_scoring():
     assert stats["batches"] == 0
 
 
+def test_stop_ends_the_search_and_on_best_sees_each_new_best():
+    """``stop`` ends the search before the next batch (as the deadline does); ``on_best`` is given every new best,
+    the last of them being the plan returned."""
+    ci = _generated(12, 3, 9)
+    start = dispatch_shortest_first(ci)
+    seen: list = []
+    stats: dict = {}
+    out = improve(ci, start, FAR, np.random.default_rng(1), stats=stats, max_iters=40, on_best=seen.append)
+    assert seen and seen[-1] == out and stats["improvements"] == len(seen)
+    assert all(_key(ci, b) < _key(ci, a) for a, b in zip(seen, seen[1:]))
+    batches = {"n": 0}
+
+    def stop() -> bool:
+        batches["n"] += 1
+        return batches["n"] > 5
+
+    stats = {}
+    out = improve(ci, start, FAR, np.random.default_rng(1), stats=stats, stop=stop)
+    assert 0 < stats["batches"] <= 5  # stop is asked before every batch
+    assert _no_worse(_key(ci, out), _key(ci, start))
+
+
 def test_no_batch_starts_after_the_deadline(monkeypatch):
     """Under a fake clock (each reading 1 ms later) every batch is sized to end before the deadline."""
     fake = {"t": 0.0}

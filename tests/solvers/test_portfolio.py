@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -85,6 +87,43 @@ def test_whole_instances_go_to_cpsat_without_the_policy():
     assert "skipped" in sol.stats["rl"] and "CP-SAT" in sol.stats["rl"]["skipped"]
     assert sol.stats.get("full", {}).get("status") in ("optimal", "feasible"), sol.stats  # CP-SAT ran on it
     assert (sol.status == "optimal") == (sol.stats["full"]["status"] == "optimal")
+
+
+def test_whole_instances_run_one_local_search_with_cpsat_beside_or_in_a_pause():
+    """Two workers: the ls solver's search runs beside CP-SAT's one solve; one worker: it pauses for CP-SAT; either
+    way CP-SAT's proof ends it early. hybrid-serial: a slice, CP-SAT, then a new search."""
+    from solvers import get_solver
+
+    ci = load_instance(TINY)
+    for workers, how in ((2, "beside"), (1, "paused")):
+        t = time.monotonic()
+        sol = HybridSolver().solve(ci, Budget(time_limit_s=60.0, workers=workers), seed=0)
+        assert sol.stats["whole"] == how and sol.status == "optimal" and sol.stats["stop_reason"] == "optimal"
+        assert time.monotonic() - t < 50  # the proof stopped the local search long before the limit
+        assert sol.stats["ls"]["slices"] == 1
+    sol = get_solver("hybrid-serial").solve(ci, Budget(time_limit_s=60.0, workers=2), seed=0)
+    assert "whole" not in sol.stats and sol.status == "optimal"
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_whole_local_search_is_the_ls_solvers_own(monkeypatch, workers):
+    """The search beside (or paused for) CP-SAT starts from the first start (the rule plan) with
+    ``default_rng(seed)``, to the end of the budget, and gives CP-SAT its best so far as the hint."""
+    ci = load_instance(TINY)
+    rule = as_plan(dispatch_shortest_first(ci))
+    hints: list = []
+    unproven = SimpleNamespace(status="feasible", objective=None, bound=None, routes=None, stats={})
+    monkeypatch.setattr(portfolio, "cpsat_solve", lambda sub, b, time_s, seed, hint: hints.append(hint) or unproven)
+    import ortools.sat.python.cp_model  # noqa: F401  (in already: CP-SAT starts at once)
+
+    budget = Budget(time_limit_s=1.0, workers=workers)
+    calls, stats = _run(ci, [rule], budget, 7, monkeypatch)
+    assert len(calls) == 1 and stats["whole"] == ("beside" if workers == 2 else "paused")
+    routes, state, deadline = calls[0]
+    assert routes == rule and state == np.random.default_rng(7).bit_generator.state
+    assert deadline >= budget.deadline - portfolio.RESERVE_S - 0.2
+    assert hints == [rule]  # the recorder reports no new best: the hint is the start
+    assert stats["full"]["status"] == "feasible"
 
 
 def test_qp_is_out_of_the_default_and_in_hybrid_qp():

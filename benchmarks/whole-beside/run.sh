@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Local search and CP-SAT at the same time on instances CP-SAT solves whole (hybrid) against one after the other
+# (hybrid-serial) and against ls, at 2 s. Tuning first (instances/tuning/small, instances/small), then the held-out
+# test suite. One cell at a time (--jobs 1); `busy` parts run beside two busy shell loops on the two cores.
+# Resumable: a rerun skips recorded cells.
+# Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
+#   PART in tuning tuning-busy tuning-w2 tuning-w2-busy test test-busy (default: tuning tuning-busy)
+# The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
+# one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
+set -euo pipefail
+OUT=${OUT:-benchmarks/whole-beside}
+parts=("$@"); [ ${#parts[@]} -eq 0 ] && parts=(tuning tuning-busy)
+. "$(dirname "$0")/../heldout-lib.sh"  # log, bench, cmp
+busy_on() { sh -c 'while :; do :; done' & y1=$!; sh -c 'while :; do :; done' & y2=$!; }
+busy_off() { kill $y1 $y2 || true; }
+TUNE="instances/tuning/small instances/small"
+TUNE_REF="--reference instances/tuning/small/optima.csv --reference instances/small/optima.csv"
+for p in "${parts[@]}"; do case $p in
+  tuning)
+    bench tuning $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 $TUNE_REF ;;
+  tuning-busy)
+    busy_on; bench tuning-busy $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 $TUNE_REF
+    busy_off ;;
+  tuning-w2)
+    bench tuning-w2 $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF ;;
+  tuning-w2-busy)
+    busy_on; bench tuning-w2-busy $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 \
+      $TUNE_REF
+    busy_off ;;
+  test)
+    bench test instances/test/small --solvers hybrid,hybrid-serial,ls,rl,rule --time-limit 2 --jobs 1 \
+      --reference instances/test/small/optima.csv ;;
+  test-busy)
+    busy_on; bench test-busy instances/test/small --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 \
+      --reference instances/test/small/optima.csv
+    busy_off ;;
+esac; done
