@@ -3,9 +3,9 @@
 ``python -m rl.eval_suite SUITE_DIR [--model DIR_OR_STEM ...] [--time-limit 2] [--out FILE.csv]``
 runs, on every instance of ``SUITE_DIR`` that has a proven optimum in its ``optima.csv``:
 ``RlSolver`` (default samples, starts and augmentations) with a ``--time-limit`` budget, the same
-without its range masks (``rl_nomask``: ``range_masks=False``), the plain greedy rollout of the
+with range masks (``rl_rangemask``: ``range_masks=True``), the plain greedy rollout of the
 same model, the better of it and the greedy rollout with the feasibility masks on range-limited
-instances (``greedy_masked``: the rl solver's two greedy rollouts), the greedy multi-start batch
+instances (``greedy_masked``: ``rl_rangemask``'s two greedy rollouts), the greedy multi-start batch
 alone (no samples; as ``RlSolver`` runs it) and the ``rule`` solver. Every objective comes from
 the evaluator; a plan that breaks a hard constraint counts as worse than any valid one
 (``plan_key``). Per
@@ -40,7 +40,7 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, s
     agent, cfg = load_policy(stem)
     extra = {} if samples is None else {"samples": samples}
     solver = RlSolver(checkpoint=stem, **extra)
-    unmasked = RlSolver(checkpoint=stem, range_masks=False, **extra)
+    ranged_solver = RlSolver(checkpoint=stem, range_masks=True, **extra)
     masked_cfg = dataclasses.replace(cfg, feasibility_masks=True, range_mask=True)
     for ci in instances:
         opt = optima[ci.instance.name]
@@ -49,8 +49,8 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, s
         sol = solver.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
         wall = time.perf_counter() - t0
         t0 = time.perf_counter()
-        sol_unmasked = unmasked.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
-        wall_unmasked = time.perf_counter() - t0
+        sol_ranged = ranged_solver.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
+        wall_ranged = time.perf_counter() - t0
         greedy = decode(agent, [ci], cfg, greedy=True)[0]
         ranged = any(math.isfinite(float(d)) for d in ci.max_distance)
         greedy_masked = decode(agent, [ci], masked_cfg, greedy=True)[0] if ranged else greedy
@@ -62,9 +62,9 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, s
         yield {"model": str(stem), "instance": ci.instance.name, "optimum": opt,
                "rl": ev.objective, "rl_violations": len(ev.violations), "rl_status": sol.status,
                "rl_wall_s": round(wall, 3), "rl_samples_run": sol.stats.get("samples_run"),
-               "rl_nomask": sol_unmasked.evaluation.objective,
-               "rl_nomask_violations": len(sol_unmasked.evaluation.violations),
-               "rl_nomask_wall_s": round(wall_unmasked, 3), "range_limited": ranged,
+               "rl_rangemask": sol_ranged.evaluation.objective,
+               "rl_rangemask_violations": len(sol_ranged.evaluation.violations),
+               "rl_rangemask_wall_s": round(wall_ranged, 3), "range_limited": ranged,
                "greedy": greedy.objective, "greedy_violations": greedy.violations,
                "greedy_masked": greedy_masked.objective, "greedy_masked_violations": greedy_masked.violations,
                "multi_start": multi.objective, "multi_start_violations": multi.violations,
@@ -76,7 +76,7 @@ def summarize(rows: list[dict]) -> dict:
     """Mean gaps to the optimum, share worse than the rule, worst gaps (plans with violations excluded from
     gaps and counted apart)."""
     out: dict = {"instances": len(rows)}
-    for key in ("rl", "rl_nomask", "greedy", "greedy_masked", "multi_start", "rule"):
+    for key in ("rl", "rl_rangemask", "greedy", "greedy_masked", "multi_start", "rule"):
         if rows and f"{key}_violations" not in rows[0]:
             continue  # rows of an earlier version (rl.eval_suite's CSV files of benchmarks/)
         ok = [r for r in rows if not r[f"{key}_violations"]]

@@ -44,8 +44,10 @@ incumbent by a plan the evaluator scores better, valid before invalid):
    stream (so the search ``ls`` makes is one arm), then local search from the
    incumbent; switch ``mip``, CP-SAT on the whole instance (at most
    :data:`solvers.portfolio.FULL_MAX_TASKS` tasks; its proof gives
-   ``optimal``) or, at time limits of :data:`solvers.portfolio.LNS_MIN_LIMIT_S`
-   seconds and more, large-neighbourhood search over route suffixes
+   ``optimal``; there one local search, the ``ls`` solver's own, runs through the whole budget, and CP-SAT in a
+   pause of it, :meth:`solvers.portfolio.SearchPortfolio._whole_together`; ``hybrid-beside``: CP-SAT beside it on
+   another core; ``hybrid-serial``: a slice, CP-SAT, then a new search) or, at time limits of
+   :data:`solvers.portfolio.LNS_MIN_LIMIT_S` seconds and more, large-neighbourhood search over route suffixes
    (:mod:`solvers.lns`), whose ``confidence`` strategy frees the tasks
    whose AGV the policy's ``P`` was least sure of. Local search is a switch
    of its own, not part of "MIP repair", so that the ablation separates what
@@ -65,7 +67,9 @@ objective: what the benchmark measures).
 
 Variants (registry names): ``hybrid`` (routing stage, local search, CP-SAT; no policy), ``hybrid-policy`` (the
 policy's greedy start at short limits per task), ``hybrid-nopolicy`` (``hybrid``'s name in the ablation runs),
-``hybrid-norouting``, ``hybrid-qp`` (policy and QP),
+``hybrid-norouting``, ``hybrid-serial`` (small instances: local search, CP-SAT, local search anew),
+``hybrid-beside`` (small instances: CP-SAT beside the local search),
+``hybrid-qp`` (policy and QP),
 ``hybrid-nomip`` (policy + local search),
 ``hybrid-rl`` (policy only: best of greedy + K samples), ``hybrid-rl-qp``,
 ``hybrid-rl-mip`` (policy + CP-SAT, no local search) and ``hybrid-nols``
@@ -227,7 +231,7 @@ class HybridSolver:
     ls_first_max_tasks = 100  # up to this many tasks: local search, routing from its plan, local search again
     use_ls = True
     use_mip = True
-    whole_together = True  # small instances: one local search with CP-SAT beside it or in a pause (hybrid-serial: not)
+    whole_together: bool | str = True  # small instances: one local search, CP-SAT in a pause of it (hybrid-serial: not)
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = 32, neighbourhood: int = 2,
                  free_tasks: int = 8, strategies: tuple[str, ...] = STRATEGIES, *, policy: bool | None = None,
@@ -552,6 +556,14 @@ class HybridNoRoutingSolver(HybridSolver):
 
     name = "hybrid-norouting"
     use_routing = False
+
+
+class HybridBesideSolver(HybridSolver):
+    """Variant: on instances CP-SAT solves whole, CP-SAT runs beside the local search (one worker fewer) instead of
+    in a pause of it."""
+
+    name = "hybrid-beside"
+    whole_together = "beside"
 
 
 class HybridSerialSolver(HybridSolver):

@@ -90,14 +90,16 @@ class RlSolver:
         On an instance with range limits (``max_distance``), every other sampled batch (and a second greedy
         rollout) is decoded with the environment's feasibility masks (:func:`rl.env.feasibility_masks`: no
         task that takes the decider past its range while another is allowed, no action that breaks a hard
-        deadline for sure); the evaluator keeps the best of both. False: the model's own configuration only.
+        deadline for sure); the evaluator keeps the best of both. Off by default (the ``rl-rangemask`` variant):
+        on the range-limited tuning suite at 2 s it won 2, tied 16 and lost 6 of 24 against the model's own
+        configuration (geometric mean 1.017x, ``benchmarks/rl-range``).
     """
 
     name = "rl"
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = DEFAULT_SAMPLES, starts: int = 20,
                  augments: int = 8, model_dir: str | Path | None = None, temperature: float = 1.0,
-                 range_masks: bool = True) -> None:
+                 range_masks: bool = False) -> None:
         if samples < 0 or starts < 0 or augments < 1:
             raise ValueError(f"samples, starts: must be >= 0 and augments >= 1, got {samples}, {starts}, {augments}")
         if not temperature > 0:
@@ -224,11 +226,11 @@ class RlSolver:
                               stats=stats)
 
 
-class RlNoMaskSolver(RlSolver):
-    """Ablation: ``rl`` decoding with the model's own configuration only (no range-masked rollouts)."""
+class RlRangeMaskSolver(RlSolver):
+    """Variant: ``rl`` with range-masked rollouts on range-limited instances (``range_masks=True``)."""
 
-    name = "rl-nomask"
+    name = "rl-rangemask"
 
     def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("range_masks", False)
+        kwargs.setdefault("range_masks", True)
         super().__init__(*args, **kwargs)

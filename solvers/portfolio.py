@@ -22,9 +22,19 @@ and improves the incumbent (:class:`Incumbent`) within ``budget.remaining()``:
    hinted with the current plan through ``hint_routes``).
 
    * Instances of at most :data:`FULL_MAX_TASKS` tasks (or one AGV): one
-     solve of the *whole* instance, hinted with the incumbent, with
-     :data:`FULL_SHARE` of the time left (all of it without local search;
-     local search takes the rest when it does not prove); ``optimal`` with
+     solve of the *whole* instance. By default (``together``) one local
+     search, the ``ls`` solver's own (the rule plan, its random stream),
+     runs through the whole budget, and CP-SAT, hinted with that search's
+     best so far, runs beside it with one worker fewer (two workers or
+     more) or while it pauses (one worker: :data:`FULL_SHARE` of the time
+     left after :data:`PORTFOLIO_SHARE`); a proof ends the search
+     (:meth:`SearchPortfolio._whole_together`). Measured at 2 s on the
+     tuning suites (``benchmarks/whole-beside``): a slice, a solve and a new
+     search ended above ``ls``, whose one search reaches nearly every
+     optimum. Otherwise (``together=False``, or a deterministic budget):
+     a local-search slice, one solve hinted with the incumbent, with
+     :data:`FULL_SHARE` of the time left (all of it without local search),
+     then local search from the incumbent. ``optimal`` with
      its bound is reported only from that proof on the full instance when
      the incumbent is no worse than CP-SAT's plan.
    * Larger ones: large-neighbourhood search (:mod:`solvers.lns`). A
@@ -192,8 +202,9 @@ class SearchPortfolio:
         the ``hybrid`` solver passes :data:`LNS_MIN_LIMIT_S`).
     together
         On an instance CP-SAT solves whole (not deterministic): one local search through the whole budget with
-        CP-SAT's solve beside it or in a pause of it (:meth:`_whole_together`); False: a local-search slice,
-        CP-SAT, then a new local search from the incumbent.
+        CP-SAT's solve in a pause of it (True) or beside it (``"beside"``, with two workers or more)
+        (:meth:`_whole_together`); False: a local-search slice, CP-SAT, then a new local search from the
+        incumbent.
     selector, log
         The LNS move selector (a name of :data:`solvers.guidance.SELECTORS` or a callable ``(ci) -> Selector``;
         default the round robin) and the per-move log, both passed to :func:`solvers.lns.search`.
@@ -201,7 +212,7 @@ class SearchPortfolio:
 
     def __init__(self, ls: bool = True, mip: bool = True, neighbourhood: int = 2, free_tasks: int = 8,
                  strategies: tuple[str, ...] = STRATEGIES, lns_min_limit_s: float = 0.0,
-                 selector="round-robin", log=None, together: bool = True) -> None:
+                 selector="round-robin", log=None, together: bool | str = True) -> None:
         if neighbourhood < 1:
             raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
         if not 1 <= free_tasks <= MAX_FREE_TASKS:
@@ -213,7 +224,7 @@ class SearchPortfolio:
         self.lns_min_limit_s = float(lns_min_limit_s)
         self.neighbourhood, self.free_tasks, self.strategies = int(neighbourhood), int(free_tasks), strategies
         self.selector, self.log = selector, log
-        self.together = bool(together)
+        self.together = together if together == "beside" else bool(together)
         self._importer: threading.Thread | None = None
         self._elite: Routes | None = None
 
@@ -329,7 +340,7 @@ class SearchPortfolio:
         own = as_plan(starts[0]) if starts else best.routes
         for other in starts[1:]:
             best.offer(ci, other, "start")
-        beside = budget.workers != 1
+        beside = self.together == "beside" and budget.workers != 1
         latest = [own]  # local search's best so far: CP-SAT's hint
         proved, may_run, parked = threading.Event(), threading.Event(), threading.Event()
         may_run.set()

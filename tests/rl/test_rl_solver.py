@@ -106,8 +106,9 @@ def test_model_dir_is_a_run_folder(tiny_checkpoint, tmp_path):
 
 
 def test_range_limited_instances_get_masked_rollouts_too():
-    """With range limits, a second greedy rollout and every other sampled batch keep to the feasibility masks, and
-    the plan kept ranks no lower than either greedy rollout; without them (or in rl-nomask) nothing changes."""
+    """range_masks (rl-rangemask): with range limits, a second greedy rollout and every other sampled batch keep to
+    the feasibility masks, and the plan kept ranks no lower than either greedy rollout; without range limits, or
+    in the default rl, nothing changes."""
     import dataclasses
 
     from hybrid_sched.evaluator import evaluate, plan_key
@@ -118,14 +119,16 @@ def test_range_limited_instances_get_masked_rollouts_too():
     ci = load_instance(sorted(root.glob("*.json"))[0])
     agent, cfg = load_policy(DEFAULT_CHECKPOINT)
     masked = dataclasses.replace(cfg, feasibility_masks=True, range_mask=True)
-    sol = RlSolver(samples=0, starts=0).solve(ci, Budget(time_limit_s=30.0, deterministic=True), seed=0)
+    sol = RlSolver(samples=0, starts=0, range_masks=True).solve(ci, Budget(time_limit_s=30.0, deterministic=True),
+                                                                 seed=0)
     assert sol.stats["range_masked_samples"] == 0 and sol.stats["rollouts_finished"] == 2
     for config in (cfg, masked):
         assert plan_key(sol.evaluation) <= plan_key(evaluate(ci, decode(agent, [ci], config, greedy=True)[0].routes))
-    sol = RlSolver(samples=256, starts=0).solve(ci, Budget(time_limit_s=3.0), seed=0)
+    sol = get_solver("rl-rangemask").solve(ci, Budget(time_limit_s=3.0), seed=0)
     assert sol.stats["range_masked_samples"] > 0 and sol.stats["sample_batches"] >= 2
-    sol = get_solver("rl-nomask").solve(ci, Budget(time_limit_s=3.0), seed=0)
+    sol = get_solver("rl").solve(ci, Budget(time_limit_s=3.0), seed=0)  # off by default
     assert sol.stats["range_masked_samples"] is None
     plain = _instances()[0]
     assert not any(d < float("inf") for d in plain.max_distance)
-    assert RlSolver(samples=0).solve(plain, Budget(time_limit_s=3.0), seed=0).stats["range_masked_samples"] is None
+    sol = RlSolver(samples=0, range_masks=True).solve(plain, Budget(time_limit_s=3.0), seed=0)
+    assert sol.stats["range_masked_samples"] is None

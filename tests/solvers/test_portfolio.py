@@ -90,14 +90,15 @@ def test_whole_instances_go_to_cpsat_without_the_policy():
 
 
 def test_whole_instances_run_one_local_search_with_cpsat_beside_or_in_a_pause():
-    """Two workers: the ls solver's search runs beside CP-SAT's one solve; one worker: it pauses for CP-SAT; either
-    way CP-SAT's proof ends it early. hybrid-serial: a slice, CP-SAT, then a new search."""
+    """The ls solver's search pauses for CP-SAT's one solve (hybrid-beside, two workers: runs beside it); either way
+    CP-SAT's proof ends it early. hybrid-serial: a slice, CP-SAT, then a new search."""
     from solvers import get_solver
 
     ci = load_instance(TINY)
-    for workers, how in ((2, "beside"), (1, "paused")):
+    for name, workers, how in (("hybrid-beside", 2, "beside"), ("hybrid-beside", 1, "paused"),
+                               ("hybrid", 2, "paused"), ("hybrid", 1, "paused")):
         t = time.monotonic()
-        sol = HybridSolver().solve(ci, Budget(time_limit_s=60.0, workers=workers), seed=0)
+        sol = get_solver(name).solve(ci, Budget(time_limit_s=60.0, workers=workers), seed=0)
         assert sol.stats["whole"] == how and sol.status == "optimal" and sol.stats["stop_reason"] == "optimal"
         assert time.monotonic() - t < 50  # the proof stopped the local search long before the limit
         assert sol.stats["ls"]["slices"] == 1
@@ -117,7 +118,7 @@ def test_whole_local_search_is_the_ls_solvers_own(monkeypatch, workers):
     import ortools.sat.python.cp_model  # noqa: F401  (in already: CP-SAT starts at once)
 
     budget = Budget(time_limit_s=1.0, workers=workers)
-    calls, stats = _run(ci, [rule], budget, 7, monkeypatch)
+    calls, stats = _run(ci, [rule], budget, 7, monkeypatch, together="beside")
     assert len(calls) == 1 and stats["whole"] == ("beside" if workers == 2 else "paused")
     routes, state, deadline = calls[0]
     assert routes == rule and state == np.random.default_rng(7).bit_generator.state
