@@ -4,7 +4,8 @@
 # test suite. One cell at a time (--jobs 1); `busy` parts run beside two busy shell loops on the two cores.
 # Resumable: a rerun skips recorded cells.
 # Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
-#   PART in tuning tuning-busy tuning-w2 tuning-w2-busy test test-busy (default: tuning tuning-busy)
+#   PART in tuning tuning-busy tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
+#   (default: tuning tuning-busy)
 # The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
 # one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
 set -euo pipefail
@@ -23,6 +24,9 @@ for p in "${parts[@]}"; do case $p in
     busy_off ;;
   tuning-w2)
     bench tuning-w2 $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF ;;
+  tuning-w2-paused)
+    # after 3cdbf8e: hybrid pauses its search for CP-SAT at every worker count; hybrid-beside runs CP-SAT beside it
+    bench tuning-w2-paused $TUNE --solvers hybrid,hybrid-beside,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF ;;
   tuning-w2-busy)
     busy_on; bench tuning-w2-busy $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 \
       $TUNE_REF
@@ -30,8 +34,11 @@ for p in "${parts[@]}"; do case $p in
   test)
     bench test instances/test/small --solvers hybrid,hybrid-serial,ls,rl,rule --time-limit 2 --jobs 1 \
       --reference instances/test/small/optima.csv ;;
+  test-w2)
+    bench test-w2 instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 --workers 2 \
+      --reference instances/test/small/optima.csv ;;
   test-busy)
-    busy_on; bench test-busy instances/test/small --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 \
+    busy_on; bench test-busy instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 \
       --reference instances/test/small/optima.csv
     busy_off ;;
 esac; done
