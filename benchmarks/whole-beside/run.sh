@@ -4,7 +4,7 @@
 # test suite. One cell at a time (--jobs 1); `busy` parts run beside two busy shell loops on the two cores.
 # Resumable: a rerun skips recorded cells.
 # Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
-#   PART in tuning tuning-busy tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
+#   PART in tuning tuning-busy tuning-load5 tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
 #   (default: tuning tuning-busy)
 # The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
 # one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
@@ -14,6 +14,8 @@ parts=("$@"); [ ${#parts[@]} -eq 0 ] && parts=(tuning tuning-busy)
 . "$(dirname "$0")/../heldout-lib.sh"  # log, bench, cmp
 busy_on() { sh -c 'while :; do :; done' & y1=$!; sh -c 'while :; do :; done' & y2=$!; }
 busy_off() { kill $y1 $y2 || true; }
+busy4_on() { busy_on; sh -c 'while :; do :; done' & y3=$!; sh -c 'while :; do :; done' & y4=$!; }
+busy4_off() { busy_off; kill $y3 $y4 || true; }
 TUNE="instances/tuning/small instances/small"
 TUNE_REF="--reference instances/tuning/small/optima.csv --reference instances/small/optima.csv"
 for p in "${parts[@]}"; do case $p in
@@ -22,6 +24,10 @@ for p in "${parts[@]}"; do case $p in
   tuning-busy)
     busy_on; bench tuning-busy $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 $TUNE_REF
     busy_off ;;
+  tuning-load5)
+    # four busy shell loops: a load of about 5 on the two cores (issue 10: "69 % on average at a load of 5")
+    busy4_on; bench tuning-load5 $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 $TUNE_REF
+    busy4_off ;;
   tuning-w2)
     bench tuning-w2 $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF ;;
   tuning-w2-paused)
