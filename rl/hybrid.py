@@ -232,6 +232,7 @@ class HybridSolver:
     use_ls = True
     use_mip = True
     whole_together: bool | str = True  # small instances: one local search, CP-SAT in a pause of it (hybrid-serial: not)
+    whole_turn = "stall"  # ... once the search has converged (hybrid-fixedturn: after a fixed share of the time)
 
     def __init__(self, checkpoint: str | Path | None = None, samples: int = 32, neighbourhood: int = 2,
                  free_tasks: int = 8, strategies: tuple[str, ...] = STRATEGIES, *, policy: bool | None = None,
@@ -259,7 +260,8 @@ class HybridSolver:
         """The policy-free search stages with this solver's switches and LNS settings."""
         return SearchPortfolio(ls=self.use_ls, mip=self.use_mip, neighbourhood=self.neighbourhood,
                                free_tasks=self.free_tasks, strategies=self.strategies,
-                               lns_min_limit_s=LNS_MIN_LIMIT_S, together=self.whole_together)
+                               lns_min_limit_s=LNS_MIN_LIMIT_S, together=self.whole_together,
+                               turn=self.whole_turn)
 
     # ------------------------------------------------------------ the policy
     def load(self, allow_torch: bool = True) -> None:
@@ -564,6 +566,14 @@ class HybridBesideSolver(HybridSolver):
 
     name = "hybrid-beside"
     whole_together = "beside"
+
+
+class HybridFixedTurnSolver(HybridSolver):
+    """Ablation: on instances CP-SAT solves whole, CP-SAT's turn in the one local search after a fixed share of the
+    time, not when the search has converged."""
+
+    name = "hybrid-fixedturn"
+    whole_turn = "share"
 
 
 class HybridSerialSolver(HybridSolver):

@@ -119,6 +119,11 @@ proof comes from CP-SAT, so a long limit (``--time-limit 1e9``) does not hold it
 FULL_SHARE = 0.6
 """With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
 to local search when it does not prove optimality)."""
+TURN_STALL_SHARE = 0.15
+"""With one worker, CP-SAT's turn in the one local search comes once the search has found no new best for this share
+of the time left at its start (:meth:`SearchPortfolio._whole_together`)."""
+TURN_LATEST_SHARE = 0.6
+"""... and at the latest after this share of it."""
 CPSAT_MARGIN_S = 0.05
 """Kept back from a CP-SAT solve's time (it can overrun its limit by its extraction)."""
 LNS_BURST_SHARE = 0.06
@@ -205,6 +210,10 @@ class SearchPortfolio:
         CP-SAT's solve in a pause of it (True) or beside it (``"beside"``, with two workers or more)
         (:meth:`_whole_together`); False: a local-search slice, CP-SAT, then a new local search from the
         incumbent.
+    turn
+        With ``together`` and one worker, when CP-SAT's turn comes: ``"stall"`` once the search has found no new
+        best for :data:`TURN_STALL_SHARE` of the time (at the latest after :data:`TURN_LATEST_SHARE`),
+        ``"share"`` after :data:`PORTFOLIO_SHARE` of it.
     selector, log
         The LNS move selector (a name of :data:`solvers.guidance.SELECTORS` or a callable ``(ci) -> Selector``;
         default the round robin) and the per-move log, both passed to :func:`solvers.lns.search`.
@@ -212,7 +221,8 @@ class SearchPortfolio:
 
     def __init__(self, ls: bool = True, mip: bool = True, neighbourhood: int = 2, free_tasks: int = 8,
                  strategies: tuple[str, ...] = STRATEGIES, lns_min_limit_s: float = 0.0,
-                 selector="round-robin", log=None, together: bool | str = True) -> None:
+                 selector="round-robin", log=None, together: bool | str = True,
+                 turn: str = "stall") -> None:
         if neighbourhood < 1:
             raise ValueError(f"neighbourhood: must be >= 1, got {neighbourhood}")
         if not 1 <= free_tasks <= MAX_FREE_TASKS:
@@ -225,6 +235,9 @@ class SearchPortfolio:
         self.neighbourhood, self.free_tasks, self.strategies = int(neighbourhood), int(free_tasks), strategies
         self.selector, self.log = selector, log
         self.together = together if together == "beside" else bool(together)
+        if turn not in ("stall", "share"):
+            raise ValueError(f"turn: must be 'stall' or 'share', got {turn!r}")
+        self.turn = turn
         self._importer: threading.Thread | None = None
         self._elite: Routes | None = None
 
@@ -333,8 +346,10 @@ class SearchPortfolio:
         random stream), run in a thread to the end of the budget. With two workers or more (or 0: all cores)
         CP-SAT solves beside it with one worker fewer, from when OR-Tools is in to the end of the budget
         (its solve releases the GIL; the search loses only the model's build). With one worker the search
-        pauses, between two of its batches, while CP-SAT takes :data:`FULL_SHARE` of the time left after
-        :data:`PORTFOLIO_SHARE` of the budget (or the import), then goes on where it stopped. CP-SAT is hinted
+        pauses, between two of its batches, while CP-SAT takes :data:`FULL_SHARE` of the time left, then goes
+        on where it stopped; the turn comes (``turn``) when the search has converged (no new best for
+        :data:`TURN_STALL_SHARE` of the time, at the latest after :data:`TURN_LATEST_SHARE`) or after
+        :data:`PORTFOLIO_SHARE` of it, and not before OR-Tools is in. CP-SAT is hinted
         with the search's best so far; a proof (``optimal``, ``infeasible``) ends the search.
         """
         own = as_plan(starts[0]) if starts else best.routes
@@ -342,6 +357,11 @@ class SearchPortfolio:
             best.offer(ci, other, "start")
         beside = self.together == "beside" and budget.workers != 1
         latest = [own]  # local search's best so far: CP-SAT's hint
+        improved = [time.monotonic()]  # when the search last found a new best
+
+        def on_best(routes) -> None:
+            latest[0] = routes
+            improved[0] = time.monotonic()
         proved, may_run, parked = threading.Event(), threading.Event(), threading.Event()
         may_run.set()
         result: dict = {}
@@ -356,7 +376,7 @@ class SearchPortfolio:
         def search() -> None:
             try:
                 result["out"] = improve(ci, own, start + max(0.0, budget.remaining() - RESERVE_S), rng,
-                                        stop=gate, on_best=lambda r: latest.__setitem__(0, r))
+                                        stop=gate, on_best=on_best)
             except Exception as exc:  # the incumbent stands; say what failed
                 logger.exception("portfolio: local search failed on %s", ci.instance.name)
                 result["error"] = f"local search: {type(exc).__name__}: {exc}"
@@ -366,8 +386,18 @@ class SearchPortfolio:
         thread.start()
         sol = None
         try:
-            if not beside:  # the search's first share (and the import's time) before CP-SAT's turn
-                thread.join(timeout=max(0.0, PORTFOLIO_SHARE * (budget.remaining() - RESERVE_S)))
+            if not beside:  # the search's first part (and the import's time) before CP-SAT's turn
+                left = max(0.0, budget.remaining() - RESERVE_S)
+                if self.turn == "stall":
+                    # CP-SAT's turn once the search has found nothing new for TURN_STALL_SHARE of the time (it
+                    # has converged), at the latest after TURN_LATEST_SHARE: on a loaded machine the search
+                    # needs longer, and a turn at a fixed share cut it short (benchmarks/whole-beside)
+                    latest_at = start + TURN_LATEST_SHARE * left
+                    while thread.is_alive() and time.monotonic() < latest_at \
+                            and time.monotonic() - improved[0] < TURN_STALL_SHARE * left:
+                        thread.join(timeout=0.01)
+                else:
+                    thread.join(timeout=PORTFOLIO_SHARE * left)
             if self.ortools_ready(budget, stats):  # also when the search ended early (it stalled): the proof
                 time_s = budget.remaining() - RESERVE_S - CPSAT_MARGIN_S
                 if not beside and thread.is_alive():  # as the serial path's solve: the search goes on after it

@@ -161,3 +161,12 @@ def test_small_grid_solve_imports_neither_scipy_nor_torch():
             "print(sol.status, 'rl' in sol.stats, sorted(m for m in ('scipy', 'torch', 'osqp') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, timeout=120)
     assert proc.stdout.strip() == "feasible True []", (proc.stdout, proc.stderr)
+
+
+def test_cpsat_turn_is_a_known_mode():
+    """CP-SAT's turn in the one local search comes on a stall (the default) or after a share; nothing else."""
+    from solvers import get_solver
+
+    assert SearchPortfolio().turn == "stall" and get_solver("hybrid-fixedturn").search().turn == "share"
+    with pytest.raises(ValueError, match="turn"):
+        SearchPortfolio(turn="later")
