@@ -123,7 +123,11 @@ TURN_STALL_SHARE = 0.15
 """With one worker, CP-SAT's turn in the one local search comes once the search has found no new best for this share
 of the time left at its start (:meth:`SearchPortfolio._whole_together`)."""
 TURN_LATEST_SHARE = 0.6
-"""... and at the latest after this share of it."""
+"""... and at the latest after this share of it, unless the search had less than :data:`TURN_CONTENDED_SHARE` of a
+core until then (then only once it has converged)."""
+TURN_CONTENDED_SHARE = 0.5
+"""Below this share of a core (the search thread's CPU time over the wall time) the machine counts as loaded. On the
+quiet machine the search has about 0.73 of a core while OR-Tools imports beside it (the import holds the GIL)."""
 CPSAT_MARGIN_S = 0.05
 """Kept back from a CP-SAT solve's time (it can overrun its limit by its extraction)."""
 LNS_BURST_SHARE = 0.06
@@ -366,14 +370,20 @@ class SearchPortfolio:
         may_run.set()
         result: dict = {}
 
+        cpu = [0.0]  # the search thread's CPU seconds so far (read by this thread: how contended the core is)
+
         def gate() -> bool:  # asked by the search before each batch: park while CP-SAT has the core
+            cpu[0] = time.thread_time() - cpu_start[0]
             if not may_run.is_set():
                 parked.set()
                 may_run.wait()
                 parked.clear()
             return proved.is_set()
 
+        cpu_start = [0.0]
+
         def search() -> None:
+            cpu_start[0] = time.thread_time()
             try:
                 result["out"] = improve(ci, own, start + max(0.0, budget.remaining() - RESERVE_S), rng,
                                         stop=gate, on_best=on_best)
@@ -392,10 +402,16 @@ class SearchPortfolio:
                     # CP-SAT's turn once the search has found nothing new for TURN_STALL_SHARE of the time (it
                     # has converged), at the latest after TURN_LATEST_SHARE: on a loaded machine the search
                     # needs longer, and a turn at a fixed share cut it short (benchmarks/whole-beside)
+                    # at the latest after TURN_LATEST_SHARE, unless the search had less than TURN_CONTENDED_SHARE
+                    # of a core so far (a loaded machine): then only once it has converged
                     latest_at = start + TURN_LATEST_SHARE * left
-                    while thread.is_alive() and time.monotonic() < latest_at \
-                            and time.monotonic() - improved[0] < TURN_STALL_SHARE * left:
+                    while thread.is_alive() and time.monotonic() - improved[0] < TURN_STALL_SHARE * left:
+                        now = time.monotonic()
+                        if now >= latest_at and cpu[0] >= TURN_CONTENDED_SHARE * (now - start):
+                            break
                         thread.join(timeout=0.01)
+                    stats["cpsat_turn_s"] = round(time.monotonic() - start, 4)
+                    stats["search_cpu_share"] = round(cpu[0] / max(1e-9, time.monotonic() - start), 3)
                 else:
                     thread.join(timeout=PORTFOLIO_SHARE * left)
             if self.ortools_ready(budget, stats):  # also when the search ended early (it stalled): the proof

@@ -4,7 +4,7 @@
 # test suite. One cell at a time (--jobs 1); `busy` parts run beside two busy shell loops on the two cores.
 # Resumable: a rerun skips recorded cells.
 # Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
-#   PART in tuning tuning-busy tuning-load5 turn turn-load5 tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
+#   PART in tuning tuning-busy tuning-load5 turn turn-load5 turn2-load5 turn2-busy tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
 #   (default: tuning tuning-busy)
 # The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
 # one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
@@ -34,6 +34,13 @@ for p in "${parts[@]}"; do case $p in
   turn-load5)
     busy4_on; bench turn-load5 $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF
     busy4_off ;;
+  turn2-load5)
+    # after 5ee1fc7: no forced turn while the search has had less than half a core (a loaded machine)
+    busy4_on; bench turn2-load5 $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF
+    busy4_off ;;
+  turn2-busy)
+    busy_on; bench turn2-busy $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF
+    busy_off ;;
   tuning-w2)
     bench tuning-w2 $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF ;;
   tuning-w2-paused)
