@@ -120,8 +120,8 @@ FULL_SHARE = 0.6
 """With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
 to local search when it does not prove optimality)."""
 TURN_STALL_SHARE = 0.15
-"""With one worker, CP-SAT's turn in the one local search comes once the search has found no new best for this share
-of the time left at its start (:meth:`SearchPortfolio._whole_together`)."""
+"""With one worker, CP-SAT's turn in the one local search comes once the search has found no new best in this share
+of the time left at its start, counted in the search thread's CPU seconds (:meth:`SearchPortfolio._whole_together`)."""
 TURN_LATEST_SHARE = 0.6
 """... and at the latest after this share of it, unless the search had less than :data:`TURN_CONTENDED_SHARE` of a
 core until then (then only once it has converged)."""
@@ -361,11 +361,11 @@ class SearchPortfolio:
             best.offer(ci, other, "start")
         beside = self.together == "beside" and budget.workers != 1
         latest = [own]  # local search's best so far: CP-SAT's hint
-        improved = [time.monotonic()]  # when the search last found a new best
+        improved = [0.0]  # the search thread's CPU seconds when it last found a new best
 
         def on_best(routes) -> None:
             latest[0] = routes
-            improved[0] = time.monotonic()
+            improved[0] = time.thread_time() - cpu_start[0]
         proved, may_run, parked = threading.Event(), threading.Event(), threading.Event()
         may_run.set()
         result: dict = {}
@@ -399,13 +399,13 @@ class SearchPortfolio:
             if not beside:  # the search's first part (and the import's time) before CP-SAT's turn
                 left = max(0.0, budget.remaining() - RESERVE_S)
                 if self.turn == "stall":
-                    # CP-SAT's turn once the search has found nothing new for TURN_STALL_SHARE of the time (it
-                    # has converged), at the latest after TURN_LATEST_SHARE: on a loaded machine the search
-                    # needs longer, and a turn at a fixed share cut it short (benchmarks/whole-beside)
+                    # CP-SAT's turn once the search has found nothing new in TURN_STALL_SHARE of the time, counted
+                    # in its own CPU seconds (it has converged; on a loaded machine wall seconds pass without
+                    # a batch), at the latest after TURN_LATEST_SHARE (benchmarks/whole-beside)
                     # at the latest after TURN_LATEST_SHARE, unless the search had less than TURN_CONTENDED_SHARE
                     # of a core so far (a loaded machine): then only once it has converged
                     latest_at = start + TURN_LATEST_SHARE * left
-                    while thread.is_alive() and time.monotonic() - improved[0] < TURN_STALL_SHARE * left:
+                    while thread.is_alive() and cpu[0] - improved[0] < TURN_STALL_SHARE * left:
                         now = time.monotonic()
                         if now >= latest_at and cpu[0] >= TURN_CONTENDED_SHARE * (now - start):
                             break

@@ -4,7 +4,8 @@
 # test suite. One cell at a time (--jobs 1); `busy` parts run beside two busy shell loops on the two cores.
 # Resumable: a rerun skips recorded cells.
 # Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
-#   PART in tuning tuning-busy tuning-load5 turn turn-load5 turn2-load5 turn2-busy tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
+#   PART in tuning tuning-busy tuning-load5 turn turn-load5 turn2-load5 turn2-busy turn3-load5 turn3-busy turn3
+#   tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
 #   (default: tuning tuning-busy)
 # The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
 # one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
@@ -41,6 +42,15 @@ for p in "${parts[@]}"; do case $p in
   turn2-busy)
     busy_on; bench turn2-busy $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF
     busy_off ;;
+  turn3-load5)
+    # after ead8e9e: the stall counted in the search's CPU seconds, not wall seconds
+    busy4_on; bench turn3-load5 $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF
+    busy4_off ;;
+  turn3-busy)
+    busy_on; bench turn3-busy $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF
+    busy_off ;;
+  turn3)
+    bench turn3 $TUNE --solvers hybrid,hybrid-fixedturn,ls --time-limit 2 --jobs 1 $TUNE_REF ;;
   tuning-w2)
     bench tuning-w2 $TUNE --solvers hybrid,hybrid-serial,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF ;;
   tuning-w2-paused)
