@@ -5,7 +5,7 @@
 # Resumable: a rerun skips recorded cells.
 # Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
 #   PART in tuning tuning-busy tuning-load5 turn turn-load5 turn2-load5 turn2-busy turn3-load5 turn3-busy turn3
-#   tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy
+#   tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy test2 test2-busy test2-load5
 #   (default: tuning tuning-busy)
 # The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
 # one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
@@ -63,6 +63,18 @@ for p in "${parts[@]}"; do case $p in
   test)
     bench test instances/test/small --solvers hybrid,hybrid-serial,ls,rl,rule --time-limit 2 --jobs 1 \
       --reference instances/test/small/optima.csv ;;
+  test2)
+    # the final tree (CP-SAT's turn once the search has converged, in its CPU seconds)
+    bench test2 instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 \
+      --reference instances/test/small/optima.csv ;;
+  test2-busy)
+    busy_on; bench test2-busy instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 \
+      --reference instances/test/small/optima.csv
+    busy_off ;;
+  test2-load5)
+    busy4_on; bench test2-load5 instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 \
+      --reference instances/test/small/optima.csv
+    busy4_off ;;
   test-w2)
     bench test-w2 instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 --workers 2 \
       --reference instances/test/small/optima.csv ;;
