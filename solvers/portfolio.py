@@ -25,13 +25,14 @@ and improves the incumbent (:class:`Incumbent`) within ``budget.remaining()``:
      solve of the *whole* instance. By default (``together``) one local
      search, the ``ls`` solver's own (the rule plan, its random stream),
      runs through the whole budget, and CP-SAT, hinted with that search's
-     best so far, runs beside it with one worker fewer (two workers or
-     more) or while it pauses (one worker: :data:`FULL_SHARE` of the time
-     left after :data:`PORTFOLIO_SHARE`); a proof ends the search
+     best so far, takes :data:`FULL_SHARE` of the time left while the
+     search pauses, once the search has converged (``turn``; or beside it
+     with one worker fewer: ``together="beside"``); a proof ends the search
      (:meth:`SearchPortfolio._whole_together`). Measured at 2 s on the
      tuning suites (``benchmarks/whole-beside``): a slice, a solve and a new
      search ended above ``ls``, whose one search reaches nearly every
-     optimum. Otherwise (``together=False``, or a deterministic budget):
+     optimum; beside it, CP-SAT's Python model build and the OR-Tools
+     import slowed the search more than the second core gave. Otherwise (``together=False``, or a deterministic budget):
      a local-search slice, one solve hinted with the incumbent, with
      :data:`FULL_SHARE` of the time left (all of it without local search),
      then local search from the incumbent. ``optimal`` with
@@ -347,13 +348,14 @@ class SearchPortfolio:
         """One local search from start to end of the budget, and CP-SAT's one whole-instance solve during it.
 
         The local search is the ``ls`` solver's (from the first start, the caller's rule plan, with the same
-        random stream), run in a thread to the end of the budget. With two workers or more (or 0: all cores)
-        CP-SAT solves beside it with one worker fewer, from when OR-Tools is in to the end of the budget
-        (its solve releases the GIL; the search loses only the model's build). With one worker the search
-        pauses, between two of its batches, while CP-SAT takes :data:`FULL_SHARE` of the time left, then goes
-        on where it stopped; the turn comes (``turn``) when the search has converged (no new best for
-        :data:`TURN_STALL_SHARE` of the time, at the latest after :data:`TURN_LATEST_SHARE`) or after
-        :data:`PORTFOLIO_SHARE` of it, and not before OR-Tools is in. CP-SAT is hinted
+        random stream), run in a thread to the end of the budget. By default the search pauses, between two of
+        its batches, while CP-SAT (all the budget's workers) takes :data:`FULL_SHARE` of the time left, then
+        goes on where it stopped; the turn comes (``turn="stall"``) when OR-Tools is in and the search has
+        converged (no new best in :data:`TURN_STALL_SHARE` of the time, in its own CPU seconds), at the latest
+        after :data:`TURN_LATEST_SHARE` of it unless the search has had less than :data:`TURN_CONTENDED_SHARE`
+        of a core (``turn="share"``: after :data:`PORTFOLIO_SHARE`). With ``together="beside"`` and two
+        workers or more (or 0: all cores) CP-SAT solves beside the search instead, with one worker fewer,
+        from when OR-Tools is in to the end of the budget (its solve releases the GIL). CP-SAT is hinted
         with the search's best so far; a proof (``optimal``, ``infeasible``) ends the search.
         """
         own = as_plan(starts[0]) if starts else best.routes
@@ -422,7 +424,9 @@ class SearchPortfolio:
                     while not parked.wait(0.002) and thread.is_alive():
                         pass
                 if time_s >= MIN_SUBSOLVE_S:
-                    workers = budget.workers - 1 if budget.workers >= 2 and thread.is_alive() else budget.workers
+                    # beside the search one worker fewer; in its pause (or after it ended) all of them
+                    workers = budget.workers - 1 if beside and budget.workers >= 2 and thread.is_alive() \
+                        else budget.workers
                     sub = Budget(time_limit_s=time_s, deadline=time.monotonic() + time_s, workers=workers,
                                  deterministic=False)
                     sol = cpsat_solve(ci, sub, time_s, seed, latest[0])

@@ -6,6 +6,7 @@
 # Usage (from the root of the tree to measure): [OUT=DIR] bash benchmarks/whole-beside/run.sh [PART ...]
 #   PART in tuning tuning-busy tuning-load5 turn turn-load5 turn2-load5 turn2-busy turn3-load5 turn3-busy turn3
 #   tuning-w2 tuning-w2-paused tuning-w2-busy test test-w2 test-busy test2 test2-busy test2-load5
+#   final-w2
 #   (default: tuning tuning-busy)
 # The bench gives each cell one worker unless --workers says otherwise, and with one worker hybrid runs its stages
 # one after the other as before; the -w2 parts give it two (the default of `hybrid-sched solve`).
@@ -75,6 +76,11 @@ for p in "${parts[@]}"; do case $p in
     busy4_on; bench test2-load5 instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 \
       --reference instances/test/small/optima.csv
     busy4_off ;;
+  final-w2)
+    # after the pause gives CP-SAT all the workers (before: one fewer, as beside): tuning, then test
+    bench final-w2-tuning $TUNE --solvers hybrid,ls --time-limit 2 --jobs 1 --workers 2 $TUNE_REF
+    bench final-w2-test instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 --workers 2 \
+      --reference instances/test/small/optima.csv ;;
   test-w2)
     bench test-w2 instances/test/small --solvers hybrid,ls --time-limit 2 --jobs 1 --workers 2 \
       --reference instances/test/small/optima.csv ;;
