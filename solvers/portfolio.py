@@ -434,6 +434,9 @@ class SearchPortfolio:
                         proved.set()
                 else:
                     stats["mip"] = "not started: no time left after importing OR-Tools"
+        except BaseException:  # an error or Ctrl-C here: end the search at its next batch, not at its deadline
+            proved.set()
+            raise
         finally:
             may_run.set()
             thread.join()

@@ -170,3 +170,23 @@ def test_cpsat_turn_is_a_known_mode():
     assert SearchPortfolio().turn == "stall" and get_solver("hybrid-fixedturn").search().turn == "share"
     with pytest.raises(ValueError, match="turn"):
         SearchPortfolio(turn="later")
+
+
+def test_an_error_beside_the_search_ends_it_at_once(monkeypatch):
+    """An exception in CP-SAT's turn stops the search at its next batch (not at the end of a long budget), and the
+    hybrid keeps its incumbent and says what failed."""
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(portfolio, "cpsat_solve", broken)
+    monkeypatch.setattr(portfolio, "TURN_STALL_SHARE", 0.0)  # CP-SAT's turn at once
+    endless = portfolio._local_search()
+    monkeypatch.setattr(portfolio, "_local_search", lambda: lambda *a, **kw: endless(*a, stall_optima=0, **kw))
+    import ortools.sat.python.cp_model  # noqa: F401  (in already)
+
+    ci = load_instance(TINY)
+    t = time.monotonic()
+    sol = HybridSolver().solve(ci, Budget(time_limit_s=60.0, workers=1), seed=0)
+    assert time.monotonic() - t < 30
+    assert sol.status == "feasible" and any("boom" in e for e in sol.stats["errors"])
