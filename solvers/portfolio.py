@@ -121,7 +121,7 @@ FULL_SHARE = 0.6
 """With local search on, share of the time left for the whole-instance CP-SAT solve (the rest goes
 to local search when it does not prove optimality)."""
 TURN_STALL_SHARE = 0.15
-"""With one worker, CP-SAT's turn in the one local search comes once the search has found no new best in this share
+"""CP-SAT's turn in the pause of the one local search comes once the search has found no new best in this share
 of the time left at its start, counted in the search thread's CPU seconds (:meth:`SearchPortfolio._whole_together`)."""
 TURN_LATEST_SHARE = 0.6
 """... and at the latest after this share of it, unless the search had less than :data:`TURN_CONTENDED_SHARE` of a
@@ -216,7 +216,7 @@ class SearchPortfolio:
         (:meth:`_whole_together`); False: a local-search slice, CP-SAT, then a new local search from the
         incumbent.
     turn
-        With ``together`` and one worker, when CP-SAT's turn comes: ``"stall"`` once the search has found no new
+        With ``together`` (the pause), when CP-SAT's turn comes: ``"stall"`` once the search has found no new
         best for :data:`TURN_STALL_SHARE` of the time (at the latest after :data:`TURN_LATEST_SHARE`),
         ``"share"`` after :data:`PORTFOLIO_SHARE` of it.
     selector, log
@@ -363,16 +363,16 @@ class SearchPortfolio:
             best.offer(ci, other, "start")
         beside = self.together == "beside" and budget.workers != 1
         latest = [own]  # local search's best so far: CP-SAT's hint
-        improved = [0.0]  # the search thread's CPU seconds when it last found a new best
-
-        def on_best(routes) -> None:
-            latest[0] = routes
-            improved[0] = time.thread_time() - cpu_start[0]
+        cpu_start = [0.0]  # the search thread's CPU clock when it started
+        cpu = [0.0]  # its CPU seconds so far (read here: how contended its core is)
+        improved = [0.0]  # its CPU seconds when it last found a new best
         proved, may_run, parked = threading.Event(), threading.Event(), threading.Event()
         may_run.set()
         result: dict = {}
 
-        cpu = [0.0]  # the search thread's CPU seconds so far (read by this thread: how contended the core is)
+        def on_best(routes) -> None:
+            latest[0] = routes
+            improved[0] = time.thread_time() - cpu_start[0]
 
         def gate() -> bool:  # asked by the search before each batch: park while CP-SAT has the core
             cpu[0] = time.thread_time() - cpu_start[0]
@@ -381,8 +381,6 @@ class SearchPortfolio:
                 may_run.wait()
                 parked.clear()
             return proved.is_set()
-
-        cpu_start = [0.0]
 
         def search() -> None:
             cpu_start[0] = time.thread_time()
@@ -402,10 +400,9 @@ class SearchPortfolio:
                 left = max(0.0, budget.remaining() - RESERVE_S)
                 if self.turn == "stall":
                     # CP-SAT's turn once the search has found nothing new in TURN_STALL_SHARE of the time, counted
-                    # in its own CPU seconds (it has converged; on a loaded machine wall seconds pass without
-                    # a batch), at the latest after TURN_LATEST_SHARE (benchmarks/whole-beside)
-                    # at the latest after TURN_LATEST_SHARE, unless the search had less than TURN_CONTENDED_SHARE
-                    # of a core so far (a loaded machine): then only once it has converged
+                    # in its own CPU seconds (it has converged; on a loaded machine wall seconds pass without a
+                    # batch), at the latest after TURN_LATEST_SHARE unless it had less than TURN_CONTENDED_SHARE
+                    # of a core so far (a loaded machine): then only once it has converged (benchmarks/whole-beside)
                     latest_at = start + TURN_LATEST_SHARE * left
                     while thread.is_alive() and cpu[0] - improved[0] < TURN_STALL_SHARE * left:
                         now = time.monotonic()
