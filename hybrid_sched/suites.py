@@ -135,7 +135,7 @@ def _r(x: float, digits: int = 1) -> float:
 
 
 def sample_config(rng: np.random.Generator, num_tasks: int | tuple[int, int], num_agvs: int | tuple[int, int],
-                  **overrides: Any) -> GeneratorConfig:
+                  range_share: float = 0.25, **overrides: Any) -> GeneratorConfig:
     """Draw a generator configuration over every setting of the format (module docstring).
 
     Parameters
@@ -144,6 +144,9 @@ def sample_config(rng: np.random.Generator, num_tasks: int | tuple[int, int], nu
         The only source of randomness; the draws are made in a fixed order.
     num_tasks, num_agvs
         A count, or an inclusive ``(lo, hi)`` pair to draw it from.
+    range_share
+        The probability of range limits (the suites' 1/4; a training pool may ask for more). The draws are the
+        same for any value, so the suites do not depend on it.
     **overrides
         :class:`~hybrid_sched.generate.GeneratorConfig` fields set after the
         draw (``seed`` and ``name`` among them). Without ``seed``, the
@@ -244,7 +247,7 @@ def sample_config(rng: np.random.Generator, num_tasks: int | tuple[int, int], nu
             hi = lo + rng.uniform(0.5, 2.0)
         cfg["tightness"] = (_r(lo, 2), _r(hi, 2))
     cfg["available_at"] = (0.0, 0.0) if rng.random() < 0.6 else (0.0, _r(rng.uniform(0.0, 0.1 * horizon) + 5.0))
-    if rng.random() < 0.25:
+    if rng.random() < range_share:
         cfg["max_distance"] = _r(rng.uniform(0.8, 1.5) * n / m * 2.0 * mean_dist)
     else:
         cfg["max_distance"] = None

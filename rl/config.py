@@ -129,12 +129,15 @@ class Args:
     pool_size: int = 2000
     """training instances drawn once with the seed"""
     sampler: str = "mix"
-    """instance distribution: mix, paper or builtin (see rl.sampling.SamplerSpec)"""
+    """instance distribution: mix, paper, builtin or wide (see rl.sampling.SamplerSpec)"""
+    range_share: float = 0.25
+    """wide sampler: the probability of range limits (the test and tuning suites' 0.25)"""
     reward_scale: str = "rule"
     """'rule' (objective of the rule baseline per instance) or a number"""
 
     features: str = "v1"
-    """observation and network: v1 (Agent) or v2 (ObjectiveAgent, objective-aware, encode once; rl.features)"""
+    """observation and network: v1 (Agent) or v2 (ObjectiveAgent, objective-aware, encode once; rl.features);
+    v2r: v2 with the range price in task slot 9 (rl.features.range_price)"""
     hard_violation_cost: float = 0.0
     """terminal reward: extra -cost (in reward_scale units) per hard constraint the finished plan breaks"""
     source: str = ""
@@ -188,7 +191,8 @@ class Args:
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(d_model=self.d_model, num_heads=self.num_heads, num_layers=self.num_layers,
-                            ff_mult=self.ff_mult, global_state=self.global_state, arch=self.features)
+                            ff_mult=self.ff_mult, global_state=self.global_state,
+                            arch="v2" if self.features == "v2r" else self.features)  # v2r: v2's network
 
 
 def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
@@ -221,6 +225,8 @@ def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
 
     if args.sampler not in SOURCES:
         raise InputError(f"config: sampler: expected one of {SOURCES}, got {args.sampler!r}", source)
+    if not 0.0 <= args.range_share <= 1.0:
+        raise InputError(f"config: range_share: expected a probability in [0, 1], got {args.range_share!r}", source)
     from rl.env import FEATURE_SETS
 
     if args.features not in FEATURE_SETS:

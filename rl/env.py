@@ -84,7 +84,7 @@ GLOBAL_FEATURES = 5
 CONSTRAINTS = ("balance", "tardiness", "range")
 CLIP = 50.0
 REWARD_MODES = ("objective", "terminal", "structured")
-FEATURE_SETS = ("v1", "v2")
+FEATURE_SETS = ("v1", "v2", "v2r")
 TASK_REWARD, EARLY_REWARD, IDLE_REWARD = 100.0, 1.0, -0.1  # paper Table 1
 
 
@@ -161,7 +161,7 @@ def observation_space(cfg: EnvConfig) -> spaces.Dict:
     """The single-instance observation space."""
     m, n = cfg.max_agvs, cfg.max_tasks
     box = lambda *shape: spaces.Box(-CLIP, CLIP, shape=shape, dtype=np.float32)  # noqa: E731
-    if cfg.features == "v2":
+    if cfg.features in ("v2", "v2r"):
         from rl import features as f
 
         return spaces.Dict({
@@ -286,10 +286,10 @@ def observe(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray], cfg: EnvConfi
     """Observation batch from static arrays ``st`` and dynamic state ``dyn`` (leading axis B);
     ``static``: the ``v2`` static features of ``st`` when already computed."""
     M, N = cfg.max_agvs, cfg.max_tasks
-    if cfg.features == "v2":
+    if cfg.features in ("v2", "v2r"):
         from rl.features import dynamic_features, static_features
 
-        out = {**(static_features(st) if static is None else static), **dynamic_features(st, dyn)}
+        out = {**(static_features(st) if static is None else static), **dynamic_features(st, dyn, cfg.features)}
         out["agv_mask"] = (np.arange(M)[None, :] < st["m"][:, None]).astype(np.int8)
         out["task_mask"] = (np.arange(N)[None, :] < st["n"][:, None]).astype(np.int8)
         out["decider"] = dyn["decider"].astype(np.int64)
@@ -767,7 +767,7 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
             if g >= SYMMETRIES:
                 m = int(self.st["m"][r])
                 self.st["prio"][r, :m] = np.random.default_rng(g).permutation(m)
-        if self.cfg.features == "v2":  # the static features of the loaded rows, once per episode
+        if self.cfg.features in ("v2", "v2r"):  # the static features of the loaded rows, once per episode
             from rl.features import static_features
 
             part = static_features({k: v[rows] for k, v in self.st.items()})

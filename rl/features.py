@@ -25,7 +25,9 @@ Dynamic features
     the decider's completion and tardiness if it took the task next and its
     priced tardiness ``alpha w (tard / S)^k`` (0 with deadlines off), the
     decider's empty leg, the best completion of any other active AGV and the
-    decider's lead over it.
+    decider's lead over it. Slot 9 is 1 for a served or padded task; for a pending task it is 0 (``v2``:
+    the same for every task a policy reads) or, with ``features = "v2r"``, the decider's *priced range excess*
+    :func:`range_price` (0 without a range limit).
 
 Times are divided by the instance scale ``S`` (``pack``: the mean duration of
 a task) and positions are the key nodes' coordinates scaled to [0, 1]; an
@@ -47,6 +49,10 @@ TASK_STATIC = 12
 GLOBAL_DYNAMIC = 4
 AGV_DYNAMIC = 10
 TASK_DYNAMIC = 10
+RANGE_SLOT = 9
+"""The task slot that ``v2r`` gives :func:`range_price` (in ``v2`` every pending task's 0)."""
+VERSIONS = ("v2", "v2r")
+"""The objective-aware feature sets: ``v2r`` is ``v2`` with the range slot."""
 STATIC_KEYS = ("glob_s", "agv_s", "task_s")
 DYNAMIC_KEYS = ("glob_d", "agv_d", "task_d")
 
@@ -98,8 +104,40 @@ def static_features(st: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {"glob_s": _f32(glob), "agv_s": _f32(agv), "task_s": _f32(task)}
 
 
-def dynamic_features(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """(B, ...) float32 dynamic features of the slots' state ``dyn`` (see the module docstring)."""
+def range_price(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray]) -> np.ndarray:
+    """(B, N) what taking each task next adds to the decider's range penalty, ``log1p(increase / S)``.
+
+    The range term of the penalty (``mu max(0, distance - max_distance)^a``, the contract's section 4) of the
+    decider's distance so far plus the task's empty and loaded legs, against its distance so far; with return
+    to start both include the way back to the start (from the task's delivery, from where it is now), so the
+    increase is never negative. 0 for an AGV without a range limit."""
+    B, M = dyn["t_free"].shape
+    rows = np.arange(B)
+    d = dyn["decider"]
+    maxd = st["maxd"][rows, d]
+    has = np.isfinite(maxd)
+    out = np.zeros(st["release"].shape)
+    if not has.any():
+        return out
+    r, dd = rows[has], d[has]
+    tr = dyn["travelled"][r, dd]
+    rts = st["rts"][r]
+    leg = st["dp"][r, dyn["loc"][r, dd]] + st["loaded"][r]  # (R, N)
+    back_new = st["dback"][r, M:, :][np.arange(len(r)), :, dd] * rts[:, None]  # from each delivery (R, N)
+    back_now = st["dback"][r, dyn["loc"][r, dd], dd] * rts
+
+    def priced(dist):
+        return st["mu"][r, None] * np.maximum(0.0, dist - maxd[has][:, None]) ** st["a"][r, None]
+
+    inc = priced(tr[:, None] + leg + back_new) - priced((tr + back_now)[:, None])
+    out[r] = np.log1p(np.maximum(inc, 0.0) / st["scale"][r, None])
+    return out
+
+
+def dynamic_features(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray],
+                     version: str = "v2") -> dict[str, np.ndarray]:
+    """(B, ...) float32 dynamic features of the slots' state ``dyn`` (see the module docstring); ``version``
+    ``"v2r"`` fills the range slot."""
     B, M = dyn["t_free"].shape
     N = st["release"].shape[1]
     rows = np.arange(B)
@@ -152,7 +190,8 @@ def dynamic_features(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray]) -> d
     task[..., 6] = empty[rows, d] / spd[rows, d][:, None] / S
     task[..., 7] = other_rel
     task[..., 8] = lead
-    task[..., 9] = dyn["served"] | ~task_real
+    done = dyn["served"] | ~task_real
+    task[..., RANGE_SLOT] = np.where(done, 1.0, range_price(st, dyn)) if version == "v2r" else done
     task *= task_real[:, :, None]
 
     finish = np.where(agv_real, dyn["t_free"], -np.inf).max(axis=1)

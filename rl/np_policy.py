@@ -341,7 +341,7 @@ class NumpyAgent:
 def load_policy(stem: str | Path) -> tuple[NumpyAgent, EnvConfig]:
     """The numpy actor and environment config of a checkpoint (safetensors + JSON; never pickle, never torch).
 
-    A ``features = "v2"`` checkpoint gives a :class:`rl.np_objective.NumpyObjectiveAgent`.
+    A ``features = "v2"`` or ``"v2r"`` checkpoint gives a :class:`rl.np_objective.NumpyObjectiveAgent`.
 
     Raises
     ------
@@ -352,7 +352,7 @@ def load_policy(stem: str | Path) -> tuple[NumpyAgent, EnvConfig]:
     """
     tensors, meta = load_checkpoint_arrays(stem)
     args = args_from_dict(meta.get("config", {}), str(stem))
-    if args.features == "v2":
+    if args.features in ("v2", "v2r"):
         from rl.np_objective import NumpyObjectiveAgent
 
         return NumpyObjectiveAgent(model_state(tensors), args.policy_config(), source=str(stem)), args.env_config()

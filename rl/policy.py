@@ -208,7 +208,8 @@ class ObjectiveAgent(nn.Module):
     def get_value(self, obs: dict[str, torch.Tensor], group: torch.Tensor | None = None) -> torch.Tensor:
         """Critic value (B, 1)."""
         N = obs["task_mask"].shape[1]
-        mask = torch.cat([~obs["task_d"][..., 9].bool(), torch.ones(len(obs["decider"]), 1, dtype=torch.bool)], 1)
+        pending = ~obs["task_d"][..., 0].bool() & obs["task_mask"].bool()  # slot 9 is the range price in v2r
+        mask = torch.cat([pending, torch.ones(len(obs["decider"]), 1, dtype=torch.bool)], 1)
         return self.logits(obs, mask[:, :N + 1], group)[1]
 
     def get_action_and_value(self, obs: dict[str, torch.Tensor], action: torch.Tensor | None = None,

@@ -145,6 +145,8 @@ class SamplerSpec:
     task_range: tuple[int, int] = (3, 20)
     agv_range: tuple[int, int] = (2, 5)
     source: str = "mix"
+    range_share: float = 0.25
+    """``"wide"``: the probability of range limits (``hybrid_sched.suites.sample_config``)."""
 
 
 SOURCES = ("builtin", "paper", "mix", "wide")
@@ -210,7 +212,7 @@ def _seed(rng: np.random.Generator) -> int:
             return seed
 
 
-def wide_config(rng: np.random.Generator, num_tasks: int, num_agvs: int):
+def wide_config(rng: np.random.Generator, num_tasks: int, num_agvs: int, range_share: float = 0.25):
     """A ``GeneratorConfig`` with every setting of the instance format drawn independently.
 
     The three map forms; balance and deadlines each hard / soft / off; ``k`` 1, 2
@@ -224,7 +226,7 @@ def wide_config(rng: np.random.Generator, num_tasks: int, num_agvs: int):
     except ImportError:
         sample_config = None
     if sample_config is not None:  # its seeds come from the training range (hybrid_sched.suites.TRAINING_SEEDS)
-        return sample_config(rng, num_tasks, num_agvs)
+        return sample_config(rng, num_tasks, num_agvs, range_share=range_share)
     from hybrid_sched.generate import GeneratorConfig
 
     u = lambda: float(rng.random())  # noqa: E731
@@ -277,7 +279,7 @@ def make_sampler(spec: SamplerSpec = SamplerSpec()) -> Callable[[np.random.Gener
     def sample(rng: np.random.Generator) -> CompiledInstance:
         if spec.source == "wide":
             cfg = wide_config(rng, int(rng.integers(spec.task_range[0], spec.task_range[1] + 1)),
-                              int(rng.integers(spec.agv_range[0], spec.agv_range[1] + 1)))
+                              int(rng.integers(spec.agv_range[0], spec.agv_range[1] + 1)), spec.range_share)
         else:
             cfg = paper(rng) if spec.source == "paper" or rng.random() < 0.5 else _varied_config(rng, spec)
         doc = generate_instance(cfg)

@@ -84,7 +84,8 @@ def validation_set(args: Args) -> tuple[list, list[float | None], list[float]]:
             instances.append(ci)
             optima.append(known.get(ci.instance.name, known.get(path.stem)))
     if not instances:
-        spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler)
+        spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler,
+                       args.range_share)
         instances = sample_pool(args.val_seed, args.val_size, spec)
         optima = [None] * len(instances)
     rule = [evaluate(ci, dispatch_shortest_first(ci)).objective for ci in instances]
@@ -249,16 +250,23 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     elif args.init_from:  # fine-tuning: the weights of another run, a fresh optimizer and multipliers
         from rl.checkpoint import resolve_model
 
-        tensors, _ = load_checkpoint(resolve_model(args.init_from))
+        tensors, src_meta = load_checkpoint(resolve_model(args.init_from))
         try:
             agent.load_state_dict(model_state(tensors))
         except RuntimeError as exc:
             raise InputError(f"config: init_from: the checkpoint does not fit the network ({exc})".splitlines()[0],
                              args.init_from) from None
+        if args.features == "v2r" and src_meta.get("config", {}).get("features") == "v2":
+            from rl.features import RANGE_SLOT
+
+            with torch.no_grad():  # v2 never read the range slot: start as the v2 policy, learn its weight
+                agent.task_dyn[0].weight[:, RANGE_SLOT] = 0.0
+            log.info("init_from: a v2 checkpoint; the range slot's input weights start at 0")
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(asdict(args), indent=1) + "\n", encoding="utf-8")
 
-    spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler)
+    spec = SamplerSpec((args.task_min, args.task_max), (args.agv_min, args.agv_max), args.sampler,
+                       args.range_share)
     pool = source_pool(args.source, args.seed, args.pool_size, spec) if args.source else \
         sample_pool(args.seed, args.pool_size, spec)
     log.info("training pool: %d instances from %s", len(pool), args.source or f"the {args.sampler} sampler")
