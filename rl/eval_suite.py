@@ -3,7 +3,7 @@
 ``python -m rl.eval_suite SUITE_DIR [--model DIR_OR_STEM ...] [--time-limit 2] [--out FILE.csv]``
 runs, on every instance of ``SUITE_DIR`` that has a proven optimum in its ``optima.csv``:
 ``RlSolver`` (default samples, starts and augmentations) with a ``--time-limit`` budget, the same
-with range masks (``rl_rangemask``: ``range_masks=True``), the plain greedy rollout of the
+with range masks (``rl_rangemask``: ``range_masks=True``; ``--no-rangemask`` skips it), the plain greedy rollout of the
 same model, the better of it and the greedy rollout with the feasibility masks on range-limited
 instances (``greedy_masked``: ``rl_rangemask``'s two greedy rollouts), the greedy multi-start batch
 alone (no samples; as ``RlSolver`` runs it) and the ``rule`` solver. Every objective comes from
@@ -28,7 +28,8 @@ import time
 from pathlib import Path
 
 
-def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, samples: int | None = None):
+def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, samples: int | None = None,
+          rangemask: bool = True):
     from hybrid_sched.evaluator import evaluate, plan_key
     from rl.decode import decode
     from rl.np_policy import load_policy
@@ -48,9 +49,10 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, s
         t0 = time.perf_counter()
         sol = solver.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
         wall = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        sol_ranged = ranged_solver.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
-        wall_ranged = time.perf_counter() - t0
+        if rangemask:
+            t0 = time.perf_counter()
+            sol_ranged = ranged_solver.solve(ci, Budget(time_limit_s=time_limit), seed=seed)
+            wall_ranged = time.perf_counter() - t0
         greedy = decode(agent, [ci], cfg, greedy=True)[0]
         ranged = any(math.isfinite(float(d)) for d in ci.max_distance)
         greedy_masked = decode(agent, [ci], masked_cfg, greedy=True)[0] if ranged else greedy
@@ -59,12 +61,14 @@ def _rows(model: Path | None, instances, optima, time_limit: float, seed: int, s
         multi = decode(agent, [ci], cfg, greedy=True, starts=min(solver.starts, ci.num_tasks),
                        augments=solver.augments)[0]
         ev = sol.evaluation
-        yield {"model": str(stem), "instance": ci.instance.name, "optimum": opt,
+        row = {"model": str(stem), "instance": ci.instance.name, "optimum": opt,
                "rl": ev.objective, "rl_violations": len(ev.violations), "rl_status": sol.status,
-               "rl_wall_s": round(wall, 3), "rl_samples_run": sol.stats.get("samples_run"),
-               "rl_rangemask": sol_ranged.evaluation.objective,
-               "rl_rangemask_violations": len(sol_ranged.evaluation.violations),
-               "rl_rangemask_wall_s": round(wall_ranged, 3), "range_limited": ranged,
+               "rl_wall_s": round(wall, 3), "rl_samples_run": sol.stats.get("samples_run")}
+        if rangemask:
+            row.update({"rl_rangemask": sol_ranged.evaluation.objective,
+                        "rl_rangemask_violations": len(sol_ranged.evaluation.violations),
+                        "rl_rangemask_wall_s": round(wall_ranged, 3)})
+        yield {**row, "range_limited": ranged,
                "greedy": greedy.objective, "greedy_violations": greedy.violations,
                "greedy_masked": greedy_masked.objective, "greedy_masked_violations": greedy_masked.violations,
                "multi_start": multi.objective, "multi_start_violations": multi.violations,
@@ -100,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--samples", type=int, default=None, help="the rl solver's samples (default: its default)")
     p.add_argument("--out", help="per-instance rows as CSV")
+    p.add_argument("--no-rangemask", action="store_true", help="skip the rl solver with range masks")
     a = p.parse_args(argv)
 
     from hybrid_sched.instance import load_instance
@@ -113,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     models = [resolve_model(m) for m in a.model] if a.model else [None]
     load0 = os.getloadavg()
     all_rows = []
-    gens = [_rows(m, instances, optima, a.time_limit, a.seed, a.samples) for m in models]
+    gens = [_rows(m, instances, optima, a.time_limit, a.seed, a.samples, not a.no_rangemask) for m in models]
     for _ in instances:  # the models in turn on each instance, so that they share the load
         for g in gens:
             all_rows.append(next(g))

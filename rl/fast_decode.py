@@ -74,7 +74,7 @@ def applies(agent, cfg: EnvConfig) -> bool:
     """Whether :func:`rollouts` takes the env loop's actions for ``agent`` under ``cfg``."""
     from rl.np_objective import NumpyObjectiveAgent
 
-    if not isinstance(agent, NumpyObjectiveAgent) or cfg.features != "v2":
+    if not isinstance(agent, NumpyObjectiveAgent) or cfg.features not in f.VERSIONS:
         return False
     for fld in dataclasses.fields(cfg):
         if fld.name in NEUTRAL_FIELDS:
@@ -323,6 +323,7 @@ class _Loop:
             s[k] = st[k]
         s["agv_real"] = np.arange(M)[None, :] < st["m"][:, None]
         s["n"], s["m"] = st["n"], st["m"]
+        self.ranged = self.cfg.features == "v2r" and bool(np.isfinite(st["maxd"]).any())  # the range slot
         due = st["due"]
         has_due = np.isfinite(due) & (st["dl_on"][:, None] > 0)
         s["has_due"] = has_due
@@ -416,6 +417,8 @@ class _Loop:
         T[6] = s["E"][ar[:, None], d[:, None], cols] / Sc
         T[7] = np.where(fin, (other - tn) / Sc, f.CLIP)
         T[8] = np.where(fin, (other - own) / Sc, f.CLIP)
+        if self.ranged:
+            T[f.RANGE_SLOT] = self._range_price(cols)
         task = np.empty((L, f.TASK_DYNAMIC, len(cols)), dtype=np.float32)  # (L, features, C)
         _clip(T.transpose(1, 0, 2), -f.CLIP, f.CLIP, out=task)
         A = s["A"]
@@ -435,6 +438,26 @@ class _Loop:
         glob = np.empty((L, f.GLOBAL_DYNAMIC), dtype=np.float32)
         _clip(g, -f.CLIP, f.CLIP, out=glob)
         return glob, agv, task
+
+    def _range_price(self, cols: np.ndarray) -> np.ndarray:
+        """(L, C) ``rl.features.range_price`` of the live rows' deciders over the task columns ``cols``."""
+        s, st, M = self.s, self.env.st, self.M
+        L = len(s["ids"])
+        ar = np.arange(L)
+        d = s["decider"]
+        maxd = s["maxd"][ar, d]
+        has = np.isfinite(maxd)
+        out = np.zeros((L, len(cols)))
+        if has.any():
+            r, dd, g = ar[has], d[has], s["ids"][has]
+            loc = s["loc"][r, dd]
+            rts = st["rts"][g]
+            leg = st["dp"][g[:, None], loc[:, None], cols[None, :]] + st["loaded"][g[:, None], cols[None, :]]
+            back_new = st["dback"][g[:, None], M + cols[None, :], dd[:, None]] * rts[:, None]
+            back_now = st["dback"][g, loc, dd] * rts
+            out[r] = f.price_range(s["travelled"][r, dd][:, None], leg, back_new, back_now[:, None],
+                                   maxd[has][:, None], st["mu"][g, None], st["a"][g, None], st["scale"][g, None])
+        return out
 
     def _head(self, cols: np.ndarray, pending: np.ndarray, can_retire: np.ndarray) -> np.ndarray:
         """Masked logits (L, N + 1) of the live rows (the actor's head, folded as in :class:`_Weights`)."""
@@ -485,7 +508,7 @@ class _Loop:
         ids = s["ids"][sel]
         st = {k: v[ids] for k, v in env.st.items()}
         dyn = {k: s[k][sel] for k in ("t_free", "loc", "travelled", "ntask", "active", "served", "decider")}
-        obs = f.dynamic_features(st, dyn)
+        obs = f.dynamic_features(st, dyn, self.cfg.features)
         obs["agv_mask"] = s["agv_real"][sel].astype(np.int8)
         obs["decider"] = dyn["decider"]
         return self.agent.head(self.h[ids], obs, mask)
@@ -667,6 +690,7 @@ class _Single(_Loop):
         self.loaded = st["loaded"][0, :n].tolist()
         self.maxd = st["maxd"][0, :m].tolist()
         self.prio = st["prio"][0, :m].tolist()
+        self.ranged = self.cfg.features == "v2r" and bool(np.isfinite(st["maxd"]).any())  # the range slot
         self.Sms = S * float(st["mean_speed"][0])
         self.rts = float(st["rts"][0])
         self.ntask_den = max(1.0, n / m)
@@ -833,6 +857,8 @@ class _Single(_Loop):
                 np.multiply(self.x6, self.v_aw, self.x6)
         np.copyto(self.x7, T[self.r_es + dec])
         np.subtract(other, own, self.x8)  # inf (no other active AGV) clips to CLIP, as the reference's
+        if self.ranged:
+            self._range_slot(dec)
         Xf, hid = self.Xf, self.t_hid
         _clip(self.F, -f.CLIP, f.CLIP, Xf)
         np.matmul(self.w0, Xf, hid)
@@ -877,6 +903,22 @@ class _Single(_Loop):
         np.matmul(self.kp_t, self.Yt, self.raw_t)
         return raw
 
+    def _range_slot(self, dec: int) -> None:
+        """The range slot of the task features (``rl.features.range_price``) over the pending slots."""
+        x = self.F[f.RANGE_SLOT]
+        x.fill(0.0)
+        maxd = self.maxd[dec]
+        if not math.isfinite(maxd) or not self.C:
+            return
+        st = self.st
+        tid = np.array(self.tid)
+        loc, rts = self.locs[dec], self.rts
+        leg = st["dp"][0, loc, tid] + st["loaded"][0, tid]
+        back_new = st["dback"][0, self.M + tid, dec] * rts
+        back_now = st["dback"][0, loc, dec] * rts
+        x[:self.C] = f.price_range(self.travelled[dec], leg, back_new, back_now, maxd, st["mu"][0], st["a"][0],
+                                   st["scale"][0])
+
     def _logits(self) -> np.ndarray:
         """The logits ``[retire, slot 0, slot 1, ...]`` (float32, the actor's ``clip * tanh``) of :meth:`_scores`."""
         out = np.tanh(self._scores())
@@ -903,7 +945,7 @@ class _Single(_Loop):
         return dyn
 
     def _reference(self, mask: np.ndarray) -> np.ndarray:
-        obs = f.dynamic_features(self.st, self._dyn())
+        obs = f.dynamic_features(self.st, self._dyn(), self.cfg.features)
         obs["agv_mask"] = self.obs0["agv_mask"]
         obs["decider"] = np.array([self.decider], dtype=np.int64)
         return self.agent.head(self.h, obs, mask)
@@ -1068,6 +1110,7 @@ class _Multi(_Loop):
         self.maxd = st["maxd"][0, :m]
         self.has_range = np.isfinite(self.maxd)
         self.maxd_0 = np.where(self.has_range, self.maxd, 0.0)
+        self.ranged = self.cfg.features == "v2r" and bool(self.has_range.any())  # the range slot
         self.Sms = S * float(st["mean_speed"][0])
         self.rts = float(st["rts"][0])
         self.ntask_den = max(1.0, n / m)
@@ -1190,6 +1233,8 @@ class _Multi(_Loop):
                 np.multiply(X[:, 6], T[:, self.r_aw], X[:, 6])
         X[:, 7] = T[ar, self.r_es + dec]
         np.subtract(other, own, X[:, 8])
+        if self.ranged:
+            X[:, f.RANGE_SLOT] = self._range_rows()
         Xf = np.empty(X.shape, dtype=np.float32)
         _clip(X, -f.CLIP, f.CLIP, out=Xf)
         d, sp, Yt, Ya = W.d, W.split, self.Yt, self.Ya
@@ -1241,6 +1286,25 @@ class _Multi(_Loop):
         lt *= W.clip
         return lt, W.clip * np.tanh(self.raw_ret)
 
+    def _range_rows(self) -> np.ndarray:
+        """(L, width) ``rl.features.range_price`` of the live rows' deciders over their slots."""
+        st = self.env.st
+        L = len(self.ids)
+        ar = np.arange(L)
+        d = self.decider
+        out = np.zeros((L, self.width))
+        has = self.has_range[d]
+        if has.any():
+            r, dd = ar[has], d[has]
+            loc = self.loc[r, dd]
+            tid = self.tid[r, :self.width]
+            leg = self.dp[loc[:, None], tid] + self.loaded[tid]
+            back_new = self.dback[self.M + tid, dd[:, None]] * self.rts
+            back_now = self.dback[loc, dd] * self.rts
+            out[r] = f.price_range(self.travelled[r, dd][:, None], leg, back_new, back_now[:, None],
+                                   self.maxd[dd][:, None], st["mu"][0], st["a"][0], st["scale"][0])
+        return out
+
     def _dyn_rows(self, sel: np.ndarray) -> dict[str, np.ndarray]:
         """The env-format dynamic state of live rows ``sel``."""
         M, N, m, n = self.M, self.N, self.m, self.n
@@ -1265,7 +1329,7 @@ class _Multi(_Loop):
     def _reference_rows(self, sel: np.ndarray, mask: np.ndarray) -> np.ndarray:
         ids = self.ids[sel]
         st = {k: v[ids] for k, v in self.env.st.items()}
-        obs = f.dynamic_features(st, self._dyn_rows(sel))
+        obs = f.dynamic_features(st, self._dyn_rows(sel), self.cfg.features)
         obs["agv_mask"] = (np.arange(self.M)[None, :] < self.m).repeat(len(sel), 0).astype(np.int8)
         obs["decider"] = self.decider[sel].astype(np.int64)
         return self.agent.head(self.h_rows[sel], obs, mask)

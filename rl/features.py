@@ -120,18 +120,20 @@ def range_price(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray]) -> np.nda
     if not has.any():
         return out
     r, dd = rows[has], d[has]
-    tr = dyn["travelled"][r, dd]
     rts = st["rts"][r]
     leg = st["dp"][r, dyn["loc"][r, dd]] + st["loaded"][r]  # (R, N)
     back_new = st["dback"][r, M:, :][np.arange(len(r)), :, dd] * rts[:, None]  # from each delivery (R, N)
     back_now = st["dback"][r, dyn["loc"][r, dd], dd] * rts
-
-    def priced(dist):
-        return st["mu"][r, None] * np.maximum(0.0, dist - maxd[has][:, None]) ** st["a"][r, None]
-
-    inc = priced(tr[:, None] + leg + back_new) - priced((tr + back_now)[:, None])
-    out[r] = np.log1p(np.maximum(inc, 0.0) / st["scale"][r, None])
+    out[r] = price_range(dyn["travelled"][r, dd][:, None], leg, back_new, back_now[:, None], maxd[has][:, None],
+                         st["mu"][r, None], st["a"][r, None], st["scale"][r, None])
     return out
+
+
+def price_range(tr, leg, back_new, back_now, maxd, mu, a, scale):
+    """:func:`range_price` from its parts (arrays that broadcast; ``rl.fast_decode`` calls it with its own):
+    ``log1p(max(0, mu max(0, tr + leg + back_new - maxd)^a - mu max(0, tr + back_now - maxd)^a) / scale)``."""
+    inc = mu * np.maximum(0.0, tr + leg + back_new - maxd) ** a - mu * np.maximum(0.0, tr + back_now - maxd) ** a
+    return np.log1p(np.maximum(inc, 0.0) / scale)
 
 
 def dynamic_features(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray],
