@@ -87,6 +87,8 @@ class Args:
     """improvement: paper Table 1 reward (else the objective difference)"""
     terminal_reward: bool = False
     """with structured_reward off: pay -F / scale once at the end instead of per-step differences of F"""
+    log_reward: bool = False
+    """with terminal_reward: pay -log(F / scale) instead (rl.env LOG_FLOOR keeps F = 0 finite)"""
     dynamic_penalty: bool = True
     """improvement: per-step augmented-Lagrangian penalty on violations"""
     kl_correction: bool = True
@@ -184,7 +186,7 @@ class Args:
         scale: Any = self.reward_scale if self.reward_scale == "rule" else float(self.reward_scale)
         return EnvConfig(max_agvs=self.max_agvs, max_tasks=self.max_tasks,
                          reward_mode="structured" if self.structured_reward else
-                         "terminal" if self.terminal_reward else "objective",
+                         ("log_terminal" if self.log_reward else "terminal") if self.terminal_reward else "objective",
                          reward_scale=scale, dynamic_penalty=self.dynamic_penalty, features=self.features,
                          hard_violation_cost=self.hard_violation_cost, feasibility_masks=self.feasibility_masks,
                          range_mask=self.range_mask or not self.feasibility_masks)  # off: the default MDP

@@ -83,7 +83,9 @@ TASK_FEATURES = 16
 GLOBAL_FEATURES = 5
 CONSTRAINTS = ("balance", "tardiness", "range")
 CLIP = 50.0
-REWARD_MODES = ("objective", "terminal", "structured")
+REWARD_MODES = ("objective", "terminal", "log_terminal", "structured")
+LOG_FLOOR = 1e-3
+"""``log_terminal``: ``-log((F + c) / (scale + c))`` with ``c = LOG_FLOOR * scale`` (an objective of 0 stays finite)."""
 FEATURE_SETS = ("v1", "v2", "v2r")
 TASK_REWARD, EARLY_REWARD, IDLE_REWARD = 100.0, 1.0, -0.1  # paper Table 1
 
@@ -101,7 +103,10 @@ class EnvConfig:
     max_agvs, max_tasks
         Padding sizes of the observation; larger instances are refused.
     reward_mode
-        ``objective`` (difference of F), ``terminal`` (-F at the end) or ``structured`` (paper Table 1).
+        ``objective`` (difference of F), ``terminal`` (-F at the end), ``log_terminal`` (``-log(F / scale)`` at
+        the end: every instance's relative gain weighs the same, where ``-F / scale`` lets an instance with a
+        plan 100x its rule's outweigh one whose rule is 100x worse than a good plan) or ``structured``
+        (paper Table 1).
     reward_scale
         ``"rule"``: divide rewards by the objective of the shortest-distance-first
         rule on the instance (objective mode) or by 100 (structured mode);
@@ -155,6 +160,12 @@ class EnvConfig:
             raise ValueError(f"reward_scale: must be 'rule' or > 0, got {self.reward_scale!r}")
         if isinstance(self.reward_scale, str) and self.reward_scale != "rule":
             raise ValueError(f"reward_scale: must be 'rule' or a number, got {self.reward_scale!r}")
+
+
+def log_ratio(f, scale):
+    """``log((f + c) / (scale + c))``, ``c = LOG_FLOOR * scale`` (the ``log_terminal`` reward's loss)."""
+    c = LOG_FLOOR * scale
+    return np.log((f + c) / (scale + c))
 
 
 def observation_space(cfg: EnvConfig) -> spaces.Dict:
@@ -653,6 +664,8 @@ class DispatchEnv(_Multipliers, gym.Env):
             reward = (self.prev_f - f_new) / rscale
         elif cfg.reward_mode == "terminal":
             reward = -ev.objective / rscale - cfg.hard_violation_cost * len(ev.violations) if done else 0.0
+        elif cfg.reward_mode == "log_terminal":
+            reward = -log_ratio(ev.objective, rscale) - cfg.hard_violation_cost * len(ev.violations) if done else 0.0
         else:
             reward = base / rscale
         if cfg.dynamic_penalty:
@@ -907,8 +920,11 @@ class DispatchVectorEnv(_Multipliers, VectorEnv):
         c[:, 2] = np.maximum(0.0, over[rows, a] - self.prev_over[rows, a]) / S
         if cfg.reward_mode == "objective":
             reward = (self.prev_f - f_new) / st["rscale"]
-        elif cfg.reward_mode == "terminal":
-            reward = np.where(done, -f_new, 0.0) / st["rscale"]
+        elif cfg.reward_mode in ("terminal", "log_terminal"):
+            if cfg.reward_mode == "terminal":
+                reward = np.where(done, -f_new, 0.0) / st["rscale"]
+            else:
+                reward = np.where(done, -log_ratio(np.where(done, f_new, st["rscale"]), st["rscale"]), 0.0)
             if cfg.hard_violation_cost:
                 broken = np.zeros(B)
                 for r, ev in evs.items():

@@ -206,3 +206,29 @@ def test_fast_decode_reads_the_range_slot_as_the_env_loop(v2r_policy, range_pool
         fast, stats = fast_decode.rollouts(agent, instances, pcfg, *args, verify=True)
         assert fast == decode_mod._env_rollouts(agent, instances, pcfg, *args)
         assert stats["max_abs_logit_diff"] < fast_decode.MARGIN / 2
+
+
+def test_log_terminal_reward_pays_the_log_ratio_at_the_end():
+    """``reward_mode="log_terminal"``: 0 until the last step, then -log((F + c) / (F_rule + c)) in both envs."""
+    from hybrid_sched.evaluator import evaluate
+    from rl.env import DispatchEnv, log_ratio
+
+    ci = _instance(7, max_distance=60.0)
+    cfg = dataclasses.replace(V2R, reward_mode="log_terminal", reward_scale="rule")
+    rule = float(pack(ci, cfg)["rule_obj"])
+    vec = DispatchVectorEnv([ci], 1, config=cfg)
+    one = DispatchEnv([ci], config=cfg)
+    obs, _ = vec.reset(seed=0)
+    one.reset(seed=0)
+    routes = [[] for _ in range(ci.num_agvs)]
+    for step in range(ci.num_tasks):
+        j = int(np.flatnonzero(obs["task_d"][0, :ci.num_tasks, 0] == 0)[0])
+        routes[int(obs["decider"][0])].append(j)
+        obs, r_vec, *_ = vec.step(np.array([j]))
+        _, r_one, done, *_ = one.step(j)
+        if step < ci.num_tasks - 1:
+            assert r_vec[0] == 0.0 and r_one == 0.0
+    want = -float(log_ratio(evaluate(ci, tuple(tuple(x) for x in routes)).objective, rule))
+    assert done and r_one == pytest.approx(want) and r_vec[0] == pytest.approx(want)
+    assert want != pytest.approx(0.0)
+    assert log_ratio(0.0, 5.0) == pytest.approx(math.log(0.005 / 5.005))
