@@ -104,6 +104,12 @@ class Args:
     """rule demonstrations (decisions) for a behaviour-cloning warm start, ippo.md Eq. 8-10 (0: none)"""
     bc_epochs: int = 4
     """epochs of the warm start (cross-entropy on the rule's actions + value regression)"""
+    bc_teacher: str = "rule"
+    """whose actions the warm start clones: 'rule' (bc_steps decisions of the shortest-distance-first rule) or a
+    solver name (its plan of every pool instance, bc_teacher_time seconds each, replayed in the MDP; kept in
+    RUN_DIR/teacher.jsonl); a solver teacher also warm-starts a fine-tuning run (init_from)"""
+    bc_teacher_time: float = 0.25
+    """seconds per pool instance for a solver teacher"""
 
     lambda0: float = 0.0
     """initial multiplier of every constraint"""
@@ -227,6 +233,13 @@ def args_from_dict(doc: dict[str, Any], source: str | None = None) -> Args:
 
     if args.sampler not in SOURCES:
         raise InputError(f"config: sampler: expected one of {SOURCES}, got {args.sampler!r}", source)
+    if args.bc_teacher != "rule":
+        from solvers import available
+
+        if args.bc_teacher not in available():
+            raise InputError(f"config: bc_teacher: expected 'rule' or a solver name, got {args.bc_teacher!r}", source)
+    if not args.bc_teacher_time > 0:
+        raise InputError(f"config: bc_teacher_time: must be > 0, got {args.bc_teacher_time!r}", source)
     if not 0.0 <= args.range_share <= 1.0:
         raise InputError(f"config: range_share: expected a probability in [0, 1], got {args.range_share!r}", source)
     from rl.env import FEATURE_SETS

@@ -278,7 +278,11 @@ def train(args: Args, out_dir: str | Path, *, resume: bool = False, progress: bo
     envs = DispatchVectorEnv(pool, args.num_envs, config=args.env_config())
     val = validation_set(args) if args.eval_every > 0 else None
 
-    if not resume and args.bc_steps > 0 and not args.init_from:
+    if not resume and args.bc_teacher != "rule":  # a solver's plans: a warm start worth having after init_from too
+        bc = clone_teacher(agent, optimizer, pool, teacher_plans(pool, args, out), args, np_rng)
+        (out / "bc.json").write_text(json.dumps(bc, indent=1) + "\n", encoding="utf-8")
+        log.info("behaviour cloning on the %s teacher: %s", args.bc_teacher, bc)
+    elif not resume and args.bc_steps > 0 and not args.init_from:
         bc = behaviour_clone(agent, optimizer, pool, args, np_rng)
         if val is not None:
             bc.update(validate(agent, args, val))
@@ -491,11 +495,101 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
         running = rew[t] + args.gamma * running * (1.0 - done[t])
         ret[t] = running
     n = T * slots
-    b_obs = {k: torch.as_tensor(v.reshape((n,) + v.shape[2:])) for k, v in obs_buf.items()}
-    b_mask = torch.as_tensor(masks.reshape(n, -1))
-    b_act = torch.as_tensor(acts.reshape(-1))
-    b_grp = torch.as_tensor(grp.reshape(-1))
-    b_ret = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
+    b_obs = {k: v.reshape((n,) + v.shape[2:]) for k, v in obs_buf.items()}
+    return _fit_clone(agent, optimizer, b_obs, masks.reshape(n, -1), acts.reshape(-1), grp.reshape(-1),
+                      ret.reshape(-1), args, np_rng)
+
+
+def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ...]]:
+    """The ``bc_teacher`` solver's plan (task indices per AGV) of every pool instance, ``bc_teacher_time`` seconds
+    each, appended to ``OUT/teacher.jsonl`` as they come: a rerun reads the plans there and solves only the rest."""
+    from solvers import Budget, get_solver
+
+    path = out / "teacher.jsonl"
+    plans: dict[int, tuple] = {}
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            rec = json.loads(line)
+            if rec["teacher"] == args.bc_teacher and rec["instance"] == pool[rec["index"]].instance.name:
+                plans[rec["index"]] = tuple(tuple(r) for r in rec["routes"])
+    todo = [i for i in range(len(pool)) if i not in plans]
+    solver = get_solver(args.bc_teacher)
+    t0 = time.perf_counter()
+    with open(path, "a", encoding="utf-8") as fh:
+        for done, i in enumerate(todo, 1):
+            ci = pool[i]
+            sol = solver.solve(ci, Budget(time_limit_s=args.bc_teacher_time, workers=1), seed=args.seed + i)
+            routes = tuple(tuple(int(j) for j in r) for r in sol.routes)
+            plans[i] = routes
+            fh.write(json.dumps({"index": i, "instance": ci.instance.name, "teacher": args.bc_teacher,
+                                 "objective": sol.objective, "routes": routes}) + "\n")
+            fh.flush()
+            if done % 100 == 0 or done == len(todo):
+                log.info("teacher %s: %d of %d plans (%.0f s)", args.bc_teacher, len(plans), len(pool),
+                         time.perf_counter() - t0)
+    return [plans[i] for i in range(len(pool))]
+
+
+def teacher_decisions(pool, plans, args: Args) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every decision of the teacher's plans replayed in the MDP (the decoding one: no feasibility masks): each
+    decider takes the next task of its route, or retires when its route is done. ``(obs, masks, actions,
+    instance index, discounted return)`` per decision, the returns of the training reward."""
+    cfg = dataclasses.replace(args.env_config(), dynamic_penalty=False, feasibility_masks=False)
+    N = cfg.max_tasks
+    rec: dict[str, list] = {"obs": [], "mask": [], "act": [], "grp": [], "ret": []}
+    for lo in range(0, len(pool), 64):
+        idx = np.arange(lo, min(lo + 64, len(pool)))
+        B = len(idx)
+        envs = DispatchVectorEnv(pool, B, config=cfg)
+        obs, info = envs.reset(seed=_rollout_seed(args.seed, lo), options={"instances": idx})
+        nxt = np.zeros((B, cfg.max_agvs), dtype=np.int64)
+        live = np.ones(B, dtype=bool)
+        steps: list[tuple] = []
+        while live.any():
+            d = obs["decider"]
+            acts = envs.rule_actions()
+            for r in np.flatnonzero(live).tolist():
+                route = plans[idx[r]][d[r]]
+                k = nxt[r, d[r]]
+                acts[r] = route[k] if k < len(route) else N
+                if not info["action_mask"][r, acts[r]]:
+                    raise RuntimeError(f"teacher plan of {pool[idx[r]].instance.name}: action {acts[r]} not allowed")
+            rows = np.flatnonzero(live)
+            steps.append((rows, {k: v[rows].copy() for k, v in obs.items()}, info["action_mask"][rows].copy(),
+                          acts[rows].copy()))
+            obs, rew, term, _, info = envs.step(acts)
+            nxt[rows, d[rows]] += acts[rows] != N
+            steps[-1] += (rew[rows].copy(),)
+            live &= ~term
+        running = np.zeros(B)
+        for rows, o, m, a, r in reversed(steps):  # terminal rewards: the return of each decision
+            running[rows] = r + args.gamma * running[rows]
+            rec["ret"].append(running[rows].copy())
+            rec["obs"].append(o)
+            rec["mask"].append(m)
+            rec["act"].append(a)
+            rec["grp"].append(idx[rows])
+    b_obs = {k: np.concatenate([o[k] for o in rec["obs"]]) for k in rec["obs"][0]}
+    return (b_obs, np.concatenate(rec["mask"]), np.concatenate(rec["act"]), np.concatenate(rec["grp"]),
+            np.concatenate(rec["ret"]))
+
+
+def clone_teacher(agent, optimizer: torch.optim.Optimizer, pool, plans, args: Args,
+                  np_rng: np.random.Generator) -> dict[str, float]:
+    """Behaviour cloning on a solver's plans (:func:`teacher_decisions`), ``bc_epochs`` epochs."""
+    b_obs, masks, acts, grp, ret = teacher_decisions(pool, plans, args)
+    return _fit_clone(agent, optimizer, b_obs, masks, acts, grp, ret, args, np_rng)
+
+
+def _fit_clone(agent, optimizer: torch.optim.Optimizer, obs: dict, masks: np.ndarray, acts: np.ndarray,
+               grp: np.ndarray, ret: np.ndarray, args: Args, np_rng: np.random.Generator) -> dict[str, float]:
+    """Cross-entropy on the demonstrated actions + value regression on their returns, ``bc_epochs`` epochs."""
+    n = len(acts)
+    b_obs = {k: torch.as_tensor(v) for k, v in obs.items()}
+    b_mask = torch.as_tensor(masks)
+    b_act = torch.as_tensor(acts)
+    b_grp = torch.as_tensor(grp)
+    b_ret = torch.as_tensor(ret, dtype=torch.float32)
     agent.train()
     mb_size = max(1, args.minibatch_size)
     ce = acc = torch.zeros(())
