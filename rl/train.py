@@ -513,7 +513,7 @@ def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ..
             if rec["teacher"] == args.bc_teacher and rec["instance"] == pool[rec["index"]].instance.name:
                 plans[rec["index"]] = tuple(tuple(r) for r in rec["routes"])
     todo = [i for i in range(len(pool)) if i not in plans]
-    solver = get_solver(args.bc_teacher)
+    solver = get_solver(args.bc_teacher) if todo else None
     t0 = time.perf_counter()
     with open(path, "a", encoding="utf-8") as fh:
         for done, i in enumerate(todo, 1):
@@ -562,9 +562,12 @@ def teacher_decisions(pool, plans, args: Args) -> tuple[dict, np.ndarray, np.nda
             steps[-1] += (rew[rows].copy(),)
             live &= ~term
         running = np.zeros(B)
-        for rows, o, m, a, r in reversed(steps):  # terminal rewards: the return of each decision
+        rets = []
+        for rows, _, _, _, r in reversed(steps):  # the return of each decision
             running[rows] = r + args.gamma * running[rows]
-            rec["ret"].append(running[rows].copy())
+            rets.append(running[rows].copy())
+        for (rows, o, m, a, _), g in zip(steps, reversed(rets)):  # in the order of the decisions
+            rec["ret"].append(g)
             rec["obs"].append(o)
             rec["mask"].append(m)
             rec["act"].append(a)

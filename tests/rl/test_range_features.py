@@ -232,3 +232,38 @@ def test_log_terminal_reward_pays_the_log_ratio_at_the_end():
     assert done and r_one == pytest.approx(want) and r_vec[0] == pytest.approx(want)
     assert want != pytest.approx(0.0)
     assert log_ratio(0.0, 5.0) == pytest.approx(math.log(0.005 / 5.005))
+
+
+def test_teacher_plans_replay_in_the_mdp_and_are_kept(tmp_path, monkeypatch):
+    """A solver teacher's plans: kept in teacher.jsonl (a rerun solves none again); replayed in the MDP, the
+    deciders' actions rebuild every plan exactly, and the returns are the training reward's."""
+    from rl import train as train_mod
+    from rl.sampling import SamplerSpec, sample_pool
+
+    args = train_mod.args_from_dict({"features": "v2r", "sampler": "wide", "structured_reward": False,
+                                     "terminal_reward": True, "log_reward": True, "max_agvs": 4, "max_tasks": 10,
+                                     "bc_teacher": "ls", "bc_teacher_time": 0.05, "gamma": 1.0})
+    pool = sample_pool(3, 5, SamplerSpec((3, 8), (2, 3), "wide", range_share=0.5))
+    plans = train_mod.teacher_plans(pool, args, tmp_path)
+    assert len((tmp_path / "teacher.jsonl").read_text().splitlines()) == len(pool)
+
+    def no_solver(name, **kw):
+        raise AssertionError("a kept plan was solved again")
+
+    monkeypatch.setattr("solvers.get_solver", no_solver)
+    assert train_mod.teacher_plans(pool, args, tmp_path) == plans
+    obs, masks, acts, grp, ret = train_mod.teacher_decisions(pool, plans, args)
+    N = args.max_tasks
+    assert masks[np.arange(len(acts)), acts].all()
+    from hybrid_sched.evaluator import evaluate
+    from rl.env import log_ratio, pack
+
+    for i, ci in enumerate(pool):
+        rows = np.flatnonzero(grp == i)
+        routes = [[] for _ in range(ci.num_agvs)]
+        for r in rows.tolist():
+            if acts[r] != N:
+                routes[int(obs["decider"][r])].append(int(acts[r]))
+        assert tuple(tuple(x) for x in routes) == plans[i]
+        want = -float(log_ratio(evaluate(ci, plans[i]).objective, float(pack(ci, args.env_config())["rule_obj"])))
+        assert np.allclose(ret[rows], want)  # gamma 1: every decision's return is the final reward
