@@ -145,8 +145,8 @@ def sample_config(rng: np.random.Generator, num_tasks: int | tuple[int, int], nu
     num_tasks, num_agvs
         A count, or an inclusive ``(lo, hi)`` pair to draw it from.
     range_share
-        The probability of range limits (the suites' 1/4; a training pool may ask for more). The draws are the
-        same for any value, so the suites do not depend on it.
+        The probability of range limits (the suites' 1/4, which keeps their instances; a training pool may
+        ask for more).
     **overrides
         :class:`~hybrid_sched.generate.GeneratorConfig` fields set after the
         draw (``seed`` and ``name`` among them). Without ``seed``, the

@@ -23,6 +23,7 @@ from rl.features import RANGE_SLOT
 from rl.np_policy import load_policy
 from rl.solver import DEFAULT_CHECKPOINT
 
+V2_CHECKPOINT = DEFAULT_CHECKPOINT.parent / "v2-ft"  # the previous default, a v2 model
 V2 = EnvConfig(max_agvs=4, max_tasks=10, features="v2", reward_scale=1.0)
 V2R = dataclasses.replace(V2, features="v2r")
 
@@ -81,12 +82,11 @@ def test_v2r_is_v2_without_range_limits():
 
 
 def test_v2_checkpoint_as_v2r_with_zero_slot_decodes_the_same(tmp_path):
-    """The shipped v2 weights read as v2r, the range slot's input weights 0, give the same plans (env loop
-    against the fast decoder) on a range-limited instance: what a v2 -> v2r fine-tune starts from."""
-    src = resolve_model(DEFAULT_CHECKPOINT)
+    """v2 weights (the previous default) read as v2r, the range slot's input weights 0, give the same plans (env
+    loop against the fast decoder) on a range-limited instance: what a v2 -> v2r fine-tune starts from."""
+    src = resolve_model(V2_CHECKPOINT)
     meta = json.loads(src.with_suffix(".json").read_text())
-    if meta["config"].get("features") != "v2":
-        pytest.skip("the shipped model is not a v2 one")
+    assert meta["config"]["features"] == "v2"
     tensors = load_file(str(src.with_suffix(".safetensors")))
     tensors["model/task_dyn.0.weight"] = tensors["model/task_dyn.0.weight"].copy()
     tensors["model/task_dyn.0.weight"][:, RANGE_SLOT] = 0.0
@@ -164,8 +164,7 @@ def v2r_policy(tmp_path_factory):
     moves the logits."""
     src = resolve_model(DEFAULT_CHECKPOINT)
     meta = json.loads(src.with_suffix(".json").read_text())
-    if meta["config"].get("features") not in ("v2", "v2r"):
-        pytest.skip("the shipped model is not an objective-aware one")
+    assert meta["config"]["features"] in ("v2", "v2r")
     tensors = load_file(str(src.with_suffix(".safetensors")))
     w = tensors["model/task_dyn.0.weight"].copy()
     w[:, RANGE_SLOT] = np.random.default_rng(0).normal(0.0, 0.5, len(w)).astype(w.dtype)

@@ -16,7 +16,7 @@ from solvers import Budget, get_solver
 EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "spec_examples"  # origin: tests/data/README.md
 
 
-@pytest.fixture(scope="module", params=["v1", "v2"])
+@pytest.fixture(scope="module", params=["v1", "v2", "v2r"])
 def tiny_checkpoint(tmp_path_factory, request):
     """A one-update model (any weights will do: the solver must stay valid whatever the policy)."""
     out = tmp_path_factory.mktemp("rl") / "run"
