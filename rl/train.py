@@ -502,7 +502,9 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
 
 def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ...]]:
     """The ``bc_teacher`` solver's plan (task indices per AGV) of every pool instance, ``bc_teacher_time`` seconds
-    each, appended to ``OUT/teacher.jsonl`` as they come: a rerun reads the plans there and solves only the rest."""
+    each, appended to ``OUT/teacher.jsonl`` as they come: a rerun reads the plans there (of the same teacher, time
+    and instance) and solves only the rest; other processes may have written some there first
+    (``benchmarks/rl-range-features/teacher_plans.py`` splits a pool's plans over processes)."""
     from solvers import Budget, get_solver
 
     path = out / "teacher.jsonl"
@@ -510,7 +512,8 @@ def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ..
     if path.exists():
         for line in path.read_text(encoding="utf-8").splitlines():
             rec = json.loads(line)
-            if rec["teacher"] == args.bc_teacher and rec["instance"] == pool[rec["index"]].instance.name:
+            if (rec["teacher"] == args.bc_teacher and rec.get("time_s") == args.bc_teacher_time
+                    and rec["index"] < len(pool) and rec["instance"] == pool[rec["index"]].instance.name):
                 plans[rec["index"]] = tuple(tuple(r) for r in rec["routes"])
     todo = [i for i in range(len(pool)) if i not in plans]
     solver = get_solver(args.bc_teacher) if todo else None
@@ -522,7 +525,7 @@ def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ..
             routes = tuple(tuple(int(j) for j in r) for r in sol.routes)
             plans[i] = routes
             fh.write(json.dumps({"index": i, "instance": ci.instance.name, "teacher": args.bc_teacher,
-                                 "objective": sol.objective, "routes": routes}) + "\n")
+                                 "time_s": args.bc_teacher_time, "objective": sol.objective, "routes": routes}) + "\n")
             fh.flush()
             if done % 100 == 0 or done == len(todo):
                 log.info("teacher %s: %d of %d plans (%.0f s)", args.bc_teacher, len(plans), len(pool),
