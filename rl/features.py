@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybrid_sched.evaluator import tardiness
+from hybrid_sched.evaluator import range_overrun, tardiness
 
 CLIP = 50.0
 GLOBAL_STATIC = 24
@@ -132,7 +132,7 @@ def range_price(st: dict[str, np.ndarray], dyn: dict[str, np.ndarray]) -> np.nda
 def price_range(tr, leg, back_new, back_now, maxd, mu, a, scale):
     """:func:`range_price` from its parts (arrays that broadcast; ``rl.fast_decode`` calls it with its own):
     ``log1p(max(0, mu max(0, tr + leg + back_new - maxd)^a - mu max(0, tr + back_now - maxd)^a) / scale)``."""
-    inc = mu * np.maximum(0.0, tr + leg + back_new - maxd) ** a - mu * np.maximum(0.0, tr + back_now - maxd) ** a
+    inc = mu * range_overrun(tr + leg + back_new, maxd) ** a - mu * range_overrun(tr + back_now, maxd) ** a
     return np.log1p(np.maximum(inc, 0.0) / scale)
 
 
