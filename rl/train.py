@@ -500,6 +500,19 @@ def behaviour_clone(agent: Agent, optimizer: torch.optim.Optimizer, pool, args: 
                       ret.reshape(-1), args, np_rng)
 
 
+def read_teacher_plans(path: Path, pool, args: Args) -> dict[int, tuple[tuple[int, ...], ...]]:
+    """The plans in ``path`` (``teacher.jsonl``) of ``args``'s teacher and time, by pool index, for the pool
+    instances they name (a smaller pool's plans are its first instances' plans)."""
+    plans: dict[int, tuple] = {}
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            rec = json.loads(line)
+            if (rec["teacher"] == args.bc_teacher and rec.get("time_s") == args.bc_teacher_time
+                    and rec["index"] < len(pool) and rec["instance"] == pool[rec["index"]].instance.name):
+                plans[rec["index"]] = tuple(tuple(r) for r in rec["routes"])
+    return plans
+
+
 def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ...]]:
     """The ``bc_teacher`` solver's plan (task indices per AGV) of every pool instance, ``bc_teacher_time`` seconds
     each, appended to ``OUT/teacher.jsonl`` as they come: a rerun reads the plans there (of the same teacher, time
@@ -508,13 +521,7 @@ def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ..
     from solvers import Budget, get_solver
 
     path = out / "teacher.jsonl"
-    plans: dict[int, tuple] = {}
-    if path.exists():
-        for line in path.read_text(encoding="utf-8").splitlines():
-            rec = json.loads(line)
-            if (rec["teacher"] == args.bc_teacher and rec.get("time_s") == args.bc_teacher_time
-                    and rec["index"] < len(pool) and rec["instance"] == pool[rec["index"]].instance.name):
-                plans[rec["index"]] = tuple(tuple(r) for r in rec["routes"])
+    plans = read_teacher_plans(path, pool, args)
     todo = [i for i in range(len(pool)) if i not in plans]
     solver = get_solver(args.bc_teacher) if todo else None
     t0 = time.perf_counter()
