@@ -313,6 +313,7 @@ SUITES = {s.name: s for s in (
     SuiteSpec("tuning/t50", 8, 50, (5, 10), 510_000),
     SuiteSpec("tuning/t200", 8, 200, 20, 520_000),
     SuiteSpec("tuning/small-range", 24, (8, 12), (2, 4), 530_000, ranged=True),
+    SuiteSpec("tuning/small-range2", 48, (8, 12), (2, 4), 540_000, ranged=True),
     SuiteSpec("test/small", 40, (8, 12), (2, 4), 7_000_000),
     SuiteSpec("test/t50", 12, 50, (5, 10), 7_010_000),
     SuiteSpec("test/t200", 8, 200, 20, 7_020_000),

@@ -4,8 +4,8 @@
 ``WORKERS`` solves the pool instances ``i`` with ``i % WORKERS == WORKER`` into ``RUN_DIR/teacher-WORKER.jsonl``;
 ``cat RUN_DIR/teacher-*.jsonl >> RUN_DIR/teacher.jsonl`` then ``hybrid-sched train --config CONFIG.json --out RUN_DIR``.
 The pool is the one ``rl.train.train`` draws from the config (same seed, size and sampler). Plans already in
-``RUN_DIR/teacher.jsonl`` or in the worker's own file (same teacher, time and instance: a smaller pool's plans, whose instances are
-this pool's first ones) are not solved again."""
+``RUN_DIR/teacher.jsonl`` or in the worker's own file (same teacher, time and instance: a smaller pool's plans,
+whose instances are this pool's first ones) are not solved again."""
 
 import json
 import sys

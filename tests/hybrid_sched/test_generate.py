@@ -228,8 +228,8 @@ def test_validate_config_raises_input_error_naming_the_option():
 
 # --- the shipped suites ----------------------------------------------------------
 
-HELD_OUT = ("tuning/small", "tuning/small-range", "tuning/t50", "tuning/t200", "test/small", "test/t50", "test/t200",
-            "test/t1000")
+HELD_OUT = ("tuning/small", "tuning/small-range", "tuning/small-range2", "tuning/t50", "tuning/t200", "test/small",
+            "test/t50", "test/t200", "test/t1000")
 SUITES = ("demo", "tiny", "small", "paper", "medium", "large") + HELD_OUT
 
 
@@ -265,7 +265,7 @@ def test_sampled_suite_is_reproduced_by_the_sampler_with_its_seeds(suite):
         assert settings_rows[cfg.name] == {k: str(v) for k, v in settings_row(cfg).items()}
 
 
-@pytest.mark.parametrize("suite,table", [(s, "optima.csv") for s in HELD_OUT if s.endswith("small")]
+@pytest.mark.parametrize("suite,table", [(s, "optima.csv") for s in HELD_OUT if "/small" in s]
                          + [(s, "reference.csv") for s in HELD_OUT if s.startswith("test/t")])
 def test_sampled_suite_reference_table_covers_every_instance(suite, table):
     """optima.csv / reference.csv name each instance once, are read by the one reader, and a proven optimum
