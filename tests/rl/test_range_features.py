@@ -266,3 +266,39 @@ def test_teacher_plans_replay_in_the_mdp_and_are_kept(tmp_path, monkeypatch):
         assert tuple(tuple(x) for x in routes) == plans[i]
         want = -float(log_ratio(evaluate(ci, plans[i]).objective, float(pack(ci, args.env_config())["rule_obj"])))
         assert np.allclose(ret[rows], want)  # gamma 1: every decision's return is the final reward
+
+
+def test_a_larger_pool_reuses_a_smaller_pools_teacher_plans(tmp_path, monkeypatch):
+    """A pool's first instances are the smaller pool's (same seed and sampler), so a larger run reads its plans and
+    solves only the new instances; plans of another teacher time are not read."""
+    import dataclasses
+
+    from rl import train as train_mod
+    from rl.sampling import SamplerSpec, sample_pool
+
+    args = train_mod.args_from_dict({"features": "v2r", "sampler": "wide", "max_agvs": 4, "max_tasks": 10,
+                                     "bc_teacher": "ls", "bc_teacher_time": 0.05})
+    spec = SamplerSpec((3, 8), (2, 3), "wide", range_share=0.5)
+    small, large = sample_pool(5, 3, spec), sample_pool(5, 5, spec)
+    assert [ci.instance.name for ci in large[:3]] == [ci.instance.name for ci in small]
+    kept = train_mod.teacher_plans(small, args, tmp_path)
+    assert train_mod.read_teacher_plans(tmp_path / "teacher.jsonl", large, args) == dict(enumerate(kept))
+    other = dataclasses.replace(args, bc_teacher_time=0.1)
+    assert train_mod.read_teacher_plans(tmp_path / "teacher.jsonl", large, other) == {}
+    import solvers
+
+    original, solved = solvers.get_solver, []
+
+    class Counting:
+        def __init__(self, name, **kw):
+            self.inner = original(name, **kw)
+
+        def solve(self, ci, budget, seed=0):
+            solved.append(ci.instance.name)
+            return self.inner.solve(ci, budget, seed=seed)
+
+    monkeypatch.setattr("solvers.get_solver", Counting)
+    plans = train_mod.teacher_plans(large, args, tmp_path)
+    assert plans[:3] == kept and len(plans) == 5
+    assert solved == [ci.instance.name for ci in large[3:]]
+    assert len((tmp_path / "teacher.jsonl").read_text().splitlines()) == 5
