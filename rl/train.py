@@ -513,31 +513,36 @@ def read_teacher_plans(path: Path, pool, args: Args) -> dict[int, tuple[tuple[in
     return plans
 
 
-def teacher_plans(pool, args: Args, out: Path) -> list[tuple[tuple[int, ...], ...]]:
-    """The ``bc_teacher`` solver's plan (task indices per AGV) of every pool instance, ``bc_teacher_time`` seconds
-    each, appended to ``OUT/teacher.jsonl`` as they come: a rerun reads the plans there (of the same teacher, time
-    and instance) and solves only the rest; other processes may have written some there first
-    (``benchmarks/rl-range-features/teacher_plans.py`` splits a pool's plans over processes)."""
+def teacher_plans(pool, args: Args, out: Path, *, indices=None,
+                  name: str = "teacher.jsonl") -> list[tuple[tuple[int, ...], ...]]:
+    """The ``bc_teacher`` solver's plan (task indices per AGV) of every pool instance (or of ``indices`` only),
+    ``bc_teacher_time`` seconds each, appended to ``OUT/NAME`` as they come: a rerun reads the plans there (of the
+    same teacher, time and instance) and solves only the rest. ``benchmarks/rl-range-features/teacher_plans.py``
+    splits a pool's plans over processes, each with its own file."""
     from solvers import Budget, get_solver
 
-    path = out / "teacher.jsonl"
+    path = out / name
     plans = read_teacher_plans(path, pool, args)
-    todo = [i for i in range(len(pool)) if i not in plans]
+    wanted = range(len(pool)) if indices is None else indices
+    todo = [i for i in wanted if i not in plans]
     solver = get_solver(args.bc_teacher) if todo else None
     t0 = time.perf_counter()
     with open(path, "a", encoding="utf-8") as fh:
         for done, i in enumerate(todo, 1):
             ci = pool[i]
             sol = solver.solve(ci, Budget(time_limit_s=args.bc_teacher_time, workers=1), seed=args.seed + i)
+            if sol.routes is None or sum(len(r) for r in sol.routes) != len(ci.instance.tasks):
+                raise RuntimeError(f"teacher {args.bc_teacher} has no plan of every task of {ci.instance.name} "
+                                   f"in {args.bc_teacher_time} s (status {sol.status}): raise bc_teacher_time")
             routes = tuple(tuple(int(j) for j in r) for r in sol.routes)
             plans[i] = routes
             fh.write(json.dumps({"index": i, "instance": ci.instance.name, "teacher": args.bc_teacher,
                                  "time_s": args.bc_teacher_time, "objective": sol.objective, "routes": routes}) + "\n")
             fh.flush()
             if done % 100 == 0 or done == len(todo):
-                log.info("teacher %s: %d of %d plans (%.0f s)", args.bc_teacher, len(plans), len(pool),
+                log.info("teacher %s: %d of %d plans (%.0f s)", args.bc_teacher, done, len(todo),
                          time.perf_counter() - t0)
-    return [plans[i] for i in range(len(pool))]
+    return [plans[i] for i in wanted]
 
 
 def teacher_decisions(pool, plans, args: Args) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

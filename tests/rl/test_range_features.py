@@ -302,3 +302,32 @@ def test_a_larger_pool_reuses_a_smaller_pools_teacher_plans(tmp_path, monkeypatc
     assert plans[:3] == kept and len(plans) == 5
     assert solved == [ci.instance.name for ci in large[3:]]
     assert len((tmp_path / "teacher.jsonl").read_text().splitlines()) == 5
+    solved.clear()  # a worker's share of the pool, in its own file, resumed there
+    part = train_mod.teacher_plans(large, args, tmp_path, indices=[1, 3], name="teacher-1.jsonl")
+    assert len(part) == 2
+    assert solved == [large[1].instance.name, large[3].instance.name]
+    assert train_mod.teacher_plans(large, args, tmp_path, indices=[1, 3], name="teacher-1.jsonl") == part
+    assert len(solved) == 2 and len((tmp_path / "teacher-1.jsonl").read_text().splitlines()) == 2
+
+
+def test_a_teacher_without_a_whole_plan_is_a_clear_error(tmp_path, monkeypatch):
+    """A teacher that returns no plan (or leaves tasks out) stops the run with the instance named, before the
+    replay would fail on it."""
+    import solvers
+    from rl import train as train_mod
+    from rl.sampling import SamplerSpec, sample_pool
+
+    args = train_mod.args_from_dict({"features": "v2r", "sampler": "wide", "max_agvs": 4, "max_tasks": 10,
+                                     "bc_teacher": "ls", "bc_teacher_time": 0.05})
+    pool = sample_pool(7, 2, SamplerSpec((3, 8), (2, 3), "wide"))
+
+    class NoPlan:
+        def __init__(self, name, **kw):
+            pass
+
+        def solve(self, ci, budget, seed=0):
+            return type("S", (), {"routes": None, "status": "unknown", "objective": None})()
+
+    monkeypatch.setattr(solvers, "get_solver", NoPlan)
+    with pytest.raises(RuntimeError, match=pool[0].instance.name + ".*bc_teacher_time"):
+        train_mod.teacher_plans(pool, args, tmp_path)
